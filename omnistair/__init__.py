@@ -1,0 +1,3 @@
+"""omnistair: safe omnidirectional humanoid locomotion on stairs."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,211 @@
+"""Terrain specifications: a flat ground plane (z = 0) plus a list of features.
+
+A spec file (YAML or JSON) looks like::
+
+    features:
+      - type: stairs          # first riser's foot at `origin`, climbing along `yaw`
+        origin: [1.0, 0.0]
+        yaw: 0.0
+        width: 1.5
+        treads: [0.30, 0.30, 1.2]     # per step (m); the last one is the top landing
+        risers: [0.15, 0.15, 0.15]    # per step (m); negative for descending
+        start_height: 0.0             # optional: surface height before the first riser
+        landing: 0.0                  # optional: platform length before the first riser
+      - type: slope
+        origin: [0.0, 3.0]
+        yaw: 1.57
+        length: 2.0
+        width: 1.5
+        angle: 0.2                    # rad; negative for descending
+      - type: box
+        center: [3.0, 3.0]
+        size: [1.0, 1.0]
+        height: 0.2
+        yaw: 0.0                      # optional
+
+Features are solid columns standing on the ground; where they overlap the highest surface wins.
+Descending features (negative risers or angle) default their ``start_height`` to the total drop
+so that they end at ground level.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class TerrainSpecError(ValueError):
+  """A terrain spec is malformed; the message names the feature and the field."""
+
+
+def _num(feat: dict, key: str, where: str, default: float | None = None, positive: bool = False) -> float:
+  if key not in feat:
+    if default is None:
+      raise TerrainSpecError(f"{where}: missing field '{key}'")
+    return default
+  val = feat[key]
+  if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+    raise TerrainSpecError(f"{where}: field '{key}' must be a finite number, got {val!r}")
+  if positive and val <= 0:
+    raise TerrainSpecError(f"{where}: field '{key}' must be > 0, got {val!r}")
+  return float(val)
+
+
+def _vec2(feat: dict, key: str, where: str) -> tuple[float, float]:
+  val = feat.get(key)
+  if val is None:
+    raise TerrainSpecError(f"{where}: missing field '{key}'")
+  if (not isinstance(val, (list, tuple)) or len(val) != 2
+      or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in val)):
+    raise TerrainSpecError(f"{where}: field '{key}' must be a list of two finite numbers, got {val!r}")
+  return (float(val[0]), float(val[1]))
+
+
+def _list(feat: dict, key: str, where: str, positive: bool) -> tuple[float, ...]:
+  val = feat.get(key)
+  if val is None:
+    raise TerrainSpecError(f"{where}: missing field '{key}'")
+  if not isinstance(val, (list, tuple)) or len(val) == 0:
+    raise TerrainSpecError(f"{where}: field '{key}' must be a non-empty list, got {val!r}")
+  out = []
+  for k, v in enumerate(val):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+      raise TerrainSpecError(f"{where}: field '{key}[{k}]' must be a finite number, got {v!r}")
+    if positive and v <= 0:
+      raise TerrainSpecError(f"{where}: field '{key}[{k}]' must be > 0, got {v!r}")
+    out.append(float(v))
+  return tuple(out)
+
+
+@dataclass(frozen=True)
+class Stairs:
+  origin: tuple[float, float]
+  yaw: float
+  width: float
+  treads: tuple[float, ...]
+  risers: tuple[float, ...]
+  start_height: float = 0.0
+  landing: float = 0.0
+  type: str = "stairs"
+
+  def step_heights(self) -> np.ndarray:
+    """Surface height of each tread, [S]."""
+    return self.start_height + np.cumsum(self.risers)
+
+  def step_starts(self) -> np.ndarray:
+    """Along-axis start of each tread (the riser position), [S]."""
+    return np.concatenate([[0.0], np.cumsum(self.treads)[:-1]])
+
+  @property
+  def length(self) -> float:
+    return float(sum(self.treads))
+
+
+@dataclass(frozen=True)
+class Slope:
+  origin: tuple[float, float]
+  yaw: float
+  length: float
+  width: float
+  angle: float
+  start_height: float = 0.0
+  type: str = "slope"
+
+
+@dataclass(frozen=True)
+class Box:
+  center: tuple[float, float]
+  size: tuple[float, float]
+  height: float
+  yaw: float = 0.0
+  type: str = "box"
+
+
+Feature = Stairs | Slope | Box
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+  features: tuple[Feature, ...] = field(default_factory=tuple)
+  name: str = "terrain"
+
+  def stairs(self) -> list[Stairs]:
+    return [f for f in self.features if isinstance(f, Stairs)]
+
+
+def _parse_feature(feat: Any, index: int) -> Feature:
+  if not isinstance(feat, dict):
+    raise TerrainSpecError(f"feature {index}: must be a mapping, got {type(feat).__name__}")
+  kind = feat.get("type")
+  where = f"feature {index} ({kind})"
+  if kind == "stairs":
+    treads = _list(feat, "treads", where, positive=True)
+    risers = _list(feat, "risers", where, positive=False)
+    if len(treads) != len(risers):
+      raise TerrainSpecError(f"{where}: fields 'treads' and 'risers' must have the same length "
+                             f"({len(treads)} != {len(risers)})")
+    drop = -min(0.0, float(np.min(np.cumsum(risers))))
+    start = _num(feat, "start_height", where, default=drop)
+    heights = start + np.cumsum(risers)
+    if start < 0 or np.any(heights < -1e-9):
+      raise TerrainSpecError(f"{where}: field 'start_height' ({start}) leaves steps below the ground")
+    return Stairs(_vec2(feat, "origin", where), _num(feat, "yaw", where, default=0.0),
+                  _num(feat, "width", where, positive=True), treads, risers, start,
+                  _num(feat, "landing", where, default=0.0))
+  if kind == "slope":
+    length = _num(feat, "length", where, positive=True)
+    angle = _num(feat, "angle", where)
+    if abs(angle) >= math.pi / 2 - 1e-3:
+      raise TerrainSpecError(f"{where}: field 'angle' must be within (-pi/2, pi/2), got {angle}")
+    drop = max(0.0, -length * math.tan(angle))
+    start = _num(feat, "start_height", where, default=drop)
+    if start < 0 or start + length * math.tan(angle) < -1e-9:
+      raise TerrainSpecError(f"{where}: field 'start_height' ({start}) leaves the slope below the ground")
+    return Slope(_vec2(feat, "origin", where), _num(feat, "yaw", where, default=0.0), length,
+                 _num(feat, "width", where, positive=True), angle, start)
+  if kind == "box":
+    size = _vec2(feat, "size", where)
+    if size[0] <= 0 or size[1] <= 0:
+      raise TerrainSpecError(f"{where}: field 'size' must be positive, got {list(size)}")
+    return Box(_vec2(feat, "center", where), size, _num(feat, "height", where, positive=True),
+               _num(feat, "yaw", where, default=0.0))
+  raise TerrainSpecError(f"feature {index}: field 'type' must be one of stairs, slope, box; got {kind!r}")
+
+
+def parse_terrain(data: Any, name: str = "terrain") -> TerrainSpec:
+  """Validate a decoded spec (dict with a ``features`` list) into a :class:`TerrainSpec`."""
+  if not isinstance(data, dict) or "features" not in data:
+    raise TerrainSpecError("terrain spec: top level must be a mapping with a 'features' list")
+  feats = data["features"]
+  if not isinstance(feats, list):
+    raise TerrainSpecError("terrain spec: field 'features' must be a list")
+  return TerrainSpec(tuple(_parse_feature(f, k) for k, f in enumerate(feats)), str(data.get("name", name)))
+
+
+def load_terrain(path: str | Path) -> TerrainSpec:
+  """Read a YAML or JSON terrain spec file."""
+  path = Path(path)
+  if not path.exists():
+    raise TerrainSpecError(f"terrain spec file not found: {path}")
+  text = path.read_text()
+  if path.suffix.lower() == ".json":
+    data = json.loads(text)
+  else:
+    import yaml
+
+    data = yaml.safe_load(text)
+  return parse_terrain(data, name=path.stem)
+
+
+def terrain_to_dict(spec: TerrainSpec) -> dict:
+  """Plain-data form of a spec (round-trips through :func:`parse_terrain`)."""
+  feats = []
+  for f in spec.features:
+    d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in f.__dict__.items()}
+    feats.append(d)
+  return {"name": spec.name, "features": feats}
