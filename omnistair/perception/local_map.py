@@ -1,0 +1,41 @@
+"""The local map every producer returns (rolling map, probabilistic baseline, ground truth)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from omnistair.grid import GRID
+
+
+@dataclass(frozen=True)
+class LocalMap:
+  """A robot-centric 28 x 20 map in the foot frame.
+
+  ``height``: float32 [NX, NY], metres above the foot-frame origin; invalid cells hold 0.
+  ``invalid``: bool [NX, NY], True where no reliable measurement exists.
+  ``t``: time (s) of the pose the map was extracted for. ``info``: producer counters.
+  """
+
+  height: np.ndarray
+  invalid: np.ndarray
+  t: float = 0.0
+  info: dict = field(default_factory=dict)
+
+  def __post_init__(self):
+    if self.height.shape != GRID.shape or self.invalid.shape != GRID.shape:
+      raise ValueError(f"LocalMap arrays must be {GRID.shape}, got {self.height.shape} and {self.invalid.shape}")
+
+  @property
+  def valid(self) -> np.ndarray:
+    return ~self.invalid
+
+  @property
+  def coverage(self) -> float:
+    return float(self.valid.mean())
+
+  @staticmethod
+  def empty(t: float = 0.0, **info) -> "LocalMap":
+    """An all-invalid map (no data, no pose)."""
+    return LocalMap(np.zeros(GRID.shape, np.float32), np.ones(GRID.shape, bool), t, dict(info))
