@@ -1,0 +1,186 @@
+"""Numba kernels of the rolling map (compiled once, cached on disk, GIL released)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+EMPTY_KEY = np.iinfo(np.int64).min
+
+
+@njit(cache=True, nogil=True)
+def fuse_points(pts, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
+                res, merge_dz, max_n, t_expired):  # pragma: no cover - compiled
+  """Insert odometry-frame points [N, 3] into the rolling column grid; returns points outside."""
+  w = col_gx.shape[0]
+  k_slots = slot_t.shape[2]
+  half = w // 2
+  outside = 0
+  for p in range(pts.shape[0]):
+    x = pts[p, 0]
+    y = pts[p, 1]
+    z = pts[p, 2]
+    gx = int(math.floor(x / res))
+    gy = int(math.floor(y / res))
+    if gx < cgx - half or gx >= cgx - half + w or gy < cgy - half or gy >= cgy - half + w:
+      outside += 1
+      continue
+    ix = gx % w
+    iy = gy % w
+    if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:  # the column held another place: recycle
+      col_gx[ix, iy] = gx
+      col_gy[ix, iy] = gy
+      for k in range(k_slots):
+        slot_t[ix, iy, k] = -np.inf
+        slot_n[ix, iy, k] = 0
+    match = -1
+    oldest = 0
+    for k in range(k_slots):
+      tk = slot_t[ix, iy, k]
+      if tk > t_expired and abs(slot_xyz[ix, iy, k, 2] - z) < merge_dz:
+        match = k
+        break
+      if tk < slot_t[ix, iy, oldest]:
+        oldest = k
+    if match >= 0:
+      n = min(slot_n[ix, iy, match] + 1, max_n)
+      slot_n[ix, iy, match] = n
+      slot_xyz[ix, iy, match, 0] += (x - slot_xyz[ix, iy, match, 0]) / n
+      slot_xyz[ix, iy, match, 1] += (y - slot_xyz[ix, iy, match, 1]) / n
+      slot_xyz[ix, iy, match, 2] += (z - slot_xyz[ix, iy, match, 2]) / n
+      slot_t[ix, iy, match] = t
+    else:
+      slot_xyz[ix, iy, oldest, 0] = x
+      slot_xyz[ix, iy, oldest, 1] = y
+      slot_xyz[ix, iy, oldest, 2] = z
+      slot_t[ix, iy, oldest] = t
+      slot_n[ix, iy, oldest] = 1
+  return outside
+
+
+@njit(cache=True, nogil=True)
+def gather_snapshot(cgx, cgy, bx, by, bz, t, col_gx, col_gy, slot_xyz, slot_t, slot_n,
+                    res, radius, t_expired, protect_r, protect_depth):  # pragma: no cover
+  """Lock the protection zone and copy live slots within `radius` of the base into flat arrays.
+
+  Returns (xyz [M, 3] float32, t_obs [M] float64, n [M] int16, protected [M] bool).
+  """
+  w = col_gx.shape[0]
+  k_slots = slot_t.shape[2]
+  half = w // 2
+  span = int(math.ceil(radius / res)) + 1
+  gx0 = max(cgx - half, int(math.floor(bx / res)) - span)
+  gx1 = min(cgx - half + w, int(math.floor(bx / res)) + span + 1)
+  gy0 = max(cgy - half, int(math.floor(by / res)) - span)
+  gy1 = min(cgy - half + w, int(math.floor(by / res)) + span + 1)
+  cap = max(0, (gx1 - gx0)) * max(0, (gy1 - gy0)) * k_slots
+  xyz = np.empty((cap, 3), np.float32)
+  tobs = np.empty(cap, np.float64)
+  cnt = np.empty(cap, np.int16)
+  prot = np.empty(cap, np.bool_)
+  m = 0
+  r2 = radius * radius
+  p2 = protect_r * protect_r
+  for gx in range(gx0, gx1):
+    ix = gx % w
+    for gy in range(gy0, gy1):
+      iy = gy % w
+      if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
+        continue
+      for k in range(k_slots):
+        tk = slot_t[ix, iy, k]
+        if tk <= t_expired:
+          continue
+        dx = slot_xyz[ix, iy, k, 0] - bx
+        dy = slot_xyz[ix, iy, k, 1] - by
+        d2 = dx * dx + dy * dy
+        if d2 > r2:
+          continue
+        z = slot_xyz[ix, iy, k, 2]
+        inside = d2 <= p2 and z <= bz and z >= bz - protect_depth
+        if inside:
+          slot_t[ix, iy, k] = t  # confidence locked to the maximum
+          tk = t
+        xyz[m, 0] = slot_xyz[ix, iy, k, 0]
+        xyz[m, 1] = slot_xyz[ix, iy, k, 1]
+        xyz[m, 2] = z
+        tobs[m] = tk
+        cnt[m] = slot_n[ix, iy, k]
+        prot[m] = inside
+        m += 1
+  return xyz[:m].copy(), tobs[:m].copy(), cnt[:m].copy(), prot[:m].copy()
+
+
+@njit(cache=True, nogil=True)
+def expire_rows(row0, nrows, slot_t, t_expired):  # pragma: no cover - compiled
+  """Remove (mark empty) expired slots in `nrows` column rows from `row0`; returns live slots seen."""
+  w = slot_t.shape[0]
+  live = 0
+  for r in range(row0, row0 + nrows):
+    ix = r % w
+    for iy in range(slot_t.shape[1]):
+      for k in range(slot_t.shape[2]):
+        if slot_t[ix, iy, k] <= t_expired:
+          slot_t[ix, iy, k] = -np.inf
+        else:
+          live += 1
+  return live
+
+
+@njit(cache=True, nogil=True)
+def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
+              bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_singles):  # pragma: no cover
+  """2.5D rasterization of snapshot points into the foot-frame grid.
+
+  Cell statistic: the highest *supported* point (merged from >= 2 returns, or protected);
+  a cell with single returns only takes their median. Returns (height, invalid, confidence).
+  """
+  best = np.full((nx, ny), -np.inf)
+  conf_cell = np.zeros((nx, ny))
+  singles = np.empty((nx, ny, max_singles))
+  nsing = np.zeros((nx, ny), np.int64)
+  p2 = protect_r * protect_r
+  for p in range(xyz.shape[0]):
+    px = xyz[p, 0]
+    py = xyz[p, 1]
+    pz = xyz[p, 2]
+    dx = px - bx
+    dy = py - by
+    locked = prot[p] or (dx * dx + dy * dy <= p2 and pz <= bz and pz >= bz - protect_depth)
+    if locked:
+      c = 1.0
+    else:
+      age = max(0.0, t - tobs[p])
+      c = math.exp(-age / tau)
+      if c < min_conf:
+        continue
+    lx = cos_yaw * (px - fx) + sin_yaw * (py - fy)
+    ly = -sin_yaw * (px - fx) + cos_yaw * (py - fy)
+    fi = math.floor((lx - x_min) / res)
+    fj = math.floor((ly - y_min) / res)
+    if fi < 0 or fi >= nx or fj < 0 or fj >= ny:
+      continue
+    i = int(fi)
+    j = int(fj)
+    h = pz - fz
+    if c > conf_cell[i, j]:
+      conf_cell[i, j] = c
+    if locked or cnt[p] >= 2:
+      if h > best[i, j]:
+        best[i, j] = h
+    elif nsing[i, j] < max_singles:
+      singles[i, j, nsing[i, j]] = h
+      nsing[i, j] += 1
+  height = np.zeros((nx, ny), np.float32)
+  invalid = np.ones((nx, ny), np.bool_)
+  for i in range(nx):
+    for j in range(ny):
+      if best[i, j] > -np.inf:
+        height[i, j] = best[i, j]
+        invalid[i, j] = False
+      elif nsing[i, j] > 0:
+        height[i, j] = np.median(singles[i, j, :nsing[i, j]])
+        invalid[i, j] = False
+  return height, invalid, conf_cell

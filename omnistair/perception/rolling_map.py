@@ -1,0 +1,294 @@
+"""Spatiotemporal rolling point-cloud map (paper Sec. III-B-1), numpy + numba only.
+
+Storage: a robot-centric rolling grid of ``column_resolution`` columns over ``window_size`` m
+in the odometry frame (circular indexing: scrolling costs nothing, a column that scrolls out is
+recycled the next time a point lands in it). Each column holds ``slots_per_column`` points
+(x, y, z, time of last observation, merge count). A new point within ``merge_dz`` of a live slot's
+height refines it (running mean, capped at ``max_merge_count``); otherwise it takes the oldest
+slot. Memory is fixed at construction.
+
+Confidence: ``c = exp(-age / tau)``; points with ``c < min_confidence`` are removed.
+Self-protection zone Z_safe: points inside the vertical cylinder of radius ``protect_radius``
+under the base (from the base height down ``protect_depth``) have their confidence locked to 1
+(their observation time is refreshed at every fusion, and they are kept at extraction).
+
+Two rates, asynchronous: :meth:`RollingMap.fuse` (10 Hz) updates the grid under a lock and then
+publishes an immutable :class:`MapSnapshot` of the points within ``snapshot_radius`` of the base
+by swapping one reference. :meth:`RollingMap.extract` (>= 50 Hz) reads whichever snapshot is
+current, never takes the lock, and rasterizes it for the latest pose, so it never waits on a
+fusion in progress and never sees a half-written map.
+
+Bad input (each counted in :attr:`RollingMap.stats`, none raises on the runtime path):
+
+===========================  ===========================================================
+non-finite points            dropped (``dropped_nonfinite``)
+points outside range         dropped (``dropped_range``: distance to the sensor origin
+                             outside [min_range, max_range])
+points outside the window    dropped (``dropped_outside``)
+clouds > max_points_per_frame  decimated by a uniform stride (``decimated_points``)
+empty cloud                  a no-op fusion that still refreshes the snapshot (``empty_frames``)
+wrong shape / dtype          frame dropped (``bad_frames``)
+timestamp <= last fused      frame dropped (``stale_frames``)
+missing / non-finite pose    frame dropped (``no_pose_frames``); extraction returns an
+                             all-invalid map (``no_pose_extractions``)
+odometry jump > teleport_distance between fusions
+                             map cleared and re-anchored at the new pose (``resets``)
+===========================  ===========================================================
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from omnistair.grid import GRID, GridSpec
+from omnistair.perception import kernels
+from omnistair.perception.frames import FootFrame
+from omnistair.perception.local_map import LocalMap
+
+
+@dataclass(frozen=True)
+class RollingMapCfg:
+  """Rolling map parameters (defaults used by the demo, the benches and data generation)."""
+
+  column_resolution: float = 0.025
+  """Storage column size (m); 4 columns per 0.05 m output cell."""
+  window_size: float = 8.0
+  """Side of the square robot-centric window kept in memory (m)."""
+  slots_per_column: int = 4
+  merge_dz: float = 0.04
+  """A return within this height of a live slot refines that slot (m)."""
+  max_merge_count: int = 8
+  tau: float = 1.0
+  """Confidence decay time constant (s): c = exp(-age / tau)."""
+  min_confidence: float = 0.05
+  """Points below this confidence are removed (age > tau * ln(1 / 0.05) = 3.0 s)."""
+  protect_radius: float = 0.35
+  """Radius of the self-protection cylinder Z_safe under the base (m)."""
+  protect_depth: float = 1.3
+  """Depth of Z_safe below the base origin (m)."""
+  min_range: float = 0.1
+  max_range: float = 40.0
+  max_points_per_frame: int = 200_000
+  snapshot_radius: float = 1.3
+  """Points within this distance of the base are published for extraction (m)."""
+  teleport_distance: float = 1.0
+  """A base jump larger than this between two fusions re-anchors (clears) the map (m)."""
+  expire_rows_per_fusion: int = 40
+  """Column rows swept for expired points at each fusion (the whole window every W/40 fusions)."""
+  max_singles_per_cell: int = 16
+
+
+@dataclass(frozen=True)
+class MapSnapshot:
+  """Immutable published state: live points near the base at fusion time ``t``."""
+
+  xyz: np.ndarray  # [M, 3] float32, odometry frame
+  t_obs: np.ndarray  # [M] float64, time of last observation
+  count: np.ndarray  # [M] int16, merged returns
+  protected: np.ndarray  # [M] bool, inside Z_safe at fusion time
+  t: float
+  base_pos: np.ndarray  # [3]
+  version: int
+
+  def confidence(self, t: float, tau: float) -> np.ndarray:
+    """Confidence of every point at time t, [M]."""
+    c = np.exp(-np.maximum(0.0, t - self.t_obs) / tau)
+    return np.where(self.protected, 1.0, c)
+
+
+_COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "dropped_nonfinite", "dropped_range",
+             "dropped_outside", "decimated_points", "empty_frames", "bad_frames", "stale_frames",
+             "no_pose_frames", "resets", "extractions", "no_pose_extractions")
+
+
+def _finite_vec(v, n: int) -> np.ndarray | None:
+  if v is None:
+    return None
+  a = np.asarray(v, dtype=np.float64).reshape(-1)
+  if a.shape[0] != n or not np.all(np.isfinite(a)):
+    return None
+  return a
+
+
+def sensor_to_odom(points_sensor: np.ndarray, sensor_pos: np.ndarray, sensor_mat: np.ndarray) -> np.ndarray:
+  """Sensor-frame points [N, 3] expressed in the odometry frame given the sensor pose."""
+  return np.asarray(points_sensor, np.float64) @ np.asarray(sensor_mat).T + np.asarray(sensor_pos)
+
+
+class RollingMap:
+  """The rolling point-cloud map: ``fuse`` at 10 Hz, ``extract`` at >= 50 Hz from any thread."""
+
+  def __init__(self, cfg: RollingMapCfg = RollingMapCfg(), grid: GridSpec = GRID):
+    self.cfg = cfg
+    self.grid = grid
+    w = int(round(cfg.window_size / cfg.column_resolution))
+    w += w % 2
+    self._w = w
+    k = cfg.slots_per_column
+    self._col_gx = np.full((w, w), kernels.EMPTY_KEY, np.int64)
+    self._col_gy = np.full((w, w), kernels.EMPTY_KEY, np.int64)
+    self._slot_xyz = np.zeros((w, w, k, 3), np.float32)
+    self._slot_t = np.full((w, w, k), -np.inf)
+    self._slot_n = np.zeros((w, w, k), np.int16)
+    self._lock = threading.Lock()
+    self._snapshot: MapSnapshot | None = None
+    self._last_t = -math.inf
+    self._last_base: np.ndarray | None = None
+    self._expire_row = 0
+    self.live_points = 0
+    self.stats: dict[str, int] = {k: 0 for k in _COUNTERS}
+
+  @property
+  def max_age(self) -> float:
+    """Age (s) at which confidence falls below ``min_confidence``."""
+    return self.cfg.tau * math.log(1.0 / self.cfg.min_confidence)
+
+  @property
+  def snapshot(self) -> MapSnapshot | None:
+    return self._snapshot
+
+  def memory_bytes(self) -> int:
+    """Bytes held by the map storage and the current snapshot."""
+    arrays = (self._col_gx, self._col_gy, self._slot_xyz, self._slot_t, self._slot_n)
+    snap = self._snapshot
+    extra = 0 if snap is None else sum(a.nbytes for a in (snap.xyz, snap.t_obs, snap.count, snap.protected))
+    return int(sum(a.nbytes for a in arrays) + extra)
+
+  def reset(self) -> None:
+    """Forget every point (re-anchoring)."""
+    with self._lock:
+      self._clear()
+
+  def _clear(self) -> None:
+    self._col_gx.fill(kernels.EMPTY_KEY)
+    self._col_gy.fill(kernels.EMPTY_KEY)
+    self._slot_t.fill(-np.inf)
+    self._slot_n.fill(0)
+    self._snapshot = None
+    self._last_base = None
+    self.live_points = 0
+
+  # ---------------------------------------------------------------- fusion (10 Hz)
+  def fuse(self, points: np.ndarray, sensor_origin: np.ndarray, base_pos: np.ndarray, t: float) -> dict[str, int]:
+    """Fuse one cloud of odometry-frame points [N, 3] observed at time t; returns this frame's counters."""
+    with self._lock:
+      return self._fuse(points, sensor_origin, base_pos, t)
+
+  def _fuse(self, points, sensor_origin, base_pos, t) -> dict[str, int]:
+    c = self.cfg
+    st = self.stats
+    st["frames"] += 1
+    out = {"accepted": 0, "dropped": 0}
+    origin = _finite_vec(sensor_origin, 3)
+    base = _finite_vec(base_pos, 3)
+    if origin is None or base is None or t is None or not math.isfinite(float(t)):
+      st["no_pose_frames"] += 1
+      out["status"] = "no_pose"
+      return out
+    t = float(t)
+    if t <= self._last_t:
+      st["stale_frames"] += 1
+      out["status"] = "stale"
+      return out
+    try:
+      pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+      pts = None
+    if pts is not None and pts.size == 0:
+      pts = pts.reshape(0, 3)
+    if pts is None or pts.ndim != 2 or pts.shape[1] != 3:
+      st["bad_frames"] += 1
+      out["status"] = "bad_shape"
+      return out
+    if self._last_base is not None and np.hypot(*(base[:2] - self._last_base[:2])) > c.teleport_distance:
+      self._clear()
+      st["resets"] += 1
+      out["status"] = "reset"
+    self._last_t = t
+    self._last_base = base
+    n_in = pts.shape[0]
+    st["points_in"] += n_in
+    if n_in > c.max_points_per_frame:
+      stride = int(math.ceil(n_in / c.max_points_per_frame))
+      pts = pts[::stride]
+      st["decimated_points"] += n_in - pts.shape[0]
+    if n_in == 0:
+      st["empty_frames"] += 1
+    finite = np.isfinite(pts).all(axis=1)
+    n_bad = int((~finite).sum())
+    if n_bad:
+      pts = pts[finite]
+      st["dropped_nonfinite"] += n_bad
+    r2 = ((pts - origin) ** 2).sum(axis=1)
+    in_range = (r2 >= c.min_range ** 2) & (r2 <= c.max_range ** 2)
+    n_range = int((~in_range).sum())
+    if n_range:
+      pts = pts[in_range]
+      st["dropped_range"] += n_range
+    res = c.column_resolution
+    cgx, cgy = int(math.floor(base[0] / res)), int(math.floor(base[1] / res))
+    t_exp = t - self.max_age
+    n_out = kernels.fuse_points(np.ascontiguousarray(pts), t, cgx, cgy, self._col_gx, self._col_gy,
+                                self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz,
+                                c.max_merge_count, t_exp)
+    st["dropped_outside"] += n_out
+    st["points_fused"] += pts.shape[0] - n_out
+    st["fused_frames"] += 1
+    rows = min(c.expire_rows_per_fusion, self._w)
+    live = kernels.expire_rows(self._expire_row, rows, self._slot_t, t_exp)
+    self._expire_row = (self._expire_row + rows) % self._w
+    self.live_points = live if rows == self._w else self.live_points  # exact only on full sweeps
+    self._publish(cgx, cgy, base, t, t_exp)
+    out["accepted"] = pts.shape[0] - n_out
+    out["dropped"] = n_in - out["accepted"]
+    out.setdefault("status", "ok")
+    return out
+
+  def _publish(self, cgx, cgy, base, t, t_exp) -> None:
+    c = self.cfg
+    xyz, t_obs, cnt, prot = kernels.gather_snapshot(
+      cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._slot_xyz,
+      self._slot_t, self._slot_n, c.column_resolution, c.snapshot_radius, t_exp,
+      c.protect_radius, c.protect_depth)
+    for a in (xyz, t_obs, cnt, prot):
+      a.setflags(write=False)
+    version = 0 if self._snapshot is None else self._snapshot.version + 1
+    self._snapshot = MapSnapshot(xyz, t_obs, cnt, prot, t, base.copy(), version)  # atomic swap
+
+  def count_live_points(self) -> int:
+    """Exact number of live (unexpired) points in the whole window."""
+    with self._lock:
+      t_exp = self._last_t - self.max_age
+      return int(kernels.expire_rows(0, self._w, self._slot_t, t_exp))
+
+  # ---------------------------------------------------------------- extraction (>= 50 Hz)
+  def extract(self, frame: FootFrame, t: float, base_pos: np.ndarray | None = None) -> LocalMap:
+    """Rasterize the current snapshot into the 28 x 20 foot-frame grid for the pose at time t.
+
+    ``base_pos`` (odometry frame) places the protection zone at the current base; it defaults
+    to the foot-frame origin raised by the base height of the last fusion.
+    """
+    self.stats["extractions"] += 1
+    snap = self._snapshot  # one read of one reference: a consistent snapshot
+    vals = (frame.x, frame.y, frame.z, frame.yaw, t)
+    if not all(v is not None and math.isfinite(float(v)) for v in vals):
+      self.stats["no_pose_extractions"] += 1
+      return LocalMap.empty(0.0, status="no_pose")
+    if snap is None:
+      return LocalMap.empty(float(t), status="empty", version=-1)
+    base = _finite_vec(base_pos, 3)
+    if base is None:
+      base = np.array([frame.x, frame.y, snap.base_pos[2]])
+    c, g = self.cfg, self.grid
+    height, invalid, conf = kernels.rasterize(
+      snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
+      math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
+      base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
+      g.x_min, g.y_min, c.max_singles_per_cell)
+    return LocalMap(height, invalid, float(t),
+                    {"status": "ok", "version": snap.version, "snapshot_t": snap.t,
+                     "n_points": int(snap.xyz.shape[0]), "confidence": conf.astype(np.float32)})

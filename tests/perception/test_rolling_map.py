@@ -1,0 +1,199 @@
+"""Rolling map: hand-worked answers on a flat plane, one step, decay, protection zone, bad input."""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from omnistair.grid import GRID
+from omnistair.perception.frames import FootFrame
+from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
+
+SENSOR = np.array([0.0, 0.0, 1.2])
+BASE = np.array([0.0, 0.0, 0.78])
+
+
+def plane_points(z_fn, n=20000, half=1.2, seed=0):
+  rng = np.random.default_rng(seed)
+  xy = rng.uniform(-half, half, size=(n, 2))
+  return np.column_stack([xy, z_fn(xy[:, 0], xy[:, 1])])
+
+
+def frame_at(x=0.0, y=0.0, z=0.0, yaw=0.0):
+  return FootFrame(x, y, z, yaw)
+
+
+def test_flat_plane_gives_its_height_everywhere():
+  m = RollingMap()
+  for k in range(3):
+    m.fuse(plane_points(lambda x, y: np.full_like(x, 0.1), seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  lm = m.extract(frame_at(), 0.3)
+  assert lm.coverage == 1.0
+  np.testing.assert_allclose(lm.height, 0.1, atol=1e-5)
+
+
+def test_one_step_of_known_height_in_foot_frame():
+  m = RollingMap()
+  step = lambda x, y: np.where(x >= 0.2, 0.15, 0.0)
+  for k in range(3):
+    m.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  lm = m.extract(frame_at(z=0.0), 0.3)
+  xs = GRID.x_centers()
+  assert np.all(lm.height[xs > 0.2 + 0.025] > 0.149)
+  assert np.all(np.abs(lm.height[xs < 0.2 - 0.025]) < 1e-6)
+  # The same map seen from a frame yawed by 180 deg mirrors the step to the rear.
+  lm2 = m.extract(frame_at(yaw=math.pi), 0.3)
+  assert np.all(lm2.height[xs < -0.2 - 0.025] > 0.149)
+  assert np.all(np.abs(lm2.height[xs > -0.2 + 0.025]) < 1e-6)
+
+
+def test_single_outlier_does_not_change_a_cell():
+  m = RollingMap()
+  for k in range(3):
+    m.fuse(plane_points(lambda x, y: np.zeros_like(x), seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  x0, y0 = GRID.x_centers()[5], GRID.y_centers()[7]
+  m.fuse(np.array([[x0, y0, 0.6]]), SENSOR, BASE, 0.4)
+  lm = m.extract(frame_at(), 0.4)
+  assert abs(lm.height[5, 7]) < 1e-6
+
+
+def test_points_decay_and_are_removed_outside_protection_zone():
+  cfg = RollingMapCfg(tau=0.5, min_confidence=0.05)
+  m = RollingMap(cfg)
+  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  young = m.extract(frame_at(), 0.2)
+  assert young.coverage == 1.0
+  old = m.extract(frame_at(), 0.1 + m.max_age + 0.01)
+  xy = GRID.centers_xy()
+  inside = np.hypot(xy[..., 0], xy[..., 1]) < cfg.protect_radius - 0.04
+  outside = np.hypot(xy[..., 0], xy[..., 1]) > cfg.protect_radius + 0.04
+  assert old.valid[inside].all(), "protected cells must survive"
+  assert old.invalid[outside].all(), "aged cells must be removed"
+
+
+def test_protection_zone_survives_stepping_in_place_with_no_returns_below():
+  cfg = RollingMapCfg(tau=0.3)
+  m = RollingMap(cfg)
+  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  # 10 s of frames that see only far terrain (a blind zone under the robot)
+  far = plane_points(lambda x, y: np.zeros_like(x), half=3.0)
+  far = far[np.hypot(far[:, 0], far[:, 1]) > 1.5]
+  for k in range(100):
+    m.fuse(far, SENSOR, BASE, 0.2 + 0.1 * k)
+  lm = m.extract(frame_at(), 10.2)
+  xy = GRID.centers_xy()
+  assert lm.valid[np.hypot(xy[..., 0], xy[..., 1]) < cfg.protect_radius - 0.04].all()
+  assert lm.info["confidence"][np.hypot(xy[..., 0], xy[..., 1]) < cfg.protect_radius - 0.04].min() == 1.0
+
+
+def test_bad_input_is_dropped_and_counted():
+  m = RollingMap()
+  pts = plane_points(lambda x, y: np.zeros_like(x), n=20000)
+  pts[:10] = np.nan
+  pts[10:20, 2] = np.inf
+  pts[20:30] = SENSOR + np.array([50.0, 0, 0])  # beyond max range
+  pts[30:40] = SENSOR  # closer than min range
+  m.fuse(pts, SENSOR, BASE, 1.0)
+  assert m.stats["dropped_nonfinite"] == 20
+  assert m.stats["dropped_range"] == 20
+  assert m.fuse(np.empty((0, 3)), SENSOR, BASE, 1.1)["status"] == "ok"
+  assert m.stats["empty_frames"] == 1
+  assert m.fuse(pts, SENSOR, BASE, 1.1)["status"] == "stale"  # repeated timestamp
+  assert m.fuse(pts, SENSOR, BASE, 0.5)["status"] == "stale"  # backwards
+  assert m.stats["stale_frames"] == 2
+  assert m.fuse(pts, None, BASE, 1.2)["status"] == "no_pose"
+  assert m.fuse(pts, SENSOR, np.array([np.nan, 0, 0]), 1.2)["status"] == "no_pose"
+  assert m.stats["no_pose_frames"] == 2
+  assert m.fuse(np.zeros((5, 2)), SENSOR, BASE, 1.2)["status"] == "bad_shape"
+  assert m.fuse("garbage", SENSOR, BASE, 1.3)["status"] == "bad_shape"
+  assert m.stats["bad_frames"] == 2
+  lm = m.extract(FootFrame(float("nan"), 0.0, 0.0, 0.0), 1.3)
+  assert lm.coverage == 0.0 and lm.info["status"] == "no_pose"
+  assert m.extract(frame_at(), 1.3).coverage == 1.0  # the map itself is intact
+
+
+def test_huge_cloud_is_decimated_not_crashed():
+  m = RollingMap(RollingMapCfg(max_points_per_frame=200_000))
+  pts = plane_points(lambda x, y: np.zeros_like(x), n=1_000_000, half=3.0)
+  t0 = time.perf_counter()
+  m.fuse(pts, SENSOR, BASE, 0.1)
+  assert time.perf_counter() - t0 < 5.0
+  assert m.stats["decimated_points"] == 800_000
+  assert m.extract(frame_at(), 0.1).coverage == 1.0
+
+
+def test_teleport_reanchors_the_map():
+  m = RollingMap()
+  m.fuse(plane_points(lambda x, y: np.full_like(x, 0.3)), SENSOR, BASE, 0.1)
+  jump = np.array([5.0, 0.0, 0.0])
+  far_plane = plane_points(lambda x, y: np.zeros_like(x)) + jump
+  m.fuse(far_plane, SENSOR + jump, BASE + jump, 0.2)
+  assert m.stats["resets"] == 1
+  lm = m.extract(frame_at(x=5.0), 0.2)
+  np.testing.assert_allclose(lm.height[lm.valid], 0.0, atol=1e-6)
+  assert m.extract(frame_at(x=0.0), 0.2).coverage == 0.0  # the old place was forgotten
+
+
+def test_window_scrolls_and_memory_is_fixed():
+  m = RollingMap()
+  mem0 = m.memory_bytes()
+  for k in range(60):  # walk 12 m, four times farther than... the window is 8 m
+    off = np.array([0.2 * k, 0.0, 0.0])
+    m.fuse(plane_points(lambda x, y: np.zeros_like(x), n=3000, seed=k) + off, SENSOR + off, BASE + off, 0.1 * (k + 1))
+  lm = m.extract(frame_at(x=0.2 * 59), 6.0)
+  assert lm.coverage > 0.95
+  assert m.memory_bytes() - mem0 < 2_000_000  # only the snapshot comes on top of fixed storage
+
+
+def test_extraction_never_waits_on_fusion_lock():
+  m = RollingMap()
+  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  with m._lock:  # a fusion "in progress"
+    t0 = time.perf_counter()
+    lm = m.extract(frame_at(), 0.15)
+    assert time.perf_counter() - t0 < 0.5
+  assert lm.coverage == 1.0
+
+
+def test_concurrent_fusion_and_extraction_have_no_torn_reads():
+  # Each fusion overwrites every slot with one height (merge everything, no averaging), so a
+  # consistent snapshot holds exactly one height; a torn read would mix two.
+  cfg = RollingMapCfg(merge_dz=10.0, max_merge_count=1, slots_per_column=1)
+  m = RollingMap(cfg)
+  base_pts = plane_points(lambda x, y: np.zeros_like(x), n=40000, half=1.0)
+  # make every column of the extraction area receive points: a dense regular lattice
+  g = np.arange(-1.0, 1.0, 0.0125) + 0.006
+  xx, yy = np.meshgrid(g, g, indexing="ij")
+  lattice = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
+  pts_all = np.vstack([base_pts, lattice])
+  stop = threading.Event()
+  errors = []
+
+  def fuser():
+    k = 0
+    while not stop.is_set():
+      k += 1
+      p = pts_all.copy()
+      p[:, 2] = 0.001 * k
+      m.fuse(p, SENSOR, BASE, 0.01 * k)
+
+  th = threading.Thread(target=fuser)
+  th.start()
+  n = 0
+  try:
+    t_end = time.time() + 3.0
+    while time.time() < t_end:
+      lm = m.extract(frame_at(), 1e9 if False else 0.0)
+      if lm.info.get("status") != "ok":
+        continue
+      vals = np.unique(lm.height[lm.valid])
+      if vals.size != 1:
+        errors.append(vals)
+      n += 1
+  finally:
+    stop.set()
+    th.join()
+  assert n > 50
+  assert not errors, f"torn reads: {errors[:3]}"
