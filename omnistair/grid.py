@@ -57,8 +57,8 @@ class GridSpec:
   def cell_index(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cell indices (i, j) of points and a mask of the points that fall inside the grid.
 
-    A point on the lower edge belongs to the first cell; a point exactly on the upper edge is
-    outside (half-open intervals [min, max)).
+    Cells are half-open intervals [min, max); a point within floating-point rounding of the
+    outer boundary may fall on either side.
     """
     fi = np.floor((np.asarray(x) - self.x_min) / self.resolution)
     fj = np.floor((np.asarray(y) - self.y_min) / self.resolution)

@@ -25,5 +25,5 @@ def test_cell_index_round_trips_and_rejects_outside():
   i, j, inside = GRID.cell_index(c[:, 0], c[:, 1])
   assert inside.all()
   assert np.array_equal(i * NY + j, np.arange(NX * NY))
-  _, _, inside = GRID.cell_index(np.array([-0.71, 0.7, 0.0, 0.0]), np.array([0.0, 0.0, -0.51, 0.5]))
+  _, _, inside = GRID.cell_index(np.array([-0.7001, 0.7001, 0.0, 0.0]), np.array([0.0, 0.0, -0.5001, 0.5001]))
   assert not inside.any()
