@@ -1,0 +1,153 @@
+"""`omnistair demo`: the main job on built-in defaults."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from omnistair.perception.metrics import map_metrics
+
+
+def _pooled(pred, gt, valid) -> dict:
+  return map_metrics(np.stack(pred), np.stack(gt), np.stack(valid)) if pred else {}
+
+
+def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
+         with_baseline: bool = True, reconstruct: bool = True) -> int:
+  """Walk the G1 over a stair course with the Mid-360, odometry and the rolling map; write figures.
+
+  Args:
+    out: output folder (PNG figures per phase, timeline.png, metrics.json).
+    terrain_spec: YAML/JSON course; default: the built-in demo course with its omnidirectional route.
+    seed: random seed of the LiDAR noise, ray drop and odometry drift.
+    with_baseline: also run the probabilistic elevation-map baseline.
+    reconstruct: run the shipped EGAU ONNX model on every raw map when it is available.
+  """
+  from rich.console import Console
+  from rich.progress import Progress
+  from rich.table import Table
+
+  from omnistair.sim.courses import demo_course, demo_route
+  from omnistair.sim.pipeline import MappingSim, PipelineCfg
+  from omnistair.terrain.spec import load_terrain
+  from omnistair import viz
+
+  console = Console()
+  out.mkdir(parents=True, exist_ok=True)
+  spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
+  route = demo_route()
+  if terrain_spec is not None:
+    from omnistair.sim.courses import stairs_traversals
+
+    flights = spec.stairs()
+    if not flights:
+      console.print("[red]the terrain has no stairs feature to walk[/red]")
+      return 2
+    route = stairs_traversals(flights[0])["forward_up"]
+  recon = None
+  if reconstruct:
+    try:
+      from omnistair.perception.recon_onnx import load_default_reconstructor
+
+      recon = load_default_reconstructor()
+    except (ImportError, FileNotFoundError, AttributeError) as e:
+      console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
+  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline), seed=seed)
+  names = [s.name for s in route.segments]
+  n_steps = int(route.duration / sim.cfg.control_dt)
+  rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms", "recon_ms")}
+  per_phase: dict[str, dict[str, list]] = {}
+  figure_steps: dict[str, object] = {}
+  wall0 = time.perf_counter()
+  with Progress(console=console, transient=True) as prog:
+    task = prog.add_task("demo: walking the course", total=n_steps)
+    for step in sim.run(route):
+      prog.advance(task)
+      phase = f"{step.segment:02d}_{names[step.segment]}"
+      rec["t"].append(step.t)
+      rec["cov"].append(step.local.coverage)
+      rec["cov_base"].append(step.baseline.coverage if step.baseline is not None else np.nan)
+      rec["fuse_ms"].append(step.fuse_ms)
+      rec["extract_ms"].append(step.extract_ms)
+      rec["base_fuse_ms"].append(step.baseline_fuse_ms)
+      rec["base_extract_ms"].append(step.baseline_extract_ms)
+      d = per_phase.setdefault(phase, {k: [] for k in ("gt", "raw", "valid", "base", "base_valid", "recon")})
+      d["gt"].append(step.gt)
+      d["raw"].append(step.local.height)
+      d["valid"].append(step.local.valid)
+      if step.baseline is not None:
+        d["base"].append(step.baseline.height)
+        d["base_valid"].append(step.baseline.valid)
+      rh = np.nan
+      if recon is not None:
+        t0 = time.perf_counter()
+        h, _ = recon(step.local.height, step.local.invalid)
+        rec_ms = (time.perf_counter() - t0) * 1e3
+        d["recon"].append(h)
+        rec["recon_ms"].append(rec_ms)
+      mid = step.segment not in figure_steps and len(d["gt"]) >= 25  # half a second into the phase
+      if mid and step.fused:
+        snap = sim.map.snapshot
+        figure_steps[step.segment] = (phase, step, snap.xyz.copy(), snap.confidence(step.t, sim.map.cfg.tau),
+                                      d["recon"][-1] if d["recon"] else None)
+  wall = time.perf_counter() - wall0
+  for phase, step, cloud, conf, rmap in figure_steps.values():
+    viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud, cloud_conf=conf)
+  t = np.array(rec["t"])
+  phases = []
+  t_acc = 0.0
+  for s in route.segments:
+    phases.append((t_acc, s.name))
+    t_acc += s.duration
+  lat = {"rolling map fusion": np.array(rec["fuse_ms"]), "rolling map extraction": np.array(rec["extract_ms"])}
+  cov = {"rolling map": np.array(rec["cov"])}
+  if with_baseline:
+    lat["baseline fusion"] = np.array(rec["base_fuse_ms"])
+    lat["baseline extraction"] = np.array(rec["base_extract_ms"])
+    cov["probabilistic baseline"] = np.array(rec["cov_base"])
+  viz.timeline_figure(out / "timeline.png", t, cov, lat, phases)
+
+  metrics = {"seed": seed, "terrain": spec.name, "wall_s": wall, "sim_s": float(t[-1]) if t.size else 0.0,
+             "phases": {}, "latency_ms": {}}
+  for k, v in (("fusion", rec["fuse_ms"]), ("extraction", rec["extract_ms"]),
+               ("baseline_fusion", rec["base_fuse_ms"]), ("baseline_extraction", rec["base_extract_ms"]),
+               ("reconstruction", rec["recon_ms"])):
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size:
+      metrics["latency_ms"][k] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
+  for phase, d in per_phase.items():
+    m = {"frames": len(d["gt"]), "rolling_map": _pooled(d["raw"], d["gt"], d["valid"])}
+    if d["base"]:
+      m["baseline"] = _pooled(d["base"], d["gt"], d["base_valid"])
+    if d["recon"]:
+      m["egau"] = _pooled(d["recon"], d["gt"], [np.ones_like(v) for v in d["valid"]])
+    metrics["phases"][phase] = m
+  metrics["map_stats"] = dict(sim.map.stats)
+  (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+
+  table = Table(title=f"omnistair demo: {spec.name}, {metrics['sim_s']:.1f} s simulated in {wall:.1f} s")
+  cols = ["phase", "frames", "cov", "G-MSE e-4", "E-MAE e-2", "F-MAE e-3"]
+  if with_baseline:
+    cols += ["base cov", "base E-MAE e-2"]
+  if recon is not None:
+    cols += ["EGAU G-MSE e-4", "EGAU E-MAE e-2"]
+  for c in cols:
+    table.add_column(c, justify="right")
+  f = lambda v, s=1.0: "-" if v is None or not np.isfinite(v) else f"{v / s:.2f}"
+  for phase, m in metrics["phases"].items():
+    r = m["rolling_map"]
+    row = [phase, str(m["frames"]), f(r["coverage"]), f(r["g_mse"], 1e-4), f(r["e_mae"], 1e-2), f(r["f_mae"], 1e-3)]
+    if with_baseline:
+      row += [f(m["baseline"]["coverage"]), f(m["baseline"]["e_mae"], 1e-2)]
+    if recon is not None:
+      row += [f(m["egau"]["g_mse"], 1e-4), f(m["egau"]["e_mae"], 1e-2)]
+    table.add_row(*row)
+  console.print(table)
+  for k, v in metrics["latency_ms"].items():
+    console.print(f"  {k:<22} median {v['median']:.3f} ms   p99 {v['p99']:.3f} ms")
+  console.print(f"figures and metrics.json in {out.resolve()}")
+  return 0

@@ -1,0 +1,218 @@
+"""The full perception front end in simulation: kinematic G1 -> Mid-360 -> odometry -> maps.
+
+Per 0.1 s LiDAR frame the cloud is expressed in the odometry frame with the *estimated* pose and
+fused into the rolling map (and the probabilistic baseline when enabled). Per 0.02 s control
+step both maps are extracted for the estimated foot frame and compared with the ground truth in
+the true foot frame (a constant odometry offset therefore costs nothing; drift during the map's
+memory does, as on the robot).
+
+Foot frame in simulation: the true support height is the terrain under the lower sole; the
+estimated one is the estimated base height minus the (exactly known) leg height, as leg
+kinematics would give on the robot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import numpy as np
+
+from omnistair.perception.frames import FootFrame, quat_to_mat, rpy_to_quat
+from omnistair.perception.local_map import LocalMap
+from omnistair.perception.rolling_map import RollingMap, RollingMapCfg, sensor_to_odom
+from omnistair.sim.motion import Route, sample_route
+from omnistair.terrain.ground_truth import ground_truth_map
+from omnistair.terrain.heights import height_at
+from omnistair.terrain.spec import TerrainSpec
+
+
+@dataclass(frozen=True)
+class PipelineCfg:
+  control_dt: float = 0.02
+  """Extraction / policy period (s): 50 Hz."""
+  lidar_dt: float = 0.1
+  """LiDAR frame and fusion period (s): 10 Hz."""
+  stride: float = 0.22
+  """Foot travel per half gait cycle at 0.7 m/s is scaled from this (m)."""
+  bob_amplitude: float = 0.015
+  """Vertical base oscillation at twice the step frequency (m)."""
+  tilt_amplitude: float = 0.03
+  """Roll / pitch sway of the base (rad)."""
+  with_baseline: bool = True
+  map: RollingMapCfg = field(default_factory=RollingMapCfg)
+
+
+@dataclass
+class StepResult:
+  """One control step of the pipeline."""
+
+  t: float
+  base_pos: np.ndarray
+  base_quat: np.ndarray
+  est_pos: np.ndarray
+  est_quat: np.ndarray
+  frame_true: FootFrame
+  frame_est: FootFrame
+  gt: np.ndarray  # [NX, NY]
+  local: LocalMap
+  baseline: LocalMap | None
+  segment: int
+  fused: bool
+  fuse_ms: float = float("nan")
+  extract_ms: float = float("nan")
+  baseline_fuse_ms: float = float("nan")
+  baseline_extract_ms: float = float("nan")
+  points_odom: np.ndarray | None = None  # [N, 3] the fused cloud, on fusion steps
+
+
+class MappingSim:
+  """Runs routes through the whole front end on one terrain."""
+
+  def __init__(self, spec: TerrainSpec, cfg: PipelineCfg = PipelineCfg(), seed: int = 0,
+               lidar_cfg=None, odom_cfg=None):
+    from omnistair.sim.lidar import Mid360, Mid360Cfg
+    from omnistair.sim.odometry import DriftingOdometry, OdometryCfg
+    from omnistair.sim.robot import KinematicG1
+    from omnistair.sim.scene import build_scene
+
+    self.spec = spec
+    self.cfg = cfg
+    self.rng = np.random.default_rng(seed)
+    self.model = build_scene(spec)
+    self.robot = KinematicG1(self.model)
+    self.lidar = Mid360(self.model, lidar_cfg or Mid360Cfg(), self.rng)
+    self.odom = DriftingOdometry(odom_cfg or OdometryCfg(), self.rng)
+    self.map = RollingMap(cfg.map)
+    self.baseline = None
+    if cfg.with_baseline:
+      from omnistair.perception.prob_map import ProbElevationMap
+
+      self.baseline = ProbElevationMap()
+
+  def _pose(self, xy, yaw, phase, v_body, stepping):
+    """Place the robot for a route sample; returns (base_pos, base_quat, support_z)."""
+    from omnistair.sim.robot import gait_base_height, gait_joint_pos
+
+    c = self.cfg
+    stride_x = c.stride * v_body[0] / 0.7
+    stride_y = c.stride * v_body[1] / 0.7
+    joints = gait_joint_pos(phase if stepping else 0.0, stride=stride_x, lateral=stride_y,
+                            lift=0.08 if stepping else 0.0)
+    w = 2 * math.pi * phase
+    roll = c.tilt_amplitude * math.sin(w) if stepping else 0.0
+    pitch = 0.5 * c.tilt_amplitude * math.sin(2 * w) if stepping else 0.0
+    quat = rpy_to_quat(roll, pitch, yaw)
+    self.robot.set_state(np.array([xy[0], xy[1], 1.0]), quat, joints)
+    soles = self.robot.sole_positions()
+    h = height_at(self.spec, soles[:, 0], soles[:, 1])
+    support = float(h.min())
+    bob = c.bob_amplitude * math.cos(2 * w) if stepping else 0.0
+    base_z = float(h.mean()) + gait_base_height() + bob
+    base = np.array([xy[0], xy[1], base_z])
+    self.robot.set_state(base, quat, joints)
+    return base, quat, support
+
+  def run(self, route: Route, every: int = 1) -> Iterator[StepResult]:
+    """Yield every ``every``-th control step of a route (fusion happens regardless)."""
+    c = self.cfg
+    samples = sample_route(route, c.control_dt)
+    fuse_every = max(1, int(round(c.lidar_dt / c.control_dt)))
+    for k in range(samples.t.shape[0]):
+      t = float(samples.t[k]) + c.control_dt  # t > 0 from the first step
+      base, quat, support = self._pose(samples.xy[k], samples.yaw[k], samples.phase[k],
+                                       samples.v_body[k], bool(samples.stepping[k]))
+      est_pos, est_quat = self.odom.update(t, base, quat)
+      est_pos = np.asarray(est_pos, float)
+      est_quat = np.asarray(est_quat, float)
+      fused = k % fuse_every == 0
+      res = dict(fuse_ms=float("nan"), baseline_fuse_ms=float("nan"), points_odom=None)
+      if fused:
+        scan = self.lidar.scan(self.robot.data)
+        # Base-to-sensor extrinsic from the robot's kinematics, applied to the estimated base pose.
+        r_wb = quat_to_mat(quat)
+        r_bs = r_wb.T @ scan.sensor_mat
+        p_bs = r_wb.T @ (scan.sensor_pos - base)
+        r_est = quat_to_mat(est_quat)
+        s_pos = est_pos + r_est @ p_bs
+        s_mat = r_est @ r_bs
+        pts = sensor_to_odom(scan.points_sensor, s_pos, s_mat)
+        t0 = time.perf_counter()
+        self.map.fuse(pts, s_pos, est_pos, t)
+        res["fuse_ms"] = (time.perf_counter() - t0) * 1e3
+        if self.baseline is not None:
+          t0 = time.perf_counter()
+          self.baseline.fuse(pts, s_pos, est_pos, t)
+          res["baseline_fuse_ms"] = (time.perf_counter() - t0) * 1e3
+        res["points_odom"] = pts
+      if k % every:
+        continue
+      frame_true = FootFrame.from_base(base, quat, support_z=support)
+      frame_est = FootFrame.from_base(est_pos, est_quat, support_z=est_pos[2] - (base[2] - support))
+      t0 = time.perf_counter()
+      local = self.map.extract(frame_est, t, est_pos)
+      extract_ms = (time.perf_counter() - t0) * 1e3
+      base_map, base_ms = None, float("nan")
+      if self.baseline is not None:
+        t0 = time.perf_counter()
+        base_map = self.baseline.extract(frame_est, t)
+        base_ms = (time.perf_counter() - t0) * 1e3
+      yield StepResult(t, base, quat, est_pos, est_quat, frame_true, frame_est,
+                       ground_truth_map(self.spec, frame_true), local, base_map, int(samples.segment[k]),
+                       fused, extract_ms=extract_ms, baseline_extract_ms=base_ms, **res)
+
+
+@dataclass(frozen=True)
+class FrameSample:
+  """One training/evaluation sample for the reconstruction network."""
+
+  raw: np.ndarray  # [NX, NY] float32, 0 where invalid
+  invalid: np.ndarray  # [NX, NY] bool
+  gt: np.ndarray  # [NX, NY] float32
+  t: float
+  info: dict
+
+
+def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float, float], float]:
+  """A start pose near the first stairs (or slope) feature, random heading."""
+  from omnistair.terrain.spec import Slope, Stairs
+
+  feats = [f for f in spec.features if isinstance(f, (Stairs, Slope))]
+  if not feats:
+    return (float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5))), float(rng.uniform(-math.pi, math.pi))
+  f = feats[int(rng.integers(len(feats)))]
+  length = f.length
+  u = float(rng.uniform(-0.8, length + 0.2))
+  v = float(rng.uniform(-0.3, 0.3)) * f.width
+  c, s = math.cos(f.yaw), math.sin(f.yaw)
+  return (f.origin[0] + c * u - s * v, f.origin[1] + s * u + c * v), float(rng.uniform(-math.pi, math.pi))
+
+
+def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motion: bool = True,
+                    warmup: float = 1.0, every: int = 5, cfg: PipelineCfg | None = None,
+                    lidar_cfg=None, odom_cfg=None) -> Iterator[FrameSample]:
+  """``n_frames`` samples (every ``every``-th control step after ``warmup`` s) from random motion."""
+  from omnistair.sim.motion import Segment, random_route
+
+  cfg = cfg or PipelineCfg(with_baseline=False)
+  sim = MappingSim(spec, cfg, seed=seed, lidar_cfg=lidar_cfg, odom_cfg=odom_cfg)
+  rng = np.random.default_rng([seed, 1])
+  start, yaw = spawn_pose(spec, rng)
+  duration = warmup + n_frames * every * cfg.control_dt + 1.0
+  if randomize_motion:
+    route = random_route(rng, start, yaw, duration)
+  else:
+    route = Route(start, yaw, (Segment(duration, 0.5, 0.0, 0.0, "forward"),))
+  produced = 0
+  for step in sim.run(route, every=every):
+    if step.t < warmup:
+      continue
+    lm = step.local
+    yield FrameSample(lm.height.copy(), lm.invalid.copy(), step.gt, step.t,
+                      {"seed": seed, "segment": step.segment, "terrain": spec.name,
+                       "base_pos": step.base_pos.tolist(), "yaw": step.frame_true.yaw})
+    produced += 1
+    if produced >= n_frames:
+      return

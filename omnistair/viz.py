@@ -1,0 +1,104 @@
+"""Figures (matplotlib, Agg): local maps, robot pose on the terrain, confidence-coloured clouds."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from omnistair.grid import GRID  # noqa: E402
+from omnistair.terrain.heights import height_at  # noqa: E402
+
+_EXTENT = (GRID.y_max, GRID.y_min, GRID.x_min, GRID.x_max)  # left on the left, forward up
+
+
+def _map_axes(ax, img, title, vmin, vmax, cmap="viridis"):
+  im = ax.imshow(img, origin="lower", extent=_EXTENT, vmin=vmin, vmax=vmax, cmap=cmap, interpolation="nearest")
+  ax.set_title(title, fontsize=9)
+  ax.set_xlabel("y (m, left)")
+  ax.set_ylabel("x (m, forward)")
+  return im
+
+
+def phase_figure(path: Path, title: str, spec, step, recon: np.ndarray | None = None,
+                 cloud: np.ndarray | None = None, cloud_conf: np.ndarray | None = None) -> None:
+  """One phase: ground truth, raw sparse map, invalid mask, [reconstruction], pose, cloud."""
+  gt, lm = step.gt, step.local
+  vmin, vmax = float(gt.min()) - 0.05, float(gt.max()) + 0.05
+  ncols = 6 if recon is not None else 5
+  fig, axes = plt.subplots(1, ncols, figsize=(3.3 * ncols, 4.2))
+  _map_axes(axes[0], gt, "ground truth (m)", vmin, vmax)
+  raw = np.where(lm.invalid, np.nan, lm.height)
+  im = _map_axes(axes[1], raw, f"raw sparse map, coverage {lm.coverage:.0%}", vmin, vmax)
+  _map_axes(axes[2], lm.invalid.astype(float), "invalid mask", 0, 1, cmap="gray_r")
+  k = 3
+  if recon is not None:
+    _map_axes(axes[3], recon, "EGAU reconstruction (m)", vmin, vmax)
+    k = 4
+  fig.colorbar(im, ax=axes[:k], shrink=0.7, label="height above foot frame (m)")
+  _pose_axes(axes[k], spec, step)
+  _cloud_axes(axes[k + 1], step, cloud, cloud_conf)
+  fig.suptitle(title)
+  fig.savefig(path, dpi=90, bbox_inches="tight")
+  plt.close(fig)
+
+
+def _pose_axes(ax, spec, step, half: float = 2.5) -> None:
+  f = step.frame_true
+  xs = np.linspace(f.x - half, f.x + half, 200)
+  ys = np.linspace(f.y - half, f.y + half, 200)
+  xx, yy = np.meshgrid(xs, ys, indexing="xy")
+  ax.imshow(height_at(spec, xx, yy), origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="terrain")
+  corners = np.array([[GRID.x_min, GRID.y_min], [GRID.x_max, GRID.y_min], [GRID.x_max, GRID.y_max],
+                      [GRID.x_min, GRID.y_max], [GRID.x_min, GRID.y_min]])
+  w = f.to_world_xy(corners)
+  ax.plot(w[:, 0], w[:, 1], "r-", lw=1.2, label="28x20 map")
+  ax.arrow(f.x, f.y, 0.4 * math.cos(f.yaw), 0.4 * math.sin(f.yaw), width=0.03, color="k")
+  ax.set_title("robot pose (world, terrain height)", fontsize=9)
+  ax.set_xlabel("x (m)")
+  ax.set_ylabel("y (m)")
+  ax.legend(fontsize=7, loc="lower left")
+
+
+def _cloud_axes(ax, step, cloud, conf) -> None:
+  ax.set_title("rolling map, colour = confidence (side view)", fontsize=9)
+  if cloud is None or cloud.shape[0] == 0:
+    return
+  f = step.frame_est
+  c, s = math.cos(f.yaw), math.sin(f.yaw)
+  lx = c * (cloud[:, 0] - f.x) + s * (cloud[:, 1] - f.y)
+  sc = ax.scatter(lx, cloud[:, 2] - f.z, c=conf, s=1, cmap="inferno", vmin=0, vmax=1)
+  ax.axvspan(-0.35, 0.35, color="tab:blue", alpha=0.1, label="protection zone")
+  ax.set_xlabel("x forward (m)")
+  ax.set_ylabel("z above foot frame (m)")
+  ax.legend(fontsize=7, loc="upper left")
+  plt.colorbar(sc, ax=ax, shrink=0.7)
+
+
+def timeline_figure(path: Path, t: np.ndarray, series: dict[str, np.ndarray], latency: dict[str, np.ndarray],
+                    phases: list[tuple[float, str]]) -> None:
+  """Coverage (top) and latency (bottom) over time with phase boundaries."""
+  fig, (a, b) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+  for name, v in series.items():
+    a.plot(t, v, label=name)
+  a.set_ylabel("coverage of the 28x20 map")
+  a.set_ylim(0, 1.02)
+  for name, v in latency.items():
+    ok = np.isfinite(v)
+    b.plot(t[ok], v[ok], ".", ms=2, label=name)
+  b.set_ylabel("latency (ms)")
+  b.set_yscale("log")
+  b.set_xlabel("time (s)")
+  for ax in (a, b):
+    for t0, name in phases:
+      ax.axvline(t0, color="gray", lw=0.6)
+      if ax is a:
+        ax.text(t0 + 0.1, 0.03, name, fontsize=7, rotation=90)
+    ax.legend(fontsize=8, loc="upper right")
+  fig.savefig(path, dpi=90, bbox_inches="tight")
+  plt.close(fig)
