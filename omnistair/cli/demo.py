@@ -8,12 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from omnistair.perception.metrics import map_metrics
-
-
-def _pooled(pred, gt, valid) -> dict:
-  return map_metrics(np.stack(pred), np.stack(gt), np.stack(valid)) if pred else {}
-
 
 def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
          with_baseline: bool = True, reconstruct: bool = True) -> int:
@@ -31,6 +25,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   from rich.table import Table
 
   from omnistair.sim.courses import demo_course, demo_route
+  from omnistair.sim.evaluation import MapAccumulator
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
   from omnistair.terrain.spec import load_terrain
   from omnistair import viz
@@ -59,7 +54,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   names = [s.name for s in route.segments]
   n_steps = int(route.duration / sim.cfg.control_dt)
   rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms", "recon_ms")}
-  per_phase: dict[str, dict[str, list]] = {}
+  per_phase: dict[str, MapAccumulator] = {}
   figure_steps: dict[str, object] = {}
   wall0 = time.perf_counter()
   with Progress(console=console, transient=True) as prog:
@@ -74,25 +69,17 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       rec["extract_ms"].append(step.extract_ms)
       rec["base_fuse_ms"].append(step.baseline_fuse_ms)
       rec["base_extract_ms"].append(step.baseline_extract_ms)
-      d = per_phase.setdefault(phase, {k: [] for k in ("gt", "raw", "valid", "base", "base_valid", "recon")})
-      d["gt"].append(step.gt)
-      d["raw"].append(step.local.height)
-      d["valid"].append(step.local.valid)
-      if step.baseline is not None:
-        d["base"].append(step.baseline.height)
-        d["base_valid"].append(step.baseline.valid)
-      rh = np.nan
+      acc = per_phase.setdefault(phase, MapAccumulator())
+      h = None
       if recon is not None:
         t0 = time.perf_counter()
         h, _ = recon(step.local.height, step.local.invalid)
-        rec_ms = (time.perf_counter() - t0) * 1e3
-        d["recon"].append(h)
-        rec["recon_ms"].append(rec_ms)
-      mid = step.segment not in figure_steps and len(d["gt"]) >= 25  # half a second into the phase
+        rec["recon_ms"].append((time.perf_counter() - t0) * 1e3)
+      acc.add_step(step, recon=h)
+      mid = step.segment not in figure_steps and len(acc.gt) >= 25  # half a second into the phase
       if mid and step.fused:
         snap = sim.map.snapshot
-        figure_steps[step.segment] = (phase, step, snap.xyz.copy(), snap.confidence(step.t, sim.map.cfg.tau),
-                                      d["recon"][-1] if d["recon"] else None)
+        figure_steps[step.segment] = (phase, step, snap.xyz.copy(), snap.confidence(step.t, sim.map.cfg.tau), h)
   wall = time.perf_counter() - wall0
   for phase, step, cloud, conf, rmap in figure_steps.values():
     viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud, cloud_conf=conf)
@@ -119,13 +106,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     v = v[np.isfinite(v)]
     if v.size:
       metrics["latency_ms"][k] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
-  for phase, d in per_phase.items():
-    m = {"frames": len(d["gt"]), "rolling_map": _pooled(d["raw"], d["gt"], d["valid"])}
-    if d["base"]:
-      m["baseline"] = _pooled(d["base"], d["gt"], d["base_valid"])
-    if d["recon"]:
-      m["egau"] = _pooled(d["recon"], d["gt"], [np.ones_like(v) for v in d["valid"]])
-    metrics["phases"][phase] = m
+  for phase, acc in per_phase.items():
+    metrics["phases"][phase] = acc.result()
   metrics["map_stats"] = dict(sim.map.stats)
   (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
 

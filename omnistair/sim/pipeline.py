@@ -66,6 +66,7 @@ class StepResult:
   baseline_fuse_ms: float = float("nan")
   baseline_extract_ms: float = float("nan")
   points_odom: np.ndarray | None = None  # [N, 3] the fused cloud, on fusion steps
+  sensor_origin: np.ndarray | None = None  # [3] estimated sensor position, on fusion steps
 
 
 class MappingSim:
@@ -128,7 +129,7 @@ class MappingSim:
       est_pos = np.asarray(est_pos, float)
       est_quat = np.asarray(est_quat, float)
       fused = k % fuse_every == 0
-      res = dict(fuse_ms=float("nan"), baseline_fuse_ms=float("nan"), points_odom=None)
+      res = dict(fuse_ms=float("nan"), baseline_fuse_ms=float("nan"), points_odom=None, sensor_origin=None)
       if fused:
         scan = self.lidar.scan(self.robot.data)
         # Base-to-sensor extrinsic from the robot's kinematics, applied to the estimated base pose.
@@ -147,6 +148,7 @@ class MappingSim:
           self.baseline.fuse(pts, s_pos, est_pos, t)
           res["baseline_fuse_ms"] = (time.perf_counter() - t0) * 1e3
         res["points_odom"] = pts
+        res["sensor_origin"] = s_pos
       if k % every:
         continue
       frame_true = FootFrame.from_base(base, quat, support_z=support)

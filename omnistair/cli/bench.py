@@ -1,0 +1,187 @@
+"""`omnistair bench lidar|mapping|soak`: commands that print figures (no timed tests)."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from omnistair.cli.flags import JsonFlag
+
+
+@dataclass
+class RecordedFrame:
+  points: np.ndarray  # [N, 3] odometry frame
+  sensor_origin: np.ndarray  # [3]
+  base_pos: np.ndarray  # [3]
+  t: float
+  frames_est: list  # foot frames of the control steps until the next fusion
+  bases_est: list
+
+
+def record_frames(n_frames: int, seed: int = 0, segment_names: tuple[str, ...] | None = None) -> list[RecordedFrame]:
+  """Real Mid-360 frames (24k rays) from the demo course and route, with the poses between them."""
+  from omnistair.sim.courses import demo_course, demo_route
+  from omnistair.sim.motion import Route
+  from omnistair.sim.pipeline import MappingSim, PipelineCfg
+
+  route = demo_route()
+  if segment_names is not None:
+    segs = tuple(s for s in route.segments if s.name in segment_names)
+    route = Route((2.6, 0.0), 0.0, segs)
+  sim = MappingSim(demo_course(), PipelineCfg(with_baseline=False), seed=seed)
+  out: list[RecordedFrame] = []
+  for step in sim.run(route):
+    if step.fused:
+      if len(out) >= n_frames:
+        break
+      out.append(RecordedFrame(step.points_odom, step.sensor_origin, step.est_pos, step.t, [], []))
+    if out:
+      out[-1].frames_est.append(step.frame_est)
+      out[-1].bases_est.append(step.est_pos)
+  return out
+
+
+def _stats(ms: list[float], prefix: str) -> dict[str, float]:
+  a = np.asarray(ms, float)
+  return {f"{prefix}_median": float(np.median(a)), f"{prefix}_p99": float(np.percentile(a, 99)),
+          f"{prefix}_max": float(a.max())}
+
+
+def _time_map(make_map, frames: list[RecordedFrame], extract_with_base: bool) -> dict[str, float]:
+  m = make_map()
+  # warm-up: compile numba kernels outside the measurement
+  w = make_map()
+  w.fuse(frames[0].points, frames[0].sensor_origin, frames[0].base_pos, frames[0].t)
+  w.extract(frames[0].frames_est[0], frames[0].t)
+  fuse_ms, ext_ms, npts = [], [], 0
+  for f in frames:
+    t0 = time.perf_counter()
+    m.fuse(f.points, f.sensor_origin, f.base_pos, f.t)
+    fuse_ms.append((time.perf_counter() - t0) * 1e3)
+    npts += f.points.shape[0]
+    for k, (fr, b) in enumerate(zip(f.frames_est, f.bases_est)):
+      tk = f.t + 0.02 * k
+      t0 = time.perf_counter()
+      m.extract(fr, tk, b) if extract_with_base else m.extract(fr, tk)
+      ext_ms.append((time.perf_counter() - t0) * 1e3)
+  out = {**_stats(fuse_ms, "fusion_ms"), **_stats(ext_ms, "extract_ms")}
+  out["points_per_s"] = npts / (sum(fuse_ms) / 1e3)
+  out["points_per_frame"] = npts / len(frames)
+  out["memory_mb"] = m.memory_bytes() / 2**20
+  return out
+
+
+def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
+  """Per-frame fusion and extraction time of the rolling map and the probabilistic baseline, one thread.
+
+  Args:
+    frames: number of real 24k-ray Mid-360 frames (demo course, demo route) to fuse.
+    seed: simulation seed.
+    json_out: print JSON instead of a table.
+  """
+  from omnistair.perception.prob_map import ProbElevationMap
+  from omnistair.perception.rolling_map import RollingMap
+
+  rec = record_frames(frames, seed)
+  ours = _time_map(RollingMap, rec, True)
+  base = _time_map(ProbElevationMap, rec, False)
+  result = dict(ours)
+  result.update({f"baseline_{k}": v for k, v in base.items()})
+  result["frames"] = len(rec)
+  result["targets"] = {"fusion_ms_median": 2.0, "extract_ms_median": 0.5}
+  result["targets_met"] = {"fusion": ours["fusion_ms_median"] <= 2.0, "extraction": ours["extract_ms_median"] <= 0.5}
+  _print(result, json_out, "bench mapping (one thread, real Mid-360 frames)")
+  return 0
+
+
+def soak(minutes: float = 2.0, seed: int = 0, json_out: JsonFlag = False) -> int:
+  """Run the rolling map for `minutes` of simulated time (faster than real time) and compare drift.
+
+  A clip of real frames (stepping in place and turning on the demo landing) is replayed in a loop
+  while the whole scene is translated at 0.5 m/s, so the window keeps scrolling.
+
+  Args:
+    minutes: simulated duration.
+    seed: simulation seed.
+    json_out: print JSON instead of a table.
+  """
+  import dataclasses
+
+  from omnistair.perception.frames import FootFrame
+  from omnistair.perception.rolling_map import RollingMap
+
+  clip = record_frames(50, seed, segment_names=("in_place", "turning"))
+  n_total = int(minutes * 60 / 0.1)
+  m = RollingMap()
+  ext_ms, fuse_ms, mem, rss = [], [], [], []
+  wall0 = time.perf_counter()
+  for k in range(n_total):
+    f = clip[k % len(clip)]
+    off = np.array([0.05 * k, 0.0, 0.0])
+    t = 0.1 * (k + 1)
+    t0 = time.perf_counter()
+    m.fuse(f.points + off, f.sensor_origin + off, f.base_pos + off, t)
+    fuse_ms.append((time.perf_counter() - t0) * 1e3)
+    for j, (fr, b) in enumerate(zip(f.frames_est, f.bases_est)):
+      fr2 = dataclasses.replace(fr, x=fr.x + off[0]) if isinstance(fr, FootFrame) else fr
+      t0 = time.perf_counter()
+      m.extract(fr2, t + 0.02 * j, b + off)
+      ext_ms.append((time.perf_counter() - t0) * 1e3)
+    mem.append(m.memory_bytes())
+    rss.append(_rss_bytes())
+  wall = time.perf_counter() - wall0
+  n10 = max(1, len(ext_ms) // 10)
+  f10 = max(1, len(fuse_ms) // 10)
+  first, last = np.percentile(ext_ms[:n10], 99), np.percentile(ext_ms[-n10:], 99)
+  result = {"simulated_s": n_total * 0.1, "wall_s": wall, "realtime_factor": n_total * 0.1 / wall,
+            "extract_p99_first_ms": float(first), "extract_p99_last_ms": float(last), "p99_ratio": float(last / first),
+            "fusion_p99_first_ms": float(np.percentile(fuse_ms[:f10], 99)),
+            "fusion_p99_last_ms": float(np.percentile(fuse_ms[-f10:], 99)),
+            "map_memory_first_mb": float(np.mean(mem[:f10])) / 2**20, "map_memory_last_mb": float(np.mean(mem[-f10:])) / 2**20,
+            "rss_first_mb": float(np.mean(rss[:f10])) / 2**20, "rss_last_mb": float(np.mean(rss[-f10:])) / 2**20,
+            "resets": m.stats["resets"], "target_p99_ratio": 1.2}
+  result["target_met"] = result["p99_ratio"] <= 1.2
+  _print(result, json_out, f"bench soak ({minutes:g} simulated minutes)")
+  return 0
+
+
+def lidar(frames: int = 50, seed: int = 0, json_out: JsonFlag = False) -> int:
+  """Mid-360 simulation throughput per 0.1 s frame (24,000 rays) on the default stair scene.
+
+  Args:
+    frames: frames to time.
+    seed: noise / drop seed.
+    json_out: print JSON instead of a table.
+  """
+  from omnistair.sim.lidar import bench_lidar
+
+  _print(bench_lidar(n_frames=frames, seed=seed), json_out, "bench lidar")
+  return 0
+
+
+def _rss_bytes() -> int:
+  try:
+    with open("/proc/self/statm") as f:
+      import os
+
+      return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+  except OSError:
+    return 0
+
+
+def _print(result: dict, json_out: bool, title: str) -> None:
+  if json_out:
+    print(json.dumps(result, indent=2))
+    return
+  from rich.console import Console
+  from rich.table import Table
+
+  table = Table(title=title)
+  table.add_column("key")
+  table.add_column("value", justify="right")
+  for k, v in result.items():
+    table.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+  Console().print(table)

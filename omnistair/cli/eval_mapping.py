@@ -1,0 +1,85 @@
+"""`omnistair eval mapping`: rolling map vs probabilistic baseline, per walking direction."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from omnistair.cli.flags import JsonFlag
+
+DIRECTIONS = ("forward_up", "forward_down", "backward_up", "backward_down", "lateral_up", "lateral_down",
+              "in_place_landing")
+KEYS = ("coverage", "g_mse", "e_mae", "f_mae", "f_rgh")
+
+
+def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.6, lateral_speed: float = 0.5):
+  """Walk every stairs feature in every direction; returns the JSON document (see `main`)."""
+  from omnistair.sim.courses import stairs_traversals
+  from omnistair.sim.evaluation import MapAccumulator
+  from omnistair.sim.motion import Route, Segment
+  from omnistair.sim.pipeline import MappingSim, PipelineCfg
+
+  doc = {"terrain": spec.name, "seed": seed, "speed": speed, "lateral_speed": lateral_speed, "routes": {},
+         "per_direction": {}}
+  per_dir: dict[str, MapAccumulator] = {d: MapAccumulator() for d in DIRECTIONS}
+  for fi, flight in enumerate(spec.stairs()):
+    for name, route in stairs_traversals(flight, speed, lateral_speed).items():
+      # Stand still for `warmup` s first so the map is populated as it would be when walking up to the stairs.
+      route = Route(route.start_xy, route.start_yaw, (Segment(warmup, gait=False, name="warmup"),) + route.segments)
+      sim = MappingSim(spec, PipelineCfg(), seed=seed + 1000 * fi)
+      acc = MapAccumulator()
+      for step in sim.run(route):
+        if step.segment == 0:
+          continue
+        acc.add_step(step)
+        per_dir[name].add_step(step)
+      doc["routes"][f"stairs{fi}/{name}"] = acc.result()
+  for d, acc in per_dir.items():
+    doc["per_direction"][d] = acc.result()
+  return doc
+
+
+def main(terrain_spec: Path | None = None, seed: int = 0, json_out: JsonFlag = False) -> int:
+  """Coverage and error (G-MSE, E-MAE, F-MAE, F-Rgh on valid cells) of both maps per direction.
+
+  Every stairs feature of the spec is walked along its centre line forward, backward and sideways,
+  up and down (0.6 m/s; 0.5 m/s sideways), plus stepping in place on its landing.
+
+  JSON keys: ``per_direction.<direction>.{frames, rolling_map, baseline}.{coverage, g_mse, e_mae,
+  f_mae, f_rgh}`` (SI units: m^2, m, m, m/m) and the same per flight under ``routes``.
+
+  Args:
+    terrain_spec: YAML/JSON course (default: the built-in demo course).
+    seed: simulation seed.
+    json_out: print JSON instead of a table.
+  """
+  from omnistair.sim.courses import demo_course
+  from omnistair.terrain.spec import load_terrain
+
+  spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
+  if not spec.stairs():
+    print(f"omnistair eval mapping: {spec.name} has no stairs feature")
+    return 2
+  doc = evaluate_mapping(spec, seed)
+  if json_out:
+    print(json.dumps(doc, indent=2))
+    return 0
+  from rich.console import Console
+  from rich.table import Table
+
+  table = Table(title=f"eval mapping: {spec.name} ({len(spec.stairs())} flights), rolling map | baseline")
+  table.add_column("direction")
+  table.add_column("frames", justify="right")
+  for k, s in (("coverage", ""), ("G-MSE", "e-4"), ("E-MAE", "e-2"), ("F-MAE", "e-3"), ("F-Rgh", "e-2")):
+    table.add_column(f"{k} {s}".strip(), justify="right")
+  scale = {"coverage": 1.0, "g_mse": 1e-4, "e_mae": 1e-2, "f_mae": 1e-3, "f_rgh": 1e-2}
+  for d, r in doc["per_direction"].items():
+    cells = []
+    for k in KEYS:
+      a, b = r["rolling_map"][k] / scale[k], r["baseline"][k] / scale[k]
+      cells.append(f"{a:.2f} | {b:.2f}" if np.isfinite(a) or np.isfinite(b) else "-")
+    table.add_row(d, str(r["frames"]), *cells)
+  Console().print(table)
+  return 0
