@@ -134,8 +134,8 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
               bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_singles):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
-  Cell statistic: the highest *supported* point (merged from >= 2 returns, or protected);
-  a cell with single returns only takes their median. Returns (height, invalid, confidence).
+  Cell statistic: the highest *supported* point (merged from >= 2 returns); a cell with single
+  returns only takes their median, so one stray return never sets a cell that has support. Returns (height, invalid, confidence).
   """
   best = np.full((nx, ny), -np.inf)
   conf_cell = np.zeros((nx, ny))
@@ -167,7 +167,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
     h = pz - fz
     if c > conf_cell[i, j]:
       conf_cell[i, j] = c
-    if locked or cnt[p] >= 2:
+    if cnt[p] >= 2:
       if h > best[i, j]:
         best[i, j] = h
     elif nsing[i, j] < max_singles:

@@ -62,12 +62,14 @@ class RollingMapCfg:
   merge_dz: float = 0.04
   """A return within this height of a live slot refines that slot (m)."""
   max_merge_count: int = 8
-  tau: float = 1.0
+  tau: float = 1.5
   """Confidence decay time constant (s): c = exp(-age / tau)."""
   min_confidence: float = 0.05
-  """Points below this confidence are removed (age > tau * ln(1 / 0.05) = 3.0 s)."""
-  protect_radius: float = 0.35
-  """Radius of the self-protection cylinder Z_safe under the base (m)."""
+  """Points below this confidence are removed (age > tau * ln(1 / 0.05) = 4.5 s)."""
+  protect_radius: float = 0.75
+  """Radius of the self-protection cylinder Z_safe under the base (m). The head-mounted, inverted
+  Mid-360 (lowest ray about 55 deg below horizontal, ~1.2 m above the soles) cannot see the ground
+  closer than ~0.8 m, so the zone covers that blind disc."""
   protect_depth: float = 1.3
   """Depth of Z_safe below the base origin (m)."""
   min_range: float = 0.1

@@ -87,6 +87,7 @@ class MappingSim:
     self.lidar = Mid360(self.model, lidar_cfg or Mid360Cfg(), self.rng)
     self.odom = DriftingOdometry(odom_cfg or OdometryCfg(), self.rng)
     self.map = RollingMap(cfg.map)
+    self.self_filtered = 0
     self.baseline = None
     if cfg.with_baseline:
       from omnistair.perception.prob_map import ProbElevationMap
@@ -139,7 +140,11 @@ class MappingSim:
         r_est = quat_to_mat(est_quat)
         s_pos = est_pos + r_est @ p_bs
         s_mat = r_est @ r_bs
-        pts = sensor_to_odom(scan.points_sensor, s_pos, s_mat)
+        # Self-filter: returns off the robot's own links are removed before mapping (as a
+        # link-geometry self-filter does on the robot); in simulation the hit geom is known exactly.
+        body = np.asarray(scan.hit_robot, bool)
+        self.self_filtered += int(body.sum())
+        pts = sensor_to_odom(scan.points_sensor[~body], s_pos, s_mat)
         t0 = time.perf_counter()
         self.map.fuse(pts, s_pos, est_pos, t)
         res["fuse_ms"] = (time.perf_counter() - t0) * 1e3
