@@ -26,12 +26,14 @@ def _map_axes(ax, img, title, vmin, vmax, cmap="viridis"):
 
 
 def phase_figure(path: Path, title: str, spec, step, recon: np.ndarray | None = None,
-                 cloud: np.ndarray | None = None, cloud_conf: np.ndarray | None = None) -> None:
+                 cloud: np.ndarray | None = None, cloud_conf: np.ndarray | None = None,
+                 protect_radius: float = 0.75) -> None:
   """One phase: ground truth, raw sparse map, invalid mask, [reconstruction], pose, cloud."""
   gt, lm = step.gt, step.local
   vmin, vmax = float(gt.min()) - 0.05, float(gt.max()) + 0.05
   ncols = 6 if recon is not None else 5
-  fig, axes = plt.subplots(1, ncols, figsize=(3.3 * ncols, 4.2))
+  fig, axes = plt.subplots(1, ncols, figsize=(3.9 * ncols, 4.4))
+  fig.subplots_adjust(wspace=0.5)
   _map_axes(axes[0], gt, "ground truth (m)", vmin, vmax)
   raw = np.where(lm.invalid, np.nan, lm.height)
   im = _map_axes(axes[1], raw, f"raw sparse map, coverage {lm.coverage:.0%}", vmin, vmax)
@@ -42,7 +44,7 @@ def phase_figure(path: Path, title: str, spec, step, recon: np.ndarray | None = 
     k = 4
   fig.colorbar(im, ax=axes[:k], shrink=0.7, label="height above foot frame (m)")
   _pose_axes(axes[k], spec, step)
-  _cloud_axes(axes[k + 1], step, cloud, cloud_conf)
+  _cloud_axes(axes[k + 1], step, cloud, cloud_conf, protect_radius)
   fig.suptitle(title)
   fig.savefig(path, dpi=90, bbox_inches="tight")
   plt.close(fig)
@@ -65,7 +67,7 @@ def _pose_axes(ax, spec, step, half: float = 2.5) -> None:
   ax.legend(fontsize=7, loc="lower left")
 
 
-def _cloud_axes(ax, step, cloud, conf) -> None:
+def _cloud_axes(ax, step, cloud, conf, protect_radius) -> None:
   ax.set_title("rolling map, colour = confidence (side view)", fontsize=9)
   if cloud is None or cloud.shape[0] == 0:
     return
@@ -73,7 +75,7 @@ def _cloud_axes(ax, step, cloud, conf) -> None:
   c, s = math.cos(f.yaw), math.sin(f.yaw)
   lx = c * (cloud[:, 0] - f.x) + s * (cloud[:, 1] - f.y)
   sc = ax.scatter(lx, cloud[:, 2] - f.z, c=conf, s=1, cmap="inferno", vmin=0, vmax=1)
-  ax.axvspan(-0.35, 0.35, color="tab:blue", alpha=0.1, label="protection zone")
+  ax.axvspan(-protect_radius, protect_radius, color="tab:blue", alpha=0.1, label="protection zone")
   ax.set_xlabel("x forward (m)")
   ax.set_ylabel("z above foot frame (m)")
   ax.legend(fontsize=7, loc="upper left")

@@ -52,6 +52,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
   sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline), seed=seed)
   names = [s.name for s in route.segments]
+  starts = np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
+  phase_mid = (starts[:-1] + starts[1:]) / 2  # one figure per phase, at its midpoint
   n_steps = int(route.duration / sim.cfg.control_dt)
   rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms", "recon_ms")}
   per_phase: dict[str, MapAccumulator] = {}
@@ -76,13 +78,14 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
         h, _ = recon(step.local.height, step.local.invalid)
         rec["recon_ms"].append((time.perf_counter() - t0) * 1e3)
       acc.add_step(step, recon=h)
-      mid = step.segment not in figure_steps and len(acc.gt) >= 25  # half a second into the phase
+      mid = step.segment not in figure_steps and step.t >= phase_mid[step.segment]
       if mid and step.fused:
         snap = sim.map.snapshot
         figure_steps[step.segment] = (phase, step, snap.xyz.copy(), snap.confidence(step.t, sim.map.cfg.tau), h)
   wall = time.perf_counter() - wall0
   for phase, step, cloud, conf, rmap in figure_steps.values():
-    viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud, cloud_conf=conf)
+    viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud,
+                     cloud_conf=conf, protect_radius=sim.map.cfg.protect_radius)
   t = np.array(rec["t"])
   phases = []
   t_acc = 0.0

@@ -1,0 +1,35 @@
+"""The whole simulated front end on a known step: the raw map matches the ground truth."""
+
+import numpy as np
+
+from omnistair.sim.motion import Route, Segment
+from omnistair.sim.pipeline import MappingSim, PipelineCfg, generate_frames
+from omnistair.terrain.spec import parse_terrain
+
+STEP = parse_terrain({"features": [
+  {"type": "stairs", "origin": [1.0, 0.0], "width": 2.0, "treads": [0.3, 1.5], "risers": [0.15, 0.15]}]})
+
+
+def test_walking_toward_a_step_maps_it_with_centimetre_error():
+  sim = MappingSim(STEP, PipelineCfg(with_baseline=True), seed=0)
+  route = Route((-1.5, 0.0), 0.0, (Segment(0.5, gait=False), Segment(4.5, vx=0.5)))  # ends at x = 0.75
+  steps = list(sim.run(route))
+  last = steps[-1]
+  lm = last.local
+  assert lm.coverage > 0.7
+  err = np.abs(lm.height - last.gt)[lm.valid]
+  assert np.median(err) < 0.02
+  # the first riser (0.15 m) lies ahead of the robot at x = 1.0 - 0.75 = 0.25 m in the foot frame
+  xs = np.linspace(-0.675, 0.675, 28)
+  ahead = lm.valid & (xs[:, None] > 0.35) & (xs[:, None] < 0.5)
+  assert np.all(np.abs(lm.height[ahead] - 0.15) < 0.04)
+  assert last.baseline is not None and last.baseline.coverage > 0.3
+  assert sim.self_filtered > 0, "the robot's own body must occlude / return"
+
+
+def test_generate_frames_is_deterministic_for_a_seed():
+  a = [f.raw for f in generate_frames(STEP, seed=3, n_frames=3)]
+  b = [f.raw for f in generate_frames(STEP, seed=3, n_frames=3)]
+  assert len(a) == 3
+  for x, y in zip(a, b):
+    np.testing.assert_array_equal(x, y)
