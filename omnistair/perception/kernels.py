@@ -11,17 +11,29 @@ EMPTY_KEY = np.iinfo(np.int64).min
 
 
 @njit(cache=True, nogil=True)
-def fuse_points(pts, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
+def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
                 res, merge_dz, max_n, t_expired):  # pragma: no cover - compiled
-  """Insert odometry-frame points [N, 3] into the rolling column grid; returns points outside."""
+  """Validate and insert odometry-frame points [N, 3] into the rolling column grid (one pass).
+
+  Returns (n_nonfinite, n_out_of_range, n_outside_window).
+  """
   w = col_gx.shape[0]
   k_slots = slot_t.shape[2]
   half = w // 2
   outside = 0
+  nonfinite = 0
+  out_of_range = 0
   for p in range(pts.shape[0]):
-    x = pts[p, 0]
-    y = pts[p, 1]
-    z = pts[p, 2]
+    x = float(pts[p, 0])
+    y = float(pts[p, 1])
+    z = float(pts[p, 2])
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+      nonfinite += 1
+      continue
+    r2 = (x - origin[0]) ** 2 + (y - origin[1]) ** 2 + (z - origin[2]) ** 2
+    if r2 < min_r2 or r2 > max_r2:
+      out_of_range += 1
+      continue
     gx = int(math.floor(x / res))
     gy = int(math.floor(y / res))
     if gx < cgx - half or gx >= cgx - half + w or gy < cgy - half or gy >= cgy - half + w:
@@ -57,7 +69,7 @@ def fuse_points(pts, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
       slot_xyz[ix, iy, oldest, 2] = z
       slot_t[ix, iy, oldest] = t
       slot_n[ix, iy, oldest] = 1
-  return outside
+  return nonfinite, out_of_range, outside
 
 
 @njit(cache=True, nogil=True)

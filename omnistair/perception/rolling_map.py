@@ -141,7 +141,6 @@ class RollingMap:
     self._last_t = -math.inf
     self._last_base: np.ndarray | None = None
     self._expire_row = 0
-    self.live_points = 0
     self.stats: dict[str, int] = {k: 0 for k in _COUNTERS}
 
   @property
@@ -172,7 +171,6 @@ class RollingMap:
     self._slot_n.fill(0)
     self._snapshot = None
     self._last_base = None
-    self.live_points = 0
 
   # ---------------------------------------------------------------- fusion (10 Hz)
   def fuse(self, points: np.ndarray, sensor_origin: np.ndarray, base_pos: np.ndarray, t: float) -> dict[str, int]:
@@ -197,7 +195,9 @@ class RollingMap:
       out["status"] = "stale"
       return out
     try:
-      pts = np.asarray(points, dtype=np.float64)
+      pts = np.asarray(points)
+      if pts.dtype not in (np.float32, np.float64):
+        pts = pts.astype(np.float64)
     except (TypeError, ValueError):
       pts = None
     if pts is not None and pts.size == 0:
@@ -220,33 +220,24 @@ class RollingMap:
       st["decimated_points"] += n_in - pts.shape[0]
     if n_in == 0:
       st["empty_frames"] += 1
-    finite = np.isfinite(pts).all(axis=1)
-    n_bad = int((~finite).sum())
-    if n_bad:
-      pts = pts[finite]
-      st["dropped_nonfinite"] += n_bad
-    r2 = ((pts - origin) ** 2).sum(axis=1)
-    in_range = (r2 >= c.min_range ** 2) & (r2 <= c.max_range ** 2)
-    n_range = int((~in_range).sum())
-    if n_range:
-      pts = pts[in_range]
-      st["dropped_range"] += n_range
     res = c.column_resolution
     cgx, cgy = int(math.floor(base[0] / res)), int(math.floor(base[1] / res))
     t_exp = t - self.max_age
-    n_out = kernels.fuse_points(np.ascontiguousarray(pts), t, cgx, cgy, self._col_gx, self._col_gy,
-                                self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz,
-                                c.max_merge_count, t_exp)
+    n_bad, n_range, n_out = kernels.fuse_points(
+      np.ascontiguousarray(pts), origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
+      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp)
+    st["dropped_nonfinite"] += n_bad
+    st["dropped_range"] += n_range
     st["dropped_outside"] += n_out
-    st["points_fused"] += pts.shape[0] - n_out
+    accepted = pts.shape[0] - n_bad - n_range - n_out
+    st["points_fused"] += accepted
     st["fused_frames"] += 1
     rows = min(c.expire_rows_per_fusion, self._w)
-    live = kernels.expire_rows(self._expire_row, rows, self._slot_t, t_exp)
+    kernels.expire_rows(self._expire_row, rows, self._slot_t, t_exp)
     self._expire_row = (self._expire_row + rows) % self._w
-    self.live_points = live if rows == self._w else self.live_points  # exact only on full sweeps
     self._publish(cgx, cgy, base, t, t_exp)
-    out["accepted"] = pts.shape[0] - n_out
-    out["dropped"] = n_in - out["accepted"]
+    out["accepted"] = accepted
+    out["dropped"] = n_in - accepted
     out.setdefault("status", "ok")
     return out
 
