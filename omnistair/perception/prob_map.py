@@ -37,8 +37,8 @@ Per-cell 1-D Kalman filter (random-walk height):
 * update of a cell with a valid prior ``(h0, v0)`` by the frame's points ``z_k`` (variances
   ``r_k``): point k is an inlier when its Mahalanobis distance ``|z_k - h0| / sqrt(v0 + r_k)``
   is at most ``mahalanobis_threshold``; all inliers of the frame are fused in one step,
-  ``1/v = 1/v0 + sum 1/r_k``, ``h = v (h0/v0 + sum z_k/r_k)``, which is exactly the sequence
-  of ETH's per-point Kalman updates. Every outlier (above or below) is rejected and adds
+  ``1/v = 1/v0 + sum 1/r_k``, ``h = v (h0/v0 + sum z_k/r_k)``, which equals ETH's per-point
+  Kalman update applied to each inlier in turn. Every outlier (above or below) is rejected and adds
   ``multi_height_noise`` to the cell variance: ETH's rule for a measurement from a *later* scan
   than the cell's data, which lets a persistently changed cell (moved object, odometry drift in
   z) grow uncertain until the gate opens or the cell is invalidated and re-initialised.
