@@ -1,0 +1,33 @@
+"""`omnistair data generate`: reconstruction training data from the real simulated pipeline."""
+
+from __future__ import annotations
+
+import json
+
+
+def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
+             frames_per_terrain: int = 40, heldout_frames: int | None = None, shard_frames: int = 2000,
+             workers: int = 2, progress: bool = True) -> int:
+  """Curriculum terrains x random omnidirectional motion -> Mid-360 simulation -> rolling map.
+
+  Args:
+    out: output directory (meta.json + <split>/shard_*.npz).
+    frames: frames of the train, val and test splits together (split 8:1:1 by terrain).
+    seed: dataset seed; the same seed and flags give byte-identical shards.
+    terrain_spec: a terrain spec file (YAML/JSON) used for every terrain instead of the curriculum.
+    frames_per_terrain: frames per terrain (one motion route each, 0.1 s apart).
+    heldout_frames: frames of the held-out narrow-stairs families (default frames / 10; 0 skips).
+    shard_frames: frames per shard file.
+    workers: generator processes.
+    progress: show a progress bar.
+  """
+  from omnistair.recon.generate import GenerateConfig, generate_dataset
+
+  cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
+                       heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
+                       workers=workers, source="pipeline")
+  meta = generate_dataset(cfg, progress=progress)
+  total = sum(s["frames"] for s in meta["splits"].values())
+  print(json.dumps({s: {"frames": d["frames"], "terrains": d["terrains"]} for s, d in meta["splits"].items()}))
+  print(f"{total} frames in {meta['wall_s']:.1f} s: {meta['frames_per_s']:.1f} frames/s -> {out}")
+  return 0

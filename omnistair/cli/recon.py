@@ -1,0 +1,273 @@
+"""`omnistair recon train|eval|export|ablation` and `omnistair bench recon`."""
+
+from __future__ import annotations
+
+import json as _json
+import sys
+import time
+from pathlib import Path
+
+TARGET_LATENCY_MS = 2.0
+"""The paper's onboard figure (2 ms on an Orin NX GPU), asked of one CPU core here."""
+
+
+def _loss_config(losses: str, lambda_e: float, lambda_r: float, lambda_s: float, lambda_g: float, alpha: float):
+  from omnistair.recon.losses import LossConfig, parse_terms
+
+  return LossConfig(terms=parse_terms(losses), lambda_e=lambda_e, lambda_r=lambda_r, lambda_s=lambda_s,
+                    lambda_g=lambda_g, alpha=alpha)
+
+
+def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | None = None, steps: int = 2000,
+          batch_size: int = 64, lr: float = 2e-3, seed: int = 0, width: int | None = None, device: str = "auto",
+          threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
+          lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
+          alpha: float = 1.0, eval_every: int = 250, resume: bool = False, progress: bool = True) -> int:
+  """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
+
+  Args:
+    data: dataset directory.
+    model: egau, baseline or egau_light.
+    losses: enabled loss terms, comma separated subset of h,e,r,s,g.
+    out: run directory (default runs/recon/<model>_<losses>); holds last.pt and TensorBoard logs.
+    steps: optimiser steps (cosine schedule over them).
+    batch_size: frames per step.
+    lr: peak AdamW learning rate.
+    seed: seed of initialisation, batch sampling and augmentation.
+    width: base width override (w, 2w, 4w, 8w).
+    device: auto (CUDA when present), cpu or cuda.
+    threads: torch CPU threads (0: default).
+    max_minutes: stop early after this wall time (the checkpoint keeps the step reached).
+    train_frames: use only the first N training frames.
+    lambda_e: weight of L_e.
+    lambda_r: weight of L_r.
+    lambda_s: weight of L_s.
+    lambda_g: weight of L_g.
+    alpha: adaptive amplification of L_g (Eq. 13).
+    eval_every: validation metrics every N steps.
+    resume: continue from <out>/last.pt.
+    progress: show a progress bar.
+  """
+  from omnistair.recon.train import TrainConfig, train as run_train
+
+  loss = _loss_config(losses, lambda_e, lambda_r, lambda_s, lambda_g, alpha)
+  out = out or f"runs/recon/{model}_{''.join(loss.terms)}"
+  cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
+                    lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
+                    train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, resume=resume,
+                    progress=progress)
+  summary = run_train(cfg)
+  print(_json.dumps(summary, indent=1))
+  return 0
+
+
+def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, split: str = "test,heldout",
+             max_frames: int | None = None, figures: str | None = None, json: bool = False) -> int:
+  """Table II metrics of a network and of the raw and Telea-inpainting references on the same frames.
+
+  Args:
+    data: dataset directory.
+    checkpoint: a torch checkpoint (last.pt); default: the shipped ONNX model.
+    onnx: an ONNX file instead of a checkpoint.
+    split: comma-separated splits to evaluate (test, heldout, val, train).
+    max_frames: evaluate only the first N frames of each split.
+    figures: write raw / reconstructed / ground truth / error figures per family to this directory.
+    json: print JSON instead of Markdown.
+  """
+  from omnistair.recon.evaluate import checkpoint_predictor, evaluate as run_eval, markdown_table, onnx_predictor
+  from omnistair.recon.evaluate import save_figures
+
+  if checkpoint and onnx:
+    print("give --checkpoint or --onnx, not both", file=sys.stderr)
+    return 2
+  pred, info = checkpoint_predictor(checkpoint) if checkpoint else onnx_predictor(onnx)
+  name = info.get("model") or "network"
+  res = run_eval(pred, data, tuple(s.strip() for s in split.split(",") if s.strip()), name=name,
+                 max_frames=max_frames)
+  if figures:
+    info["figures"] = save_figures(pred, data, figures)
+  if json:
+    print(_json.dumps({"model": info, "results": res}, indent=1))
+  else:
+    print(f"model: {info}")
+    for s, entry in res.items():
+      print()
+      print(markdown_table(entry["rows"], title=f"{s} split, {entry['frames']} frames"))
+      if entry.get("families"):
+        fam_rows = {f"{f} ({d['frames']})": d["rows"][name] for f, d in entry["families"].items() if name in d["rows"]}
+        print()
+        print(markdown_table(fam_rows, title=f"{s}: {name} per family", coverage=False))
+  return 0
+
+
+def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int = 18, check_data: str | None = None) -> int:
+  """Export a checkpoint to a single-file ONNX with metadata; optionally check parity on real frames.
+
+  Args:
+    checkpoint: torch checkpoint (last.pt).
+    out: ONNX file to write.
+    opset: ONNX opset.
+    check_data: dataset directory: compare torch and onnxruntime on its test split (max |dh| in m).
+  """
+  from omnistair.recon.export import export_onnx
+
+  meta = export_onnx(checkpoint, out)
+  size = Path(out).stat().st_size
+  print(f"wrote {out} ({size / 1e6:.2f} MB, {meta['omnistair.params']} params)")
+  if check_data:
+    import numpy as np
+
+    from omnistair.perception.recon_onnx import ReconRunner
+    from omnistair.recon.dataset import load_split
+    from omnistair.recon.train import load_checkpoint, predict
+
+    fr = load_split(check_data, "test", 512)
+    model, _ = load_checkpoint(checkpoint)
+    th, te = predict(model, fr.raw, fr.invalid)
+    r = ReconRunner(out).run(fr.raw, fr.invalid)
+    print(_json.dumps({"frames": len(fr), "max_abs_height_m": float(np.abs(th - r.height).max()),
+                       "max_abs_edge_prob": float(np.abs(te - r.edge_prob).max())}))
+  return 0
+
+
+def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
+  import numpy as np
+
+  from omnistair.grid import GRID
+
+  rng = np.random.default_rng(0)
+  inv = rng.random(GRID.shape) < 0.6
+  h = np.where(inv, 0.0, rng.normal(scale=0.1, size=GRID.shape)).astype(np.float32)
+  for _ in range(warmup):
+    runner.run(h, inv)
+  ts = np.empty(iters)
+  for k in range(iters):
+    t0 = time.perf_counter()
+    runner.run(h, inv)
+    ts[k] = time.perf_counter() - t0
+  return {"median": float(np.median(ts) * 1e3), "p99": float(np.percentile(ts, 99) * 1e3)}
+
+
+def bench_model(path: str | None, iters: int = 500, warmup: int = 50) -> dict:
+  import os
+
+  from omnistair.perception.recon_onnx import ReconRunner
+
+  one = ReconRunner(path, num_threads=1)
+  allt = ReconRunner(path, num_threads=0)
+  a = _latency(one, iters, warmup)
+  b = _latency(allt, iters, warmup)
+  return {"model": str(one.path), "params": one.params, "providers": one.providers, "cpu_count": os.cpu_count(),
+          "latency_ms_median_1thread": a["median"], "latency_ms_p99_1thread": a["p99"],
+          "latency_ms_median_allthreads": b["median"], "latency_ms_p99_allthreads": b["p99"],
+          "target_ms": TARGET_LATENCY_MS, "meets_target_1thread": a["median"] <= TARGET_LATENCY_MS,
+          "over_target_ms_1thread": max(0.0, a["median"] - TARGET_LATENCY_MS)}
+
+
+def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup: int = 50, json: bool = False) -> int:
+  """Batch-1 latency (median, p99) of the reconstruction ONNX on one thread and on all threads.
+
+  Args:
+    onnx: ONNX file (default: the shipped omnistair/assets/egau.onnx).
+    light: also time the shipped light variant (omnistair/assets/egau_light.onnx) when present.
+    iters: timed runs per setting.
+    warmup: untimed runs first.
+    json: print JSON.
+  """
+  from omnistair.perception.recon_onnx import SHIPPED_LIGHT_MODEL
+
+  res = bench_model(onnx, iters, warmup)
+  if light and onnx is None and SHIPPED_LIGHT_MODEL.exists():
+    res["light"] = bench_model(str(SHIPPED_LIGHT_MODEL), iters, warmup)
+  if json:
+    print(_json.dumps(res, indent=1))
+  else:
+    for r in [res] + ([res["light"]] if "light" in res else []):
+      print(f"{r['model']}: {r['params']} params; batch 1: 1 thread median {r['latency_ms_median_1thread']:.3f} ms "
+            f"p99 {r['latency_ms_p99_1thread']:.3f} ms; all threads median {r['latency_ms_median_allthreads']:.3f} ms "
+            f"p99 {r['latency_ms_p99_allthreads']:.3f} ms; target {r['target_ms']} ms on one core: "
+            + ("met" if r["meets_target_1thread"] else f"missed by {r['over_target_ms_1thread']:.3f} ms"))
+  return 0
+
+
+def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seed: int = 0,
+             max_minutes: float | None = None, threads: int = 0, max_eval_frames: int | None = None,
+             resume: bool = True, json: bool = False) -> int:
+  """Train and evaluate the five rows of Table II on one dataset; print the table (Markdown + JSON).
+
+  Args:
+    data: dataset directory.
+    out: directory of the five runs (and ablation.json / ablation.md).
+    steps: optimiser steps per row (same for every row).
+    batch_size: frames per step.
+    seed: training seed (same for every row).
+    max_minutes: wall-time cap per row (rows stopped early report the steps reached).
+    threads: torch CPU threads (0: default).
+    max_eval_frames: evaluate only the first N frames of each split.
+    resume: reuse a row's finished checkpoint (same steps) instead of retraining it.
+    json: print only the JSON.
+  """
+  from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units
+  from omnistair.recon.evaluate import PAPER_TABLE2, checkpoint_predictor, evaluate as run_eval, markdown_table
+  from omnistair.recon.losses import LossConfig
+  from omnistair.recon.train import ABLATION_ROWS, TrainConfig, load_checkpoint, train as run_train
+
+  rows, marks, report = {}, {}, {"data": data, "steps": steps, "batch_size": batch_size, "seed": seed,
+                                 "max_minutes": max_minutes, "rows": []}
+  refs = None
+  for label, model, terms in ABLATION_ROWS:
+    run = Path(out) / f"{model}_{''.join(terms)}"
+    ck = run / "last.pt"
+    done = False
+    if resume and ck.exists():
+      _, c = load_checkpoint(ck)
+      done = c["train_config"].get("steps") == steps and (c["step"] >= steps or max_minutes is not None)
+    if not done:
+      cfg = TrainConfig(data=data, out=str(run), model=model, loss=LossConfig(terms=terms), steps=steps,
+                        batch_size=batch_size, seed=seed, threads=threads, max_minutes=max_minutes,
+                        resume=resume, progress=not json)
+      run_train(cfg)
+    pred, info = checkpoint_predictor(ck)
+    _, c = load_checkpoint(ck)
+    res = run_eval(pred, data, ("test", "heldout"), name=label, max_frames=max_eval_frames,
+                   references=refs is None, per_family=False)
+    if refs is None:
+      refs = {s: {k: v for k, v in e["rows"].items() if k in ("raw", "telea")} for s, e in res.items()}
+    rows[label] = res["test"]["rows"][label]
+    marks[label] = terms
+    report["rows"].append({"label": label, "model": model, "loss_terms": list(terms), "params": c.get("params"),
+                           "steps_done": c["step"], "wall_s": c.get("wall_s"), "train_frames": c.get("train_frames"),
+                           **{s: e["table2"][label] for s, e in res.items()}})
+  report["references"] = {s: {k: in_table2_units(v) for k, v in r.items()} for s, r in refs.items()}
+  keys = ("g_mse", "e_mae", "f_mae", "f_rgh")
+
+  def si(table2_row: dict) -> dict:
+    return {k: table2_row[k] * TABLE2_SCALE[k] for k in keys}
+
+  base, full = rows["Baseline"], rows["EGAU +Lr+Ls+Lg"]
+  report["full_vs_baseline"] = {
+    "beats_on_all_four": all(full[k] < base[k] for k in keys),
+    "e_mae_reduction": 1.0 - full["e_mae"] / base["e_mae"],
+    "at_or_below_paper": {k: full[k] <= si(PAPER_TABLE2["EGAU +Lr+Ls+Lg"])[k] for k in keys},
+  }
+  md = [markdown_table(rows, title=f"Table II (test split, {steps} steps x batch {batch_size}, seed {seed})",
+                       loss_marks=marks, coverage=False)]
+  held = {r["label"]: r["heldout"] for r in report["rows"] if "heldout" in r}
+  if held:
+    md += ["", markdown_table({k: si(v) for k, v in held.items()},
+                              title="held-out families (narrow 0.20 m treads, 0.18-0.23 m risers)",
+                              loss_marks=marks, coverage=False)]
+  md += ["", markdown_table(refs["test"], title="references on the test split (raw: valid cells only)")]
+  md += ["", markdown_table({k: si(v) for k, v in PAPER_TABLE2.items()},
+                            title="the paper's Table II (for comparison)", loss_marks=marks, coverage=False)]
+  md += ["", f"EGAU +Lr+Ls+Lg vs Baseline: beats on all four = {report['full_vs_baseline']['beats_on_all_four']}, "
+             f"E-MAE reduction = {100 * report['full_vs_baseline']['e_mae_reduction']:.1f} %"]
+  text = "\n".join(md)
+  Path(out).mkdir(parents=True, exist_ok=True)
+  (Path(out) / "ablation.json").write_text(_json.dumps(report, indent=1))
+  (Path(out) / "ablation.md").write_text(text + "\n")
+  if not json:
+    print(text)
+    print()
+  print(_json.dumps(report, indent=1))
+  return 0

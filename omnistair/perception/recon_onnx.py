@@ -1,0 +1,128 @@
+"""Onboard reconstruction runtime: an exported EGAU/baseline ONNX file run with onnxruntime (no torch).
+
+The ONNX file (``omnistair recon export``) has inputs ``sparse_height`` float32 [B, 28, 20] (metres in the
+foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], and outputs ``height`` float32
+[B, 28, 20] (metres) and ``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
+convention, the omnistair version, the normalisation and the network config; the runner refuses a
+file whose grid differs from :data:`omnistair.grid.GRID`.
+
+Providers: CUDA when onnxruntime offers it, else CPU (``providers`` overrides). ``num_threads``
+sets onnxruntime's intra-op threads (0: onnxruntime's default, all cores).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from omnistair.grid import GRID
+from omnistair.perception.local_map import LocalMap
+
+ONNX_FORMAT = "omnistair-recon-onnx/1"
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+SHIPPED_MODEL = ASSETS / "egau.onnx"
+SHIPPED_LIGHT_MODEL = ASSETS / "egau_light.onnx"
+INPUT_NAMES = ("sparse_height", "invalid")
+OUTPUT_NAMES = ("height", "edge_prob")
+
+
+class ReconModelError(ValueError):
+  """The ONNX file is missing, corrupt or not an omnistair reconstruction model."""
+
+
+class ReconInputError(ValueError):
+  """An input map or mask has the wrong shape or dtype, contains NaN/inf, or is missing."""
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+  height: np.ndarray  # float32 [NX, NY] or [B, NX, NY], metres
+  edge_prob: np.ndarray  # float32, same shape
+
+
+def default_providers() -> list[str]:
+  import onnxruntime as ort
+
+  avail = ort.get_available_providers()
+  return [p for p in ("CUDAExecutionProvider", "CPUExecutionProvider") if p in avail]
+
+
+class ReconRunner:
+  """Runs a reconstruction ONNX file on 28 x 20 maps."""
+
+  def __init__(self, path: str | Path | None = None, num_threads: int = 0, providers: list[str] | None = None):
+    import onnxruntime as ort
+
+    self.path = Path(path) if path is not None else SHIPPED_MODEL
+    if not self.path.exists():
+      hint = " (the shipped model; train and export one with `omnistair recon train` / `recon export`)" \
+        if path is None else ""
+      raise ReconModelError(f"reconstruction model not found: {self.path}{hint}")
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = int(num_threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.log_severity_level = 3
+    try:
+      self.session = ort.InferenceSession(str(self.path), so, providers=providers or default_providers())
+    except Exception as e:  # onnxruntime raises its own InvalidProtobuf / Fail types
+      raise ReconModelError(f"{self.path}: corrupt or unreadable ONNX file ({type(e).__name__}: {str(e)[:200]})") from e
+    meta = self.session.get_modelmeta().custom_metadata_map
+    if meta.get("omnistair.format") != ONNX_FORMAT:
+      raise ReconModelError(f"{self.path}: not an omnistair reconstruction model "
+                            f"(metadata omnistair.format={meta.get('omnistair.format')!r}, want {ONNX_FORMAT!r})")
+    grid = json.loads(meta.get("omnistair.grid", "{}"))
+    want = {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min}
+    if grid != want:
+      raise ReconModelError(f"{self.path}: model grid {grid} differs from omnistair.grid.GRID {want}")
+    ins = [i.name for i in self.session.get_inputs()]
+    outs = [o.name for o in self.session.get_outputs()]
+    if tuple(ins) != INPUT_NAMES or tuple(outs) != OUTPUT_NAMES:
+      raise ReconModelError(f"{self.path}: inputs {ins} / outputs {outs}, want {list(INPUT_NAMES)} / {list(OUTPUT_NAMES)}")
+    self.metadata = dict(meta)
+    self.providers = self.session.get_providers()
+
+  @property
+  def params(self) -> int:
+    return int(self.metadata.get("omnistair.params", "0"))
+
+  @staticmethod
+  def _check(height, invalid) -> tuple[np.ndarray, np.ndarray, bool]:
+    if invalid is None:
+      raise ReconInputError("the invalid mask is missing: pass a bool [28, 20] mask (True = no measurement)")
+    if height is None:
+      raise ReconInputError("the height map is missing")
+    h = np.asarray(height)
+    m = np.asarray(invalid)
+    shape = GRID.shape
+    if h.shape[-2:] != shape or h.ndim not in (2, 3):
+      raise ReconInputError(f"height map must be [{shape[0]}, {shape[1]}] or [B, {shape[0]}, {shape[1]}], got {list(h.shape)}")
+    if m.shape != h.shape:
+      raise ReconInputError(f"invalid mask shape {list(m.shape)} != height map shape {list(h.shape)}")
+    if h.dtype not in (np.float32, np.float64):
+      raise ReconInputError(f"height map dtype must be float32 (or float64), got {h.dtype}")
+    if m.dtype != np.bool_:
+      raise ReconInputError(f"invalid mask dtype must be bool, got {m.dtype}")
+    bad = ~np.isfinite(h)
+    if bad.any():
+      raise ReconInputError(f"height map contains {int(bad.sum())} NaN/inf cells; invalid cells must hold 0 "
+                            "and be marked in the mask")
+    single = h.ndim == 2
+    h32 = np.ascontiguousarray(h, dtype=np.float32)
+    m = np.ascontiguousarray(m)
+    return (h32[None], m[None], True) if single else (h32, m, False)
+
+  def run(self, height: np.ndarray, invalid: np.ndarray) -> Reconstruction:
+    """Reconstruct one map [NX, NY] or a batch [B, NX, NY]."""
+    h, m, single = self._check(height, invalid)
+    out_h, out_e = self.session.run(None, {"sparse_height": h, "invalid": m})
+    return Reconstruction(out_h[0], out_e[0]) if single else Reconstruction(out_h, out_e)
+
+  def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
+    """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map."""
+    r = self.run(local_map.height, local_map.invalid)
+    info = dict(local_map.info, reconstructed=True, model=self.path.name)
+    return LocalMap(r.height, np.zeros(GRID.shape, bool), local_map.t, info), r.edge_prob

@@ -1,0 +1,133 @@
+"""Reconstruction datasets on disk (numpy only; no torch).
+
+Layout of a dataset directory::
+
+  DIR/meta.json                 seed, frame counts, terrains (seed, family, level, split, spec), shards
+  DIR/<split>/shard_00000.npz   raw, invalid, gt, edge, terrain, t (one row per frame)
+
+* ``raw`` float32 [N, NX, NY]: sparse rolling-map heights in the foot frame, 0 in invalid cells;
+* ``invalid`` bool [N, NX, NY]; ``gt`` float32 [N, NX, NY]: ground truth in the same frame;
+* ``edge`` bool [N, NX, NY]: ``M_edge`` of ``gt`` (metrics.EDGE_THRESHOLD);
+* ``terrain`` int32 [N]: index into ``meta["terrains"]``; ``t`` float32 [N]: frame time (s).
+
+Splits are by terrain: every terrain (one terrain seed, one motion seed) belongs to exactly one
+of ``train``, ``val``, ``test``; ``heldout`` holds terrain families never used in training (narrow
+0.20 m treads with 0.18-0.23 m risers). Shard files are written with fixed zip timestamps, so the
+same seed and arguments give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from omnistair.grid import GRID
+
+SPLITS = ("train", "val", "test", "heldout")
+ARRAY_FIELDS = ("raw", "invalid", "gt", "edge", "terrain", "t")
+FORMAT_VERSION = 1
+
+
+class DatasetError(ValueError):
+  """A dataset directory or shard is missing or malformed; the message names the file."""
+
+
+@dataclass
+class FrameArrays:
+  """Frames of one split, stacked."""
+
+  raw: np.ndarray
+  invalid: np.ndarray
+  gt: np.ndarray
+  edge: np.ndarray
+  terrain: np.ndarray
+  t: np.ndarray
+
+  def __len__(self) -> int:
+    return int(self.raw.shape[0])
+
+  def subset(self, idx: np.ndarray) -> "FrameArrays":
+    return FrameArrays(*(getattr(self, f)[idx] for f in ARRAY_FIELDS))
+
+  @staticmethod
+  def concat(parts: list["FrameArrays"]) -> "FrameArrays":
+    if not parts:
+      return FrameArrays.empty()
+    return FrameArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in ARRAY_FIELDS))
+
+  @staticmethod
+  def empty() -> "FrameArrays":
+    s = (0,) + GRID.shape
+    return FrameArrays(np.zeros(s, np.float32), np.zeros(s, bool), np.zeros(s, np.float32), np.zeros(s, bool),
+                       np.zeros(0, np.int32), np.zeros(0, np.float32))
+
+
+def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+  """np.savez_compressed with fixed zip timestamps (byte-identical for identical arrays)."""
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_suffix(".tmp")
+  with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    for name in sorted(arrays):
+      buf = io.BytesIO()
+      np.lib.format.write_array(buf, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+      info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+      info.compress_type = zipfile.ZIP_DEFLATED
+      zf.writestr(info, buf.getvalue())
+  tmp.replace(path)
+
+
+def write_shard(path: Path, frames: FrameArrays) -> None:
+  write_npz_deterministic(path, {f: getattr(frames, f) for f in ARRAY_FIELDS})
+
+
+def read_shard(path: Path) -> FrameArrays:
+  try:
+    with np.load(path, allow_pickle=False) as z:
+      missing = [f for f in ARRAY_FIELDS if f not in z.files]
+      if missing:
+        raise DatasetError(f"{path}: shard lacks arrays {missing}")
+      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS))
+  except (OSError, zipfile.BadZipFile, ValueError) as e:
+    if isinstance(e, DatasetError):
+      raise
+    raise DatasetError(f"{path}: not a readable shard ({e})") from e
+  if fr.raw.shape[1:] != GRID.shape or fr.gt.shape != fr.raw.shape or fr.invalid.shape != fr.raw.shape:
+    raise DatasetError(f"{path}: arrays must be [N, {GRID.nx}, {GRID.ny}], got raw {fr.raw.shape}")
+  return fr
+
+
+def read_meta(data_dir: str | Path) -> dict:
+  p = Path(data_dir) / "meta.json"
+  if not p.exists():
+    raise DatasetError(f"{p}: no dataset here (run `omnistair data generate --out {data_dir}`)")
+  try:
+    return json.loads(p.read_text())
+  except json.JSONDecodeError as e:
+    raise DatasetError(f"{p}: malformed meta.json ({e})") from e
+
+
+def load_split(data_dir: str | Path, split: str, max_frames: int | None = None) -> FrameArrays:
+  """All frames of a split (in shard order), optionally only the first ``max_frames``."""
+  if split not in SPLITS:
+    raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
+  meta = read_meta(data_dir)
+  parts, n = [], 0
+  for rel in meta["splits"].get(split, {}).get("shards", []):
+    fr = read_shard(Path(data_dir) / rel)
+    parts.append(fr)
+    n += len(fr)
+    if max_frames is not None and n >= max_frames:
+      break
+  out = FrameArrays.concat(parts)
+  return out.subset(np.arange(min(len(out), max_frames))) if max_frames is not None else out
+
+
+def terrain_families(meta: dict, frames: FrameArrays) -> np.ndarray:
+  """Family name of every frame (from ``meta["terrains"]``)."""
+  fam = np.array([t["family"] for t in meta["terrains"]])
+  return fam[frames.terrain]

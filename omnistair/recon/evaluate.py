@@ -1,0 +1,161 @@
+"""Table II evaluation of a network (torch checkpoint or ONNX file) beside the raw and Telea references.
+
+All metrics come from :func:`omnistair.perception.metrics.map_metrics`, pooled over every cell of
+every frame of a split; the network and the inpainting are scored on all cells, the raw map on its
+valid cells (its ``coverage`` says how many).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units, map_metrics
+from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_families
+from omnistair.recon.references import raw_metrics, telea_inpaint
+
+Predictor = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+METRIC_KEYS = ("g_mse", "e_mae", "f_mae", "f_rgh")
+PAPER_TABLE2 = {
+  "Baseline": {"g_mse": 2.05, "e_mae": 1.32, "f_mae": 5.57, "f_rgh": 2.57},
+  "EGAU": {"g_mse": 1.99, "e_mae": 1.18, "f_mae": 5.89, "f_rgh": 2.26},
+  "EGAU +Lr": {"g_mse": 1.54, "e_mae": 0.93, "f_mae": 5.58, "f_rgh": 2.36},
+  "EGAU +Lr+Ls": {"g_mse": 1.46, "e_mae": 0.87, "f_mae": 5.41, "f_rgh": 1.87},
+  "EGAU +Lr+Ls+Lg": {"g_mse": 1.23, "e_mae": 0.75, "f_mae": 4.24, "f_rgh": 1.32},
+}
+"""The paper's Table II, in its units (x1e-4 m^2, x1e-2 m, x1e-3 m, x1e-2)."""
+
+
+def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
+  from omnistair.recon.train import load_checkpoint, predict
+
+  model, ck = load_checkpoint(path)
+  return (lambda raw, inv: predict(model, raw, inv)), {"kind": "checkpoint", "path": str(path),
+                                                      "model": ck["net_config"]["model"], "params": ck.get("params"),
+                                                      "steps": ck.get("step"), "loss_terms": ck["loss_config"]["terms"]}
+
+
+def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predictor, dict]:
+  import json
+
+  from omnistair.perception.recon_onnx import ReconRunner
+
+  runner = ReconRunner(path, num_threads=num_threads)
+
+  def run(raw: np.ndarray, inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    hs, es = [], []
+    for s in range(0, len(raw), 256):
+      r = runner.run(raw[s:s + 256], inv[s:s + 256])
+      hs.append(r.height)
+      es.append(r.edge_prob)
+    return np.concatenate(hs), np.concatenate(es)
+
+  net = json.loads(runner.metadata.get("omnistair.net_config", "{}"))
+  return run, {"kind": "onnx", "path": str(runner.path), "model": net.get("model"), "params": runner.params}
+
+
+def score_frames(predictor: Predictor | None, fr: FrameArrays, name: str = "network",
+                 references: bool = True) -> dict[str, dict[str, float]]:
+  """{row name: SI metrics} for the network and (optionally) the raw and Telea references."""
+  rows = {}
+  if predictor is not None:
+    pred, _ = predictor(fr.raw, fr.invalid)
+    rows[name] = map_metrics(pred, fr.gt)
+  if references:
+    rows["raw"] = raw_metrics(fr.raw, fr.invalid, fr.gt)
+    rows["telea"] = map_metrics(telea_inpaint(fr.raw, fr.invalid), fr.gt)
+  return rows
+
+
+def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = ("test", "heldout"),
+             name: str = "network", max_frames: int | None = None, references: bool = True,
+             per_family: bool = True) -> dict:
+  """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...}}."""
+  meta = read_meta(data)
+  out = {}
+  for split in splits:
+    fr = load_split(data, split, max_frames)
+    if len(fr) == 0:
+      continue
+    rows = score_frames(predictor, fr, name, references)
+    entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
+    if per_family:
+      fam = terrain_families(meta, fr)
+      entry["families"] = {}
+      for f in sorted(set(fam.tolist())):
+        sub = fr.subset(np.flatnonzero(fam == f))
+        r = score_frames(predictor, sub, name, references=False) if predictor is not None else {}
+        entry["families"][f] = {"frames": len(sub), "rows": r, "table2": {k: in_table2_units(v) for k, v in r.items()}}
+    out[split] = entry
+  return out
+
+
+def _fmt(v: float) -> str:
+  return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
+
+
+def markdown_table(rows: dict[str, dict[str, float]], title: str = "", loss_marks: dict[str, tuple] | None = None,
+                   coverage: bool = True) -> str:
+  """Rows in Table II units as Markdown; ``loss_marks`` adds the paper's L_r / L_s / L_g columns."""
+  head = "| Net |" + (" L_r | L_s | L_g |" if loss_marks else "") + \
+         " G-MSE (x1e-4) | E-MAE (x1e-2) | F-MAE (x1e-3) | F-Rgh (x1e-2) |" + (" coverage |" if coverage else "")
+  sep = "|" + "---|" * (head.count("|") - 1)
+  lines = ([f"**{title}**", ""] if title else []) + [head, sep]
+  for name, m in rows.items():
+    t = in_table2_units(m) if all(k in m for k in METRIC_KEYS) else m
+    marks = ""
+    if loss_marks:
+      terms = loss_marks.get(name, ())
+      marks = "".join(f" {'x' if x in terms else ''} |" for x in ("r", "s", "g"))
+    cov = f" {m.get('coverage', float('nan')):.2f} |" if coverage else ""
+    lines.append(f"| {name} |{marks} " + " | ".join(_fmt(t[k]) for k in METRIC_KEYS) + " |" + cov)
+  return "\n".join(lines)
+
+
+def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = "test", per_family: int = 2,
+                 seed: int = 0) -> list[str]:
+  """raw / reconstructed / ground truth / |error| panels for ``per_family`` frames of each family."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  meta = read_meta(data)
+  fr = load_split(data, split)
+  fam = terrain_families(meta, fr)
+  rng = np.random.default_rng(seed)
+  out = Path(out)
+  out.mkdir(parents=True, exist_ok=True)
+  paths = []
+  for f in sorted(set(fam.tolist())):
+    idx = np.flatnonzero(fam == f)
+    pick = np.sort(rng.choice(idx, size=min(per_family, len(idx)), replace=False))
+    sub = fr.subset(pick)
+    pred, edge = predictor(sub.raw, sub.invalid)
+    fig, axes = plt.subplots(len(pick), 5, figsize=(13, 3.2 * len(pick)), squeeze=False)
+    for r in range(len(pick)):
+      lo, hi = float(sub.gt[r].min()) - 0.02, float(sub.gt[r].max()) + 0.02
+      raw = np.ma.masked_array(sub.raw[r], sub.invalid[r])
+      err = np.abs(pred[r] - sub.gt[r])
+      panels = [(raw, "raw (holes blank)", "viridis", lo, hi), (pred[r], "EGAU", "viridis", lo, hi),
+                (sub.gt[r], "ground truth", "viridis", lo, hi), (err, "|error| (m)", "magma", 0, 0.05),
+                (edge[r], "edge prob.", "gray", 0, 1)]
+      for c, (img, name, cmap, vmin, vmax) in enumerate(panels):
+        ax = axes[r, c]
+        im = ax.imshow(img, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax)
+        ax.set_title(f"{name}" + (f" cov {1 - sub.invalid[r].mean():.2f}" if c == 0 else ""), fontsize=8)
+        ax.set_xticks([]); ax.set_yticks([])
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(f"{f} ({split}); rows: i along +x (forward) upwards", fontsize=9)
+    p = out / f"recon_{f}.png"
+    fig.savefig(p, dpi=80, bbox_inches="tight")
+    plt.close(fig)
+    paths.append(str(p))
+  return paths
+
+
+__all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames",
+           "checkpoint_predictor", "onnx_predictor"]

@@ -1,0 +1,83 @@
+"""Single-file ONNX export of a reconstruction checkpoint (run by :mod:`omnistair.perception.recon_onnx`)."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from omnistair import __version__
+from omnistair.grid import GRID
+from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
+from omnistair.recon.models import count_parameters
+from omnistair.recon.train import load_checkpoint
+
+
+class ExportWrapper(nn.Module):
+  """(height, invalid bool) -> (height, edge probability)."""
+
+  def __init__(self, model: nn.Module):
+    super().__init__()
+    self.model = model
+
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    h, logit = self.model(height, invalid)
+    return h, torch.sigmoid(logit)
+
+
+def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
+  net = ck["net_config"]
+  tc = ck.get("train_config", {})
+  return {
+    "omnistair.format": ONNX_FORMAT,
+    "omnistair.version": __version__,
+    "omnistair.grid": json.dumps({"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution,
+                                  "x_min": GRID.x_min, "y_min": GRID.y_min}),
+    "omnistair.grid_convention": "map[i, j], i along +x (forward) from x=-0.7, j along +y (left) from y=-0.5, "
+                                 "0.05 m cells, foot frame F, metres above the support surface",
+    "omnistair.normalization": json.dumps({
+      "height_input": "valid * height / height_scale", "invalid_input": "invalid as 0/1",
+      "height_output": ("valid * height + height_scale * net" if net["residual_input"] else "height_scale * net"),
+      "height_scale": net["height_scale"], "residual_input": net["residual_input"]}),
+    "omnistair.inputs": "sparse_height float32 [B,28,20] m (0 where invalid); invalid bool [B,28,20]",
+    "omnistair.outputs": "height float32 [B,28,20] m; edge_prob float32 [B,28,20] (sigmoid of the edge logit)",
+    "omnistair.net_config": json.dumps(net),
+    "omnistair.params": str(count_parameters(model)),
+    "omnistair.training": json.dumps({k: tc.get(k) for k in ("data", "model", "steps", "batch_size", "lr", "seed")}
+                                     | {"loss_terms": list(ck.get("loss_config", {}).get("terms", [])),
+                                        "steps_done": ck.get("step"), "train_frames": ck.get("train_frames"),
+                                        "wall_s": ck.get("wall_s")}),
+  }
+
+
+def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dict:
+  """Write ``out`` (one file, weights embedded); returns its metadata."""
+  import onnx
+
+  model, ck = load_checkpoint(checkpoint)
+  wrapper = ExportWrapper(model).eval()
+  h = torch.zeros(1, *GRID.shape)
+  m = torch.zeros(1, *GRID.shape, dtype=torch.bool)
+  batch = torch.export.Dim("batch", min=1, max=65536)
+  out = Path(out)
+  out.parent.mkdir(parents=True, exist_ok=True)
+  with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    prog = torch.onnx.export(wrapper, (h, m), dynamo=True, external_data=False, opset_version=opset,
+                             input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
+                             dynamic_shapes=({0: batch}, {0: batch}), verbose=False)
+  proto = prog.model_proto
+  meta = onnx_metadata(model, ck)
+  del proto.metadata_props[:]
+  for k, v in meta.items():
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = k, v
+  onnx.checker.check_model(proto)
+  tmp = out.with_suffix(".tmp")
+  onnx.save_model(proto, str(tmp), save_as_external_data=False)
+  tmp.replace(out)
+  return meta

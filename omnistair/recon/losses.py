@@ -1,0 +1,139 @@
+"""Region-decoupled hybrid loss (Sec. III-B-3, Eqs. (12)-(13)).
+
+L_total = L_h + le * L_e + lr * L_r + ls * L_s + lg * L_g, every term switchable.
+
+Masks come from the ground truth exactly as in :mod:`omnistair.perception.metrics`:
+``M_gt = ||Sobel(H_gt)||`` (m/m), ``M_edge = M_gt > EDGE_THRESHOLD``, ``M_flat = M_gt < FLAT_THRESHOLD``.
+
+Height errors are expressed in ``height_unit`` metres (default 1 cm) so the terms have comparable
+magnitudes; Sobel magnitudes are in m/m.
+
+* ``L_h``: global height regression, mean over all cells of ``(e / u)^2`` with ``e = pred - gt``.
+* ``L_e``: edge classification, binary cross-entropy of the edge logit against ``M_edge``.
+* ``L_r``: edge-aware regression, mean of ``|e| / u`` over the cells of ``M_edge`` (0 if none).
+* ``L_s``: smoothness in flat regions: for each pair of 4-neighbour cells both in ``M_flat``, the
+  first-order difference of the prediction minus that of the ground truth,
+  ``d = (dpred - dgt) / u``; ``L_s = mean |d| + mean d^2`` (0 if no pair). On a truly flat
+  ground truth this is the plain L1 + L2 penalty on the prediction's differences.
+* ``L_g``: adaptive gradient loss, Eq. (13):
+  ``(1/N) sum (1 + alpha * M_gt) * |M_pred - M_gt|`` over all N cells.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from omnistair.grid import RESOLUTION
+from omnistair.perception.metrics import EDGE_THRESHOLD, FLAT_THRESHOLD
+
+LOSS_TERMS = ("h", "e", "r", "s", "g")
+
+
+@dataclass(frozen=True)
+class LossConfig:
+  terms: tuple[str, ...] = LOSS_TERMS
+  """Enabled terms, a subset of h, e, r, s, g."""
+  lambda_e: float = 1.0
+  lambda_r: float = 1.0
+  lambda_s: float = 5.0
+  lambda_g: float = 5.0
+  alpha: float = 1.0
+  """Adaptive amplification of L_g on steep ground truth."""
+  height_unit: float = 0.01
+  """Metres per unit of height error in L_h, L_r, L_s."""
+  edge_pos_weight: float = 1.0
+  """BCE weight of the (rare) edge cells."""
+
+  def __post_init__(self):
+    bad = [t for t in self.terms if t not in LOSS_TERMS]
+    if bad or not self.terms:
+      raise ValueError(f"loss terms must be a non-empty subset of {','.join(LOSS_TERMS)}; got {self.terms!r}")
+
+
+def parse_terms(text: str) -> tuple[str, ...]:
+  """'h,e,r' -> ('h', 'e', 'r'), validated."""
+  terms = tuple(t.strip() for t in text.split(",") if t.strip())
+  LossConfig(terms=terms)
+  return terms
+
+
+_KX = torch.tensor([[-1.0, -2.0, -1.0], [0.0, 0.0, 0.0], [1.0, 2.0, 1.0]])  # d/dx, x = first axis
+
+
+def sobel_xy(h: torch.Tensor, resolution: float = RESOLUTION) -> tuple[torch.Tensor, torch.Tensor]:
+  """Sobel derivatives of [B, NX, NY] maps, m/m, replicate borders (as metrics.sobel_xy)."""
+  x = F.pad(h[:, None], (1, 1, 1, 1), mode="replicate")
+  k = torch.stack([_KX, _KX.T])[:, None].to(h) / (8 * resolution)
+  g = F.conv2d(x, k)
+  return g[:, 0], g[:, 1]
+
+
+def sobel_magnitude(h: torch.Tensor, resolution: float = RESOLUTION) -> torch.Tensor:
+  """||grad h||_2 (m/m); exact 0 with a zero (not NaN) gradient on flat maps."""
+  gx, gy = sobel_xy(h, resolution)
+  sq = gx * gx + gy * gy
+  pos = sq > 0
+  return torch.where(pos, torch.sqrt(torch.where(pos, sq, torch.ones_like(sq))), torch.zeros_like(sq))
+
+
+def edge_flat_masks(gt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+  """(M_gt, M_edge, M_flat) of ground-truth maps [B, NX, NY]."""
+  m = sobel_magnitude(gt)
+  return m, m > EDGE_THRESHOLD, m < FLAT_THRESHOLD
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+  n = mask.sum()
+  return torch.where(n > 0, (x * mask).sum() / n.clamp(min=1), torch.zeros((), dtype=x.dtype, device=x.device))
+
+
+def loss_h(pred: torch.Tensor, gt: torch.Tensor, unit: float) -> torch.Tensor:
+  return (((pred - gt) / unit) ** 2).mean()
+
+
+def loss_e(edge_logit: torch.Tensor, edge: torch.Tensor, pos_weight: float = 1.0) -> torch.Tensor:
+  pw = torch.tensor(pos_weight, dtype=edge_logit.dtype, device=edge_logit.device)
+  return F.binary_cross_entropy_with_logits(edge_logit, edge.to(edge_logit.dtype), pos_weight=pw)
+
+
+def loss_r(pred: torch.Tensor, gt: torch.Tensor, edge: torch.Tensor, unit: float) -> torch.Tensor:
+  return _masked_mean((pred - gt).abs() / unit, edge.to(pred.dtype))
+
+
+def loss_s(pred: torch.Tensor, gt: torch.Tensor, flat: torch.Tensor, unit: float) -> torch.Tensor:
+  err = (pred - gt) / unit
+  dx = err[:, 1:, :] - err[:, :-1, :]
+  dy = err[:, :, 1:] - err[:, :, :-1]
+  fl = flat.to(pred.dtype)
+  mx = fl[:, 1:, :] * fl[:, :-1, :]
+  my = fl[:, :, 1:] * fl[:, :, :-1]
+  n = mx.sum() + my.sum()
+  l1 = (dx.abs() * mx).sum() + (dy.abs() * my).sum()
+  l2 = (dx * dx * mx).sum() + (dy * dy * my).sum()
+  return torch.where(n > 0, (l1 + l2) / n.clamp(min=1), torch.zeros((), dtype=pred.dtype, device=pred.device))
+
+
+def loss_g(pred: torch.Tensor, m_gt: torch.Tensor, alpha: float) -> torch.Tensor:
+  return ((1.0 + alpha * m_gt) * (sobel_magnitude(pred) - m_gt).abs()).mean()
+
+
+def region_loss(pred: torch.Tensor, edge_logit: torch.Tensor, gt: torch.Tensor,
+                cfg: LossConfig = LossConfig()) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+  """(L_total, {term: value}) for predictions and ground truth [B, NX, NY]; only enabled terms are
+  computed and summed."""
+  m_gt, edge, flat = edge_flat_masks(gt)
+  u = cfg.height_unit
+  compute = {
+    "h": lambda: loss_h(pred, gt, u),
+    "e": lambda: loss_e(edge_logit, edge, cfg.edge_pos_weight),
+    "r": lambda: loss_r(pred, gt, edge, u),
+    "s": lambda: loss_s(pred, gt, flat, u),
+    "g": lambda: loss_g(pred, m_gt, cfg.alpha),
+  }
+  weight = {"h": 1.0, "e": cfg.lambda_e, "r": cfg.lambda_r, "s": cfg.lambda_s, "g": cfg.lambda_g}
+  terms = {t: compute[t]() for t in cfg.terms}
+  total = sum(weight[t] * v for t, v in terms.items())
+  return total, terms

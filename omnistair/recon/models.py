@@ -1,0 +1,241 @@
+"""Reconstruction networks on the 28 x 20 grid: EGAU (Eq. (11)) and the late-branching baseline.
+
+Both take ``height`` [B, NX, NY] (metres, 0 in invalid cells) and ``invalid`` [B, NX, NY] (bool or
+0/1) and return ``(height_pred [B, NX, NY] metres, edge_logit [B, NX, NY])``.
+
+Input normalisation (shared, recorded in the ONNX metadata): the network sees two channels,
+``valid * height / height_scale`` and ``invalid``. With ``residual_input`` the height output is
+``valid * height + height_scale * head``, i.e. the network predicts a correction of the measured
+cells and the full height of the holes.
+
+Four resolution levels, written top-down as in the paper (i = 1 is the bottleneck, i = 4 the full
+28 x 20 resolution): 28 x 20 -> 14 x 10 -> 7 x 5 -> 4 x 3 (2 x 2 max-pooling, ceil mode).
+Upsampling is bilinear (``U``) to the exact size of the skip feature.
+
+EGAU (Edge-Guided Asymmetric U-Net): one encoder, an edge decoder and a height decoder::
+
+  F_e^(1) = D_e^(1)(F_enc^(1))
+  F_e^(i) = D_e^(i)([F_enc^(i), U(F_e^(i-1))])                       i = 2..4
+  F_h^(1) = D_h^(1)([F_enc^(1), Phi^(1)(F_e^(1))])
+  F_h^(i) = D_h^(i)([F_enc^(i), U(F_h^(i-1)), Phi^(i)(F_e^(i))])    i = 2..4   (Eq. (11))
+
+``Phi`` is a 1 x 1 convolution + BN + ReLU aligning the edge features to the height stream. The
+edge stream is narrower than the height stream (``edge_width_ratio``), hence "asymmetric".
+
+Baseline (the multi-task U-Net of Song et al. 2025): the same encoder, one shared decoder, and the
+height and edge heads split only after the last decoder level (a 3 x 3 conv block each).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from omnistair.grid import GRID
+
+MODEL_NAMES = ("egau", "baseline")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+  """Widths of a reconstruction network; levels listed from full resolution to the bottleneck."""
+
+  model: str = "egau"
+  encoder_channels: tuple[int, ...] = (26, 52, 104, 208)
+  decoder_channels: tuple[int, ...] = (26, 52, 104, 208)
+  edge_width_ratio: float = 0.5
+  """EGAU only: edge-decoder width / height-decoder width at every level."""
+  height_scale: float = 0.5
+  """Metres per network unit for the height input and output."""
+  residual_input: bool = True
+  head_channels: int = 32
+  """Baseline only: width of the 3 x 3 conv block of each late head."""
+
+
+def egau_config(width: int = 26, **kw) -> NetConfig:
+  """EGAU with encoder/decoder widths (w, 2w, 4w, 8w); w = 26 is the paper's size (~2.76 M params)."""
+  ch = (width, 2 * width, 4 * width, 8 * width)
+  return NetConfig(model="egau", encoder_channels=ch, decoder_channels=ch, **kw)
+
+
+def baseline_config(width: int = 30, **kw) -> NetConfig:
+  """Late-branching U-Net with widths (w, 2w, 4w, 8w); w = 30 matches EGAU(26) within 10 %."""
+  ch = (width, 2 * width, 4 * width, 8 * width)
+  return NetConfig(model="baseline", encoder_channels=ch, decoder_channels=ch, head_channels=width, **kw)
+
+
+def light_egau_config(width: int = 16, **kw) -> NetConfig:
+  """A lighter EGAU for CPU-core latency targets (same topology, narrower)."""
+  return egau_config(width, **kw)
+
+
+def default_config(model: str) -> NetConfig:
+  if model == "egau":
+    return egau_config()
+  if model == "baseline":
+    return baseline_config()
+  if model == "egau_light":
+    return light_egau_config()
+  raise ValueError(f"model must be one of egau, baseline, egau_light; got {model!r}")
+
+
+class ConvBlock(nn.Sequential):
+  """Two (3 x 3 conv, BN, ReLU) layers."""
+
+  def __init__(self, c_in: int, c_out: int):
+    super().__init__(
+      nn.Conv2d(c_in, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
+      nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
+    )
+
+
+class Align(nn.Sequential):
+  """Phi: 1 x 1 conv + BN + ReLU."""
+
+  def __init__(self, c_in: int, c_out: int):
+    super().__init__(nn.Conv2d(c_in, c_out, 1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
+
+
+def upsample(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+  """U: bilinear upsampling of x to the spatial size of ``like``."""
+  return F.interpolate(x, size=like.shape[-2:], mode="bilinear", align_corners=False)
+
+
+class Encoder(nn.Module):
+  """Returns [F_enc^(4) (full res), F_enc^(3), F_enc^(2), F_enc^(1) (bottleneck)]."""
+
+  def __init__(self, c_in: int, channels: tuple[int, ...]):
+    super().__init__()
+    blocks, prev = [], c_in
+    for c in channels:
+      blocks.append(ConvBlock(prev, c))
+      prev = c
+    self.blocks = nn.ModuleList(blocks)
+
+  def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+    feats = []
+    for k, block in enumerate(self.blocks):
+      if k > 0:
+        x = F.max_pool2d(x, 2, ceil_mode=True)
+      x = block(x)
+      feats.append(x)
+    return feats
+
+
+class _ReconNet(nn.Module):
+  """Shared input/output normalisation."""
+
+  def __init__(self, cfg: NetConfig):
+    super().__init__()
+    if len(cfg.encoder_channels) != len(cfg.decoder_channels):
+      raise ValueError("encoder_channels and decoder_channels must have one width per level")
+    self.cfg = cfg
+    self.encoder = Encoder(2, cfg.encoder_channels)
+
+  def _inputs(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    inv = invalid.to(height.dtype)
+    measured = height * (1.0 - inv)
+    x = torch.stack([measured / self.cfg.height_scale, inv], dim=1)
+    return x, measured
+
+  def _height_out(self, head: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
+    out = self.cfg.height_scale * head[:, 0]
+    return measured + out if self.cfg.residual_input else out
+
+
+class EGAU(_ReconNet):
+  """Edge-Guided Asymmetric U-Net (Eq. (11))."""
+
+  def __init__(self, cfg: NetConfig = egau_config()):
+    super().__init__(cfg)
+    enc = list(reversed(cfg.encoder_channels))  # level 1 (bottleneck) first
+    dec = list(reversed(cfg.decoder_channels))
+    edge = [max(4, round(c * cfg.edge_width_ratio)) for c in dec]
+    self.edge_decoder = nn.ModuleList()
+    self.height_decoder = nn.ModuleList()
+    self.align = nn.ModuleList()
+    for lvl in range(len(enc)):
+      e_in = enc[lvl] + (edge[lvl - 1] if lvl > 0 else 0)
+      self.edge_decoder.append(ConvBlock(e_in, edge[lvl]))
+      self.align.append(Align(edge[lvl], edge[lvl]))
+      h_in = enc[lvl] + (dec[lvl - 1] if lvl > 0 else 0) + edge[lvl]
+      self.height_decoder.append(ConvBlock(h_in, dec[lvl]))
+    self.height_head = nn.Conv2d(dec[-1], 1, 1)
+    self.edge_head = nn.Conv2d(edge[-1], 1, 1)
+
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    x, measured = self._inputs(height, invalid)
+    skips = list(reversed(self.encoder(x)))  # F_enc^(1) .. F_enc^(4)
+    f_e = f_h = None
+    for lvl, skip in enumerate(skips):
+      if lvl == 0:
+        f_e = self.edge_decoder[0](skip)
+        f_h = self.height_decoder[0](torch.cat([skip, self.align[0](f_e)], dim=1))
+      else:
+        f_e = self.edge_decoder[lvl](torch.cat([skip, upsample(f_e, skip)], dim=1))
+        f_h = self.height_decoder[lvl](torch.cat([skip, upsample(f_h, skip), self.align[lvl](f_e)], dim=1))
+    return self._height_out(self.height_head(f_h), measured), self.edge_head(f_e)[:, 0]
+
+
+class LateBranchUNet(_ReconNet):
+  """Baseline multi-task U-Net (Song et al. 2025): shared decoder, heads split at the end."""
+
+  def __init__(self, cfg: NetConfig = baseline_config()):
+    super().__init__(cfg)
+    enc = list(reversed(cfg.encoder_channels))
+    dec = list(reversed(cfg.decoder_channels))
+    self.decoder = nn.ModuleList()
+    for lvl in range(len(enc)):
+      c_in = enc[lvl] + (dec[lvl - 1] if lvl > 0 else 0)
+      self.decoder.append(ConvBlock(c_in, dec[lvl]))
+    hc = cfg.head_channels
+
+    def head() -> nn.Sequential:
+      return nn.Sequential(nn.Conv2d(dec[-1], hc, 3, padding=1, bias=False), nn.BatchNorm2d(hc),
+                           nn.ReLU(inplace=True), nn.Conv2d(hc, 1, 1))
+
+    self.height_head = head()
+    self.edge_head = head()
+
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    x, measured = self._inputs(height, invalid)
+    skips = list(reversed(self.encoder(x)))
+    f = None
+    for lvl, skip in enumerate(skips):
+      f = self.decoder[lvl](skip if lvl == 0 else torch.cat([skip, upsample(f, skip)], dim=1))
+    return self._height_out(self.height_head(f), measured), self.edge_head(f)[:, 0]
+
+
+def build_model(cfg: NetConfig) -> _ReconNet:
+  if cfg.model == "egau":
+    return EGAU(cfg)
+  if cfg.model == "baseline":
+    return LateBranchUNet(cfg)
+  raise ValueError(f"NetConfig.model must be one of {MODEL_NAMES}, got {cfg.model!r}")
+
+
+def count_parameters(model: nn.Module) -> int:
+  return sum(p.numel() for p in model.parameters())
+
+
+def count_macs(model: nn.Module) -> int:
+  """Multiply-accumulates of the convolutions of one 28 x 20 frame (batch 1)."""
+  macs = 0
+
+  def hook(mod, inp, out):
+    nonlocal macs
+    k = mod.kernel_size[0] * mod.kernel_size[1]
+    macs += out.numel() * (mod.in_channels // mod.groups) * k
+
+  hs = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, nn.Conv2d)]
+  was_training = model.training
+  model.eval()
+  with torch.no_grad():
+    model(torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape))
+  model.train(was_training)
+  for h in hs:
+    h.remove()
+  return macs

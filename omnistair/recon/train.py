@@ -1,0 +1,263 @@
+"""Training loop of the reconstruction networks: fixed seeds, progress bar, TensorBoard, checkpoints, resume.
+
+A run directory holds ``last.pt`` (saved every ``ckpt_every`` steps and at the end, resumable)
+and TensorBoard event files (``tensorboard --logdir RUN``). The learning rate follows a linear
+warm-up and a cosine decay over ``steps``; ``max_minutes`` stops early (the checkpoint records
+the step reached) so a run fits a wall-clock budget.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from omnistair import __version__
+from omnistair.grid import GRID
+from omnistair.perception.metrics import map_metrics
+from omnistair.recon.dataset import FrameArrays, load_split
+from omnistair.recon.losses import LOSS_TERMS, LossConfig, region_loss
+from omnistair.recon.models import NetConfig, build_model, count_parameters, default_config
+
+CKPT_FORMAT = "omnistair-recon-checkpoint"
+CKPT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+  """A checkpoint file is missing, corrupt or not a reconstruction checkpoint."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+  data: str
+  out: str = "runs/recon/egau"
+  model: str = "egau"
+  """egau, baseline or egau_light."""
+  width: int | None = None
+  """Override the base width (w, 2w, 4w, 8w) of the model."""
+  loss: LossConfig = field(default_factory=LossConfig)
+  steps: int = 2000
+  batch_size: int = 64
+  lr: float = 2e-3
+  weight_decay: float = 1e-4
+  warmup_steps: int = 100
+  seed: int = 0
+  device: str = "auto"
+  threads: int = 0
+  """torch intra-op threads on CPU (0: torch default)."""
+  train_frames: int | None = None
+  """Use only the first N training frames."""
+  val_frames: int = 1000
+  eval_every: int = 250
+  ckpt_every: int = 250
+  max_minutes: float | None = None
+  flip_augment: bool = True
+  """Mirror frames left-right (y -> -y) with probability 0.5."""
+  resume: bool = False
+  progress: bool = True
+
+
+def net_config_for(cfg: TrainConfig) -> NetConfig:
+  net = default_config(cfg.model)
+  if cfg.width is not None:
+    w = cfg.width
+    ch = (w, 2 * w, 4 * w, 8 * w)
+    net = dataclasses.replace(net, encoder_channels=ch, decoder_channels=ch,
+                              head_channels=w if net.model == "baseline" else net.head_channels)
+  return net
+
+
+def resolve_device(name: str) -> torch.device:
+  if name == "auto":
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+  if name.startswith("cuda") and not torch.cuda.is_available():
+    raise RuntimeError("device cuda requested but torch sees no CUDA device")
+  return torch.device(name)
+
+
+def seed_everything(seed: int) -> None:
+  random.seed(seed)
+  np.random.seed(seed)
+  torch.manual_seed(seed)
+
+
+def _tensors(fr: FrameArrays, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+  return (torch.from_numpy(fr.raw).to(device), torch.from_numpy(fr.invalid).to(device),
+          torch.from_numpy(fr.gt).to(device))
+
+
+@torch.no_grad()
+def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray, batch: int = 512,
+            device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+  """(height, edge probability) float32 [N, NX, NY] of a model in eval mode."""
+  model.eval()
+  hs, es = [], []
+  for s in range(0, len(raw), batch):
+    h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device))
+    hs.append(h.float().cpu().numpy())
+    es.append(torch.sigmoid(e).float().cpu().numpy())
+  if not hs:
+    return np.zeros((0,) + GRID.shape, np.float32), np.zeros((0,) + GRID.shape, np.float32)
+  return np.concatenate(hs), np.concatenate(es)
+
+
+def _loss_config_from(d: dict) -> LossConfig:
+  d = dict(d)
+  d["terms"] = tuple(d["terms"])
+  return LossConfig(**d)
+
+
+def _net_config_from(d: dict) -> NetConfig:
+  d = dict(d)
+  for k in ("encoder_channels", "decoder_channels"):
+    d[k] = tuple(d[k])
+  return NetConfig(**d)
+
+
+def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, dict]:
+  """(model in eval mode, checkpoint dict); CheckpointError names what is wrong."""
+  path = Path(path)
+  if not path.exists():
+    raise CheckpointError(f"checkpoint not found: {path}")
+  try:
+    ck = torch.load(path, map_location=device, weights_only=True)
+  except Exception as e:  # truncated zip, not a torch file, foreign pickle
+    raise CheckpointError(f"{path}: corrupt or not a torch checkpoint ({type(e).__name__}: {str(e)[:200]})") from e
+  if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
+    raise CheckpointError(f"{path}: not an omnistair reconstruction checkpoint (format field missing)")
+  try:
+    net = _net_config_from(ck["net_config"])
+    model = build_model(net)
+    model.load_state_dict(ck["model"])
+  except (KeyError, TypeError, RuntimeError, ValueError) as e:
+    raise CheckpointError(f"{path}: checkpoint does not match its network config ({str(e)[:300]})") from e
+  model.to(device).eval()
+  return model, ck
+
+
+def evaluate_arrays(model: torch.nn.Module, fr: FrameArrays, device: torch.device | str = "cpu") -> dict[str, float]:
+  pred, _ = predict(model, fr.raw, fr.invalid, device=device)
+  return map_metrics(pred, fr.gt)
+
+
+def _lr_lambda(cfg: TrainConfig):
+  def f(step: int) -> float:
+    if step < cfg.warmup_steps:
+      return (step + 1) / cfg.warmup_steps
+    p = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps))
+    return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * p))
+  return f
+
+
+def train(cfg: TrainConfig) -> dict:
+  """Train a model; returns a summary (run dir, steps, wall time, final val metrics)."""
+  from torch.utils.tensorboard import SummaryWriter
+  from tqdm import tqdm
+
+  device = resolve_device(cfg.device)
+  if cfg.threads > 0:
+    torch.set_num_threads(cfg.threads)
+  out = Path(cfg.out)
+  out.mkdir(parents=True, exist_ok=True)
+  ckpt_path = out / "last.pt"
+  seed_everything(cfg.seed)
+  net = net_config_for(cfg)
+  model = build_model(net).to(device)
+  opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+  sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
+  gen = torch.Generator().manual_seed(cfg.seed)
+  step, history, elapsed_before = 0, [], 0.0
+  if cfg.resume and ckpt_path.exists():
+    _, ck = load_checkpoint(ckpt_path, device)
+    if ck["net_config"] != asdict(net):
+      raise CheckpointError(f"{ckpt_path}: resume with a different network config")
+    model.load_state_dict(ck["model"])
+    opt.load_state_dict(ck["optimizer"])
+    sched.load_state_dict(ck["scheduler"])
+    gen.set_state(ck["sampler_rng"])
+    torch.set_rng_state(ck["torch_rng"])
+    step, history, elapsed_before = int(ck["step"]), list(ck["history"]), float(ck.get("wall_s", 0.0))
+
+  train_fr = load_split(cfg.data, "train", cfg.train_frames)
+  val_fr = load_split(cfg.data, "val", cfg.val_frames)
+  if len(train_fr) == 0:
+    raise ValueError(f"{cfg.data}: the train split is empty")
+  raw, inv, gt = _tensors(train_fr, device)
+  n = len(train_fr)
+  writer = SummaryWriter(log_dir=str(out))
+  writer.add_text("config", f"```\n{cfg}\n{net}\nparams={count_parameters(model)}\n```", step)
+
+  def save() -> None:
+    torch.save({
+      "format": CKPT_FORMAT, "version": CKPT_VERSION, "omnistair_version": __version__,
+      "net_config": asdict(net), "loss_config": asdict(cfg.loss),
+      "train_config": {k: v for k, v in asdict(cfg).items() if k != "loss"},
+      "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+      "sampler_rng": gen.get_state(), "torch_rng": torch.get_rng_state(), "step": step,
+      "history": history, "params": count_parameters(model), "train_frames": n,
+      "wall_s": elapsed_before + (time.perf_counter() - t0),
+    }, ckpt_path.with_suffix(".tmp"))
+    ckpt_path.with_suffix(".tmp").replace(ckpt_path)
+
+  t0 = time.perf_counter()
+  bar = tqdm(total=cfg.steps, initial=step, desc=f"train {net.model}", unit="step", disable=not cfg.progress)
+  stopped_by_budget = False
+  model.train()
+  while step < cfg.steps:
+    idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
+    h, m, g = raw[idx], inv[idx], gt[idx]
+    if cfg.flip_augment:
+      flip = torch.rand(cfg.batch_size, generator=gen) < 0.5
+      h = torch.where(flip[:, None, None], h.flip(-1), h)
+      m = torch.where(flip[:, None, None], m.flip(-1), m)
+      g = torch.where(flip[:, None, None], g.flip(-1), g)
+    pred, logit = model(h, m)
+    loss, terms = region_loss(pred, logit, g, cfg.loss)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    sched.step()
+    step += 1
+    bar.update(1)
+    if step % 10 == 0 or step == 1:
+      writer.add_scalar("loss/total", float(loss.detach()), step)
+      for k, v in terms.items():
+        writer.add_scalar(f"loss/{k}", float(v.detach()), step)
+      writer.add_scalar("lr", sched.get_last_lr()[0], step)
+      bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+    if step % cfg.eval_every == 0 or step == cfg.steps:
+      if len(val_fr):
+        vm = evaluate_arrays(model, val_fr, device)
+        model.train()
+        for k, v in vm.items():
+          writer.add_scalar(f"val/{k}", v, step)
+        history.append({"step": step, **vm})
+    budget_hit = cfg.max_minutes is not None and (time.perf_counter() - t0) / 60 >= cfg.max_minutes
+    if step % cfg.ckpt_every == 0 or step == cfg.steps or budget_hit:
+      save()
+    if budget_hit and step < cfg.steps:
+      stopped_by_budget = True
+      break
+  bar.close()
+  save()
+  writer.close()
+  return {"run": str(out), "checkpoint": str(ckpt_path), "model": net.model, "params": count_parameters(model),
+          "steps": step, "target_steps": cfg.steps, "stopped_by_budget": stopped_by_budget,
+          "wall_s": elapsed_before + time.perf_counter() - t0, "train_frames": n,
+          "val": history[-1] if history else None}
+
+
+ABLATION_ROWS = (
+  ("Baseline", "baseline", ("h", "e")),
+  ("EGAU", "egau", ("h", "e")),
+  ("EGAU +Lr", "egau", ("h", "e", "r")),
+  ("EGAU +Lr+Ls", "egau", ("h", "e", "r", "s")),
+  ("EGAU +Lr+Ls+Lg", "egau", LOSS_TERMS),
+)
+"""The five rows of Table II: (label, model, loss terms)."""

@@ -1,0 +1,133 @@
+"""The onnxruntime reconstruction runner: parity with torch on real frames, no torch import, bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from omnistair.grid import GRID, NX, NY
+from omnistair.perception.local_map import LocalMap
+from omnistair.perception.recon_onnx import (SHIPPED_MODEL, ReconInputError, ReconModelError, ReconRunner)
+
+
+@pytest.fixture(scope="module")
+def real_frames():
+  """Frames of the real simulated pipeline (Mid-360 ray casting, ray drop, rolling map) on stairs."""
+  from omnistair.sim.pipeline import generate_frames
+  from omnistair.terrain.curriculum import sample_terrain
+
+  spec = sample_terrain("stairs_up", 6, np.random.default_rng(0))
+  fr = list(generate_frames(spec, seed=3, n_frames=12))
+  raw = np.stack([f.raw for f in fr])
+  inv = np.stack([f.invalid for f in fr])
+  gt = np.stack([f.gt for f in fr])
+  assert inv.any() and (~inv).any()
+  return raw, inv, gt
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+  """A full-size EGAU after 2 training steps (BN statistics away from init), exported to ONNX."""
+  from omnistair.recon.export import export_onnx
+  from omnistair.recon.generate import GenerateConfig, generate_dataset
+  from omnistair.recon.train import TrainConfig, train
+
+  d = tmp_path_factory.mktemp("onnx")
+  generate_dataset(GenerateConfig(out=str(d / "data"), frames=40, frames_per_terrain=20, heldout_frames=0,
+                                  workers=1, source="synthetic"), progress=False)
+  s = train(TrainConfig(data=str(d / "data"), out=str(d / "run"), steps=2, batch_size=8, warmup_steps=1,
+                        eval_every=2, ckpt_every=2, val_frames=8, progress=False, threads=1))
+  export_onnx(s["checkpoint"], d / "egau.onnx")
+  return s["checkpoint"], d / "egau.onnx"
+
+
+def test_torch_onnxruntime_parity_on_real_frames(exported, real_frames):
+  from omnistair.recon.train import load_checkpoint, predict
+
+  ckpt, path = exported
+  raw, inv, _ = real_frames
+  model, _ = load_checkpoint(ckpt)
+  th, te = predict(model, raw, inv)
+  r = ReconRunner(path, num_threads=1)
+  assert r.params == 2791947 and "CPUExecutionProvider" in r.providers
+  out = r.run(raw, inv)
+  assert out.height.shape == raw.shape and out.height.dtype == np.float32
+  assert np.abs(out.height - th).max() <= 1e-4
+  assert np.abs(out.edge_prob - te).max() <= 1e-4
+  one = r.run(raw[0], inv[0])  # single map, no batch axis
+  assert one.height.shape == (NX, NY) and np.abs(one.height - th[0]).max() <= 1e-4
+
+
+def test_metadata_records_grid_version_and_normalisation(exported):
+  r = ReconRunner(exported[1])
+  grid = json.loads(r.metadata["omnistair.grid"])
+  assert grid == {"nx": 28, "ny": 20, "resolution": 0.05, "x_min": -0.7, "y_min": -0.5}
+  norm = json.loads(r.metadata["omnistair.normalization"])
+  assert norm["height_scale"] == 0.5 and norm["residual_input"] is True
+  assert r.metadata["omnistair.version"]
+
+
+def test_runner_does_not_import_torch(exported, tmp_path):
+  code = ("import sys, numpy as np\n"
+          "from omnistair.perception.recon_onnx import ReconRunner\n"
+          f"r = ReconRunner({str(exported[1])!r})\n"
+          "r.run(np.zeros((28, 20), np.float32), np.ones((28, 20), bool))\n"
+          "assert 'torch' not in sys.modules, 'torch was imported'\n")
+  subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_reconstruct_local_map(exported, real_frames):
+  raw, inv, _ = real_frames
+  lm = LocalMap(raw[0], inv[0], t=1.5, info={"src": "rolling"})
+  dense, edge = ReconRunner(exported[1]).reconstruct(lm)
+  assert dense.coverage == 1.0 and dense.t == 1.5 and dense.info["reconstructed"]
+  assert edge.shape == GRID.shape and (edge >= 0).all() and (edge <= 1).all()
+
+
+def test_bad_inputs_name_the_problem(exported):
+  r = ReconRunner(exported[1])
+  h = np.zeros((NX, NY), np.float32)
+  m = np.zeros((NX, NY), bool)
+  with pytest.raises(ReconInputError, match="mask is missing"):
+    r.run(h, None)
+  with pytest.raises(ReconInputError, match=r"must be \[28, 20\]"):
+    r.run(np.zeros((20, 28), np.float32), np.zeros((20, 28), bool))
+  with pytest.raises(ReconInputError, match="mask shape"):
+    r.run(h, np.zeros((1, NX, NY), bool))
+  with pytest.raises(ReconInputError, match="dtype must be float32"):
+    r.run(h.astype(np.int32), m)
+  with pytest.raises(ReconInputError, match="mask dtype must be bool"):
+    r.run(h, m.astype(np.float32))
+  bad = h.copy()
+  bad[3, 4] = np.nan
+  with pytest.raises(ReconInputError, match="1 NaN/inf"):
+    r.run(bad, m)
+
+
+def test_bad_model_files_name_the_problem(tmp_path, exported):
+  with pytest.raises(ReconModelError, match="not found"):
+    ReconRunner(tmp_path / "missing.onnx")
+  corrupt = tmp_path / "corrupt.onnx"
+  corrupt.write_bytes(exported[1].read_bytes()[:5000])
+  with pytest.raises(ReconModelError, match="corrupt"):
+    ReconRunner(corrupt)
+  import onnx
+  from onnx import TensorProto, helper
+
+  g = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g",
+                        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+                        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])])
+  foreign = tmp_path / "foreign.onnx"
+  onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)]), foreign)
+  with pytest.raises(ReconModelError, match="not an omnistair reconstruction model"):
+    ReconRunner(foreign)
+  proto = onnx.load(str(exported[1]))
+  for p in proto.metadata_props:
+    if p.key == "omnistair.grid":
+      p.value = json.dumps({"nx": 32, "ny": 32, "resolution": 0.05, "x_min": -0.8, "y_min": -0.8})
+  other_grid = tmp_path / "grid.onnx"
+  onnx.save(proto, other_grid)
+  with pytest.raises(ReconModelError, match="differs from omnistair.grid.GRID"):
+    ReconRunner(other_grid)

@@ -1,0 +1,78 @@
+"""Dataset generation plumbing (shards, splits, determinism, processes) with the synthetic stand-in."""
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from omnistair.perception.metrics import edge_flat_masks
+from omnistair.recon.dataset import DatasetError, load_split, read_meta, read_shard
+from omnistair.recon.generate import GenerateConfig, generate_dataset, plan_terrains, split_of
+
+
+def _digest(d: Path) -> dict[str, str]:
+  return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.rglob("*.npz"))}
+
+
+def _cfg(out, **kw) -> GenerateConfig:
+  base = dict(out=str(out), frames=100, frames_per_terrain=10, shard_frames=25, workers=1, source="synthetic",
+              heldout_frames=20)
+  base.update(kw)
+  return GenerateConfig(**base)
+
+
+def test_splits_are_by_terrain_and_cover_all_frames(tmp_path):
+  meta = generate_dataset(_cfg(tmp_path), progress=False)
+  assert [split_of(k) for k in range(10)] == ["train"] * 8 + ["val", "test"]
+  assert meta["splits"]["train"]["frames"] == 80 and meta["splits"]["val"]["frames"] == 10
+  assert meta["splits"]["test"]["frames"] == 10 and meta["splits"]["heldout"]["frames"] == 20
+  seen = {}
+  for split in ("train", "val", "test", "heldout"):
+    fr = load_split(tmp_path, split)
+    assert len(fr) == meta["splits"][split]["frames"]
+    for k in np.unique(fr.terrain):
+      assert meta["terrains"][k]["split"] == split
+      assert seen.setdefault(int(k), split) == split
+    assert (fr.raw[fr.invalid] == 0).all()
+    assert (fr.edge == edge_flat_masks(fr.gt)[0]).all()
+  held = {meta["terrains"][k]["family"] for k in np.unique(load_split(tmp_path, "heldout").terrain)}
+  assert held <= {"narrow_stairs_up", "narrow_stairs_down"}
+  assert len(read_shard(tmp_path / meta["splits"]["train"]["shards"][0])) == 25
+
+
+def test_same_seed_gives_identical_files_and_processes_do_not_change_them(tmp_path):
+  generate_dataset(_cfg(tmp_path / "a", seed=3), progress=False)
+  generate_dataset(_cfg(tmp_path / "b", seed=3, workers=2), progress=False)
+  generate_dataset(_cfg(tmp_path / "c", seed=4), progress=False)
+  assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+  assert (tmp_path / "a" / "meta.json").read_text() == (tmp_path / "b" / "meta.json").read_text()
+  assert _digest(tmp_path / "a") != _digest(tmp_path / "c")
+
+
+def test_plan_is_deterministic_and_families_vary():
+  a = plan_terrains(GenerateConfig(out="x", frames=2000, frames_per_terrain=10, seed=1))
+  b = plan_terrains(GenerateConfig(out="x", frames=2000, frames_per_terrain=10, seed=1))
+  assert a == b
+  fams = {j.family for j in a if j.split != "heldout"}
+  assert fams == {"stairs_up", "stairs_down", "slope_up", "slope_down", "flat", "mixed"}
+  for j in a:
+    if j.split == "heldout":
+      st = j.spec["features"][0]
+      assert st["treads"][0] == pytest.approx(0.20) and 0.18 <= abs(st["risers"][0]) <= 0.23
+
+
+def test_custom_terrain_spec_file(tmp_path):
+  spec = tmp_path / "t.json"
+  spec.write_text('{"features": [{"type": "box", "center": [0.3, 0.0], "size": [0.4, 2.0], "height": 0.15}]}')
+  meta = generate_dataset(_cfg(tmp_path / "d", terrain_spec=str(spec), frames=20), progress=False)
+  assert {t["family"] for t in meta["terrains"]} == {"custom"} and meta["splits"]["heldout"]["frames"] == 0
+
+
+def test_missing_and_corrupt_dataset_errors(tmp_path):
+  with pytest.raises(DatasetError, match="no dataset"):
+    read_meta(tmp_path)
+  bad = tmp_path / "bad.npz"
+  bad.write_bytes(b"not a zip")
+  with pytest.raises(DatasetError, match="not a readable shard"):
+    read_shard(bad)

@@ -1,0 +1,141 @@
+"""Each loss term on hand-made maps: a single 0.1 m step along x and a flat plane."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from omnistair.grid import NX, NY
+from omnistair.perception import metrics
+from omnistair.recon import losses as L
+
+STEP_ROW = 14  # rows >= 14 are 0.1 m high; Sobel reads 4 * 0.1 / (8 * 0.05) = 1 m/m on rows 13, 14
+
+
+def step_map(h: float = 0.1) -> torch.Tensor:
+  m = torch.zeros(1, NX, NY, dtype=torch.float64)
+  m[:, STEP_ROW:] = h
+  return m
+
+
+def flat_map() -> torch.Tensor:
+  return torch.zeros(1, NX, NY, dtype=torch.float64)
+
+
+def test_torch_sobel_equals_metrics_sobel_on_random_maps():
+  rng = np.random.default_rng(0)
+  h = rng.normal(scale=0.2, size=(5, NX, NY))
+  ref = metrics.sobel_magnitude(h)
+  got = L.sobel_magnitude(torch.from_numpy(h)).numpy()
+  np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+  gx, gy = metrics.sobel_xy(h)
+  tx, ty = L.sobel_xy(torch.from_numpy(h))
+  np.testing.assert_allclose(tx.numpy(), gx, atol=1e-12)
+  np.testing.assert_allclose(ty.numpy(), gy, atol=1e-12)
+
+
+def test_sobel_of_single_step_and_plane_slope():
+  m = L.sobel_magnitude(step_map())[0]
+  assert torch.allclose(m[13], torch.ones(NY, dtype=m.dtype)) and torch.allclose(m[14], torch.ones(NY, dtype=m.dtype))
+  assert float(m[:13].abs().max()) < 1e-12 and float(m[15:].abs().max()) < 1e-12
+  x = torch.arange(NX, dtype=torch.float64)[:, None].expand(NX, NY) * 0.05 * 0.3  # slope 0.3 m/m
+  inner = L.sobel_magnitude(x[None])[0, 1:-1]
+  assert torch.allclose(inner, torch.full_like(inner, 0.3))
+
+
+def test_sobel_magnitude_gradient_is_finite_on_a_flat_map():
+  h = flat_map().requires_grad_(True)
+  L.sobel_magnitude(h).sum().backward()
+  assert torch.isfinite(h.grad).all() and float(h.grad.abs().max()) == 0.0
+
+
+def test_masks_of_a_single_step():
+  _, edge, flat = L.edge_flat_masks(step_map())
+  assert int(edge.sum()) == 2 * NY and bool(edge[0, 13].all()) and bool(edge[0, 14].all())
+  assert int(flat.sum()) == NX * NY - 2 * NY
+  ne, nf = metrics.edge_flat_masks(step_map().numpy())
+  assert (ne == edge.numpy()).all() and (nf == flat.numpy()).all()
+
+
+def test_loss_h_global_mse_in_height_units():
+  gt = step_map()
+  assert float(L.loss_h(gt + 0.01, gt, unit=0.01)) == pytest.approx(1.0)
+  pred = gt.clone()
+  pred[0, 3, 4] += 0.02
+  assert float(L.loss_h(pred, gt, unit=0.01)) == pytest.approx(4.0 / (NX * NY))
+
+
+def test_loss_e_bce_against_edge_mask():
+  gt = step_map()
+  _, edge, _ = L.edge_flat_masks(gt)
+  zero = torch.zeros(1, NX, NY, dtype=torch.float64)
+  assert float(L.loss_e(zero, edge)) == pytest.approx(math.log(2.0))
+  logit = torch.where(edge, 3.0, -3.0).to(torch.float64)
+  assert float(L.loss_e(logit, edge)) == pytest.approx(math.log1p(math.exp(-3.0)))
+  # pos_weight multiplies only the edge cells' term: 40 of 560 cells at logit 0
+  want = (2 * NY * 2.0 + (NX * NY - 2 * NY)) * math.log(2.0) / (NX * NY)
+  assert float(L.loss_e(zero, edge, pos_weight=2.0)) == pytest.approx(want)
+
+
+def test_loss_r_l1_inside_edge_mask_only():
+  gt = step_map()
+  _, edge, _ = L.edge_flat_masks(gt)
+  pred = gt.clone()
+  pred[0, 13] += 0.03  # 20 of the 40 edge cells are off by 3 cm
+  pred[0, 0] += 0.5  # a flat-row error does not count
+  assert float(L.loss_r(pred, gt, edge, unit=0.01)) == pytest.approx(20 * 3.0 / 40)
+  _, edge_flat, _ = L.edge_flat_masks(flat_map())
+  assert float(L.loss_r(flat_map() + 0.1, flat_map(), edge_flat, unit=0.01)) == 0.0  # no edge cells
+
+
+def test_loss_s_on_a_flat_plane_checkerboard_and_offset():
+  gt = flat_map()
+  _, _, flat = L.edge_flat_masks(gt)
+  i, j = torch.meshgrid(torch.arange(NX), torch.arange(NY), indexing="ij")
+  checker = torch.where((i + j) % 2 == 0, 0.01, -0.01).to(torch.float64)[None]
+  # every neighbour difference is +-2 units: |d| + d^2 = 2 + 4
+  assert float(L.loss_s(checker, gt, flat, unit=0.01)) == pytest.approx(6.0)
+  assert float(L.loss_s(gt + 0.05, gt, flat, unit=0.01)) == pytest.approx(0.0)  # constant offset is smooth
+
+
+def test_loss_s_ignores_pairs_across_the_step():
+  gt = step_map()
+  _, _, flat = L.edge_flat_masks(gt)
+  assert float(L.loss_s(gt, gt, flat, unit=0.01)) == 0.0
+  pred = gt.clone()
+  pred[0, 0] += 0.01  # row 0 raised 1 cm: 20 x-pairs (0, 1) with d = -1 -> |d| + d^2 = 2
+  flat_rows = NX - 2
+  n_pairs = (13 - 1) * NY + (NX - 15 - 1) * NY + flat_rows * (NY - 1)
+  assert float(L.loss_s(pred, gt, flat, unit=0.01)) == pytest.approx(20 * 2.0 / n_pairs)
+
+
+def test_loss_g_adaptive_gradient_on_step_and_plane():
+  step, flat = step_map(), flat_map()
+  m_flat, _, _ = L.edge_flat_masks(flat)
+  m_step, _, _ = L.edge_flat_masks(step)
+  assert float(L.loss_g(flat, m_flat, alpha=2.0)) == 0.0
+  # a phantom step on a flat plane: |M_pred - 0| = 1 on 40 cells, weight 1
+  assert float(L.loss_g(step, m_flat, alpha=2.0)) == pytest.approx(40 / (NX * NY))
+  # a melted step: |0 - 1| = 1 on 40 cells, weight 1 + alpha * 1
+  assert float(L.loss_g(flat, m_step, alpha=2.0)) == pytest.approx(40 * 3.0 / (NX * NY))
+
+
+def test_region_loss_sums_enabled_terms_with_weights():
+  gt = step_map()
+  pred = gt + 0.01
+  logit = torch.zeros_like(gt)
+  cfg = L.LossConfig(terms=("h", "e", "r"), lambda_e=2.0, lambda_r=3.0)
+  total, terms = L.region_loss(pred, logit, gt, cfg)
+  assert set(terms) == {"h", "e", "r"}
+  assert float(total) == pytest.approx(1.0 + 2.0 * math.log(2.0) + 3.0 * 1.0)
+  total_h, terms_h = L.region_loss(pred, logit, gt, L.LossConfig(terms=("h",)))
+  assert set(terms_h) == {"h"} and float(total_h) == pytest.approx(1.0)
+
+
+def test_bad_loss_terms_are_rejected():
+  with pytest.raises(ValueError, match="subset"):
+    L.parse_terms("h,x")
+  with pytest.raises(ValueError, match="non-empty"):
+    L.parse_terms("")
+  assert L.parse_terms("h, e,g") == ("h", "e", "g")

@@ -1,0 +1,68 @@
+import pytest
+import torch
+
+from omnistair.grid import NX, NY
+from omnistair.recon.models import (EGAU, LateBranchUNet, NetConfig, baseline_config, build_model, count_parameters,
+                                    egau_config, light_egau_config)
+
+PAPER_PARAMS = 2.76e6
+
+
+def test_egau_has_the_papers_size_and_baseline_matches_within_10_percent():
+  n_egau = count_parameters(EGAU(egau_config()))
+  n_base = count_parameters(LateBranchUNet(baseline_config()))
+  print(f"EGAU params {n_egau}, baseline params {n_base}, light EGAU {count_parameters(EGAU(light_egau_config()))}")
+  assert abs(n_egau - PAPER_PARAMS) / PAPER_PARAMS < 0.02
+  assert abs(n_base - n_egau) / n_egau < 0.10
+
+
+@pytest.mark.parametrize("cfg", [egau_config(8), baseline_config(8)])
+def test_shapes_and_four_levels(cfg):
+  model = build_model(cfg).eval()
+  sizes = []
+  hooks = [b.register_forward_hook(lambda m, i, o: sizes.append(tuple(o.shape[-2:]))) for b in model.encoder.blocks]
+  h, e = model(torch.zeros(3, NX, NY), torch.zeros(3, NX, NY, dtype=torch.bool))
+  for k in hooks:
+    k.remove()
+  assert h.shape == (3, NX, NY) and e.shape == (3, NX, NY)
+  assert sizes == [(28, 20), (14, 10), (7, 5), (4, 3)]
+
+
+def test_egau_height_stream_receives_the_edge_stream_at_every_level():
+  torch.manual_seed(0)
+  model = EGAU(egau_config(8)).eval()
+  h = torch.randn(2, NX, NY) * 0.1
+  inv = torch.rand(2, NX, NY) < 0.5
+  out, _ = model(h, inv)
+  out.sum().backward()
+  for lvl, dec in enumerate(model.edge_decoder):
+    g = dec[0].weight.grad
+    assert g is not None and float(g.abs().sum()) > 0, f"edge decoder level {lvl + 1} does not reach the height output"
+  for lvl, phi in enumerate(model.align):
+    assert float(phi[0].weight.grad.abs().sum()) > 0, f"Phi at level {lvl + 1} unused"
+
+
+def test_baseline_height_output_does_not_depend_on_the_edge_head():
+  model = LateBranchUNet(baseline_config(8)).eval()
+  out, _ = model(torch.randn(1, NX, NY) * 0.1, torch.zeros(1, NX, NY, dtype=torch.bool))
+  out.sum().backward()
+  assert all(p.grad is None or float(p.grad.abs().sum()) == 0 for p in model.edge_head.parameters())
+
+
+def test_residual_input_passes_measured_cells_through_a_zero_head():
+  model = EGAU(egau_config(8)).eval()
+  torch.nn.init.zeros_(model.height_head.weight)
+  torch.nn.init.zeros_(model.height_head.bias)
+  h = torch.randn(1, NX, NY) * 0.1
+  inv = torch.rand(1, NX, NY) < 0.4
+  with torch.no_grad():
+    out, _ = model(torch.where(inv, torch.zeros_like(h), h), inv)
+    out2, _ = model(torch.where(inv, torch.full_like(h, 7.0), h), inv)
+  assert torch.equal(out[~inv], h[~inv]) and float(out[inv].abs().max()) == 0.0
+  # invalid cells are ignored even if they hold garbage
+  assert torch.equal(out, out2)
+
+
+def test_unknown_model_is_rejected():
+  with pytest.raises(ValueError, match="must be one of"):
+    build_model(NetConfig(model="unet3d"))
