@@ -60,9 +60,9 @@ class Mid360Cfg:
   noise_sigma0: float = 0.015  # m, range noise sigma at r = 0
   noise_sigma_per_m: float = 0.0005  # m per m of range: sigma(10 m) = 0.02 m
   p_random: float = 0.02  # random drop probability per return
-  incidence_start: float = math.radians(60.0)  # rad: incidence drop starts
-  incidence_end: float = math.radians(85.0)  # rad: incidence drop reaches incidence_drop_max
-  incidence_drop_max: float = 0.9
+  incidence_start: float = math.radians(70.0)  # rad: incidence drop starts
+  incidence_end: float = math.radians(88.0)  # rad: incidence drop reaches incidence_drop_max
+  incidence_drop_max: float = 0.8
   steep_start: float = math.radians(45.0)  # rad of surface tilt: steep-face drop starts
   steep_end: float = math.radians(80.0)  # rad of surface tilt: full steep-face drop
   steep_drop_max: float = 0.6  # drop probability on vertical terrain faces (stair risers)
@@ -191,7 +191,12 @@ class Mid360:
     """Cast the next frame from the current site pose of ``data`` and apply the return model."""
     cfg = self.cfg
     pos, mat = self.sensor_pose(data)
-    local = self.dirs[self.next_window()]  # [n, 3] sensor frame
+    start = self.index
+    if start + cfg.rays_per_frame <= self.n_pattern:  # contiguous window: a view, no copy
+      self.index = (start + cfg.rays_per_frame) % self.n_pattern
+      local = self.dirs[start:start + cfg.rays_per_frame]  # [n, 3] sensor frame
+    else:
+      local = self.dirs[self.next_window()]  # [n, 3] sensor frame
     world = local @ mat.T  # [n, 3]
     t0 = time.perf_counter()
     geomid, dist, normal = self.cast(data, pos, world)
@@ -244,16 +249,17 @@ def bench_lidar(n_frames: int = 50, seed: int = 0, cfg: Mid360Cfg = Mid360Cfg())
   build_s = time.perf_counter() - t0
   robot = KinematicG1(model)
   lidar = Mid360(model, cfg, np.random.default_rng(seed))
-  times, cast_times, returns, robot_hits = [], [], [], []
+  times, cpu_times, cast_times, returns, robot_hits = [], [], [], [], []
   for k in range(n_frames + 3):  # 3 warm-up frames
     phase = (k * cfg.frame_dt / 0.8) % 1.0  # 0.8 s gait cycle
     robot.set_state(np.array([(0.3 * k * cfg.frame_dt) % 0.6, 0.0, gait_base_height()]),
                     np.array([1.0, 0.0, 0.0, 0.0]), gait_joint_pos(phase, stride=0.3, lift=0.1))
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     scan = lidar.scan(robot.data)
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, time.thread_time() - c
     if k >= 3:
       times.append(dt)
+      cpu_times.append(dc)
       cast_times.append(lidar.last_raycast_s)
       returns.append(scan.n_returns)
       robot_hits.append(int(scan.hit_robot.sum()))
@@ -264,6 +270,7 @@ def bench_lidar(n_frames: int = 50, seed: int = 0, cfg: Mid360Cfg = Mid360Cfg())
     "rays_per_frame": cfg.rays_per_frame,
     "ms_median": median,
     "ms_p99": float(np.percentile(ms, 99)),
+    "cpu_ms_median": float(np.median(cpu_times) * 1e3),  # thread CPU time: robust to shared cores
     "raycast_ms_median": float(np.median(cast_times) * 1e3),
     "rays_per_s": cfg.rays_per_frame / (median / 1e3),
     "returns_per_frame": float(np.mean(returns)),

@@ -72,6 +72,19 @@ def test_window_advances_and_wraps(flat_model):
   assert lidar.index == 40000
 
 
+def test_scan_uses_the_wrapped_window(flat_model):
+  robot = _stand(flat_model)
+  cfg = dataclasses.replace(EXACT, start_index=790000)
+  scan = Mid360(flat_model, cfg, np.random.default_rng(0)).scan(robot.data)
+  lidar = Mid360(flat_model, cfg, np.random.default_rng(0))
+  idx = lidar.next_window()
+  np.testing.assert_array_equal(idx[:10000], np.arange(790000, 800000))
+  pos, mat = lidar.sensor_pose(robot.data)
+  gid, dist, _ = lidar.cast(robot.data, pos, lidar.dirs[idx] @ mat.T)
+  ok = (gid >= 0) & (dist >= cfg.min_range) & (dist <= cfg.max_range)
+  np.testing.assert_allclose(scan.points_world, pos + (lidar.dirs[idx] @ mat.T)[ok] * dist[ok, None])
+
+
 def test_counts_add_up_and_deterministic(stairs_model):
   robot = _stand(stairs_model)
   a = Mid360(stairs_model, Mid360Cfg(), np.random.default_rng(7)).scan(robot.data)
@@ -157,7 +170,7 @@ def test_drop_probabilities_model():
   assert drop_probabilities(cfg, one, one, t)[0] == 0.0  # normal incidence on a tread
   assert drop_probabilities(cfg, one, 0 * one, t)[0] == pytest.approx(cfg.steep_drop_max)  # riser, head-on
   assert drop_probabilities(cfg, one, 0 * one, ~t)[0] == 0.0  # robot surfaces: no gradient drop
-  graze = np.cos(np.radians(89.0)) * one
+  graze = np.cos(np.radians(89.5)) * one
   assert drop_probabilities(cfg, graze, one, t)[0] == pytest.approx(cfg.incidence_drop_max)
   cos = np.cos(np.radians(np.linspace(0, 90, 50)))
   p = drop_probabilities(cfg, cos, np.ones(50), np.ones(50, bool))
