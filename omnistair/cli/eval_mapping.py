@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -14,24 +15,31 @@ DIRECTIONS = ("forward_up", "forward_down", "backward_up", "backward_down", "lat
 KEYS = ("coverage", "g_mse", "e_mae", "f_mae", "f_rgh")
 
 
-def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.6, lateral_speed: float = 0.5):
-  """Walk every stairs feature in every direction; returns the JSON document (see `main`)."""
+def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.6, lateral_speed: float = 0.5,
+                     cell_statistic: str = "median"):
+  """Walk every stairs feature in every direction; returns the JSON document (see `main`).
+
+  Only the last segment of each route is scored (the walk itself, or the stepping in place after
+  walking onto the landing); the segments before it populate the map as an approach would.
+  """
+  from omnistair.perception.rolling_map import RollingMapCfg
   from omnistair.sim.courses import stairs_traversals
   from omnistair.sim.evaluation import MapAccumulator
   from omnistair.sim.motion import Route, Segment
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
 
-  doc = {"terrain": spec.name, "seed": seed, "speed": speed, "lateral_speed": lateral_speed, "routes": {},
+  doc = {"terrain": spec.name, "seed": seed, "cell_statistic": cell_statistic, "speed": speed, "lateral_speed": lateral_speed, "routes": {},
          "per_direction": {}}
   per_dir: dict[str, MapAccumulator] = {d: MapAccumulator() for d in DIRECTIONS}
   for fi, flight in enumerate(spec.stairs()):
     for name, route in stairs_traversals(flight, speed, lateral_speed).items():
       # Stand still for `warmup` s first so the map is populated as it would be when walking up to the stairs.
       route = Route(route.start_xy, route.start_yaw, (Segment(warmup, gait=False, name="warmup"),) + route.segments)
-      sim = MappingSim(spec, PipelineCfg(), seed=seed + 1000 * fi)
+      sim = MappingSim(spec, PipelineCfg(map=RollingMapCfg(cell_statistic=cell_statistic)), seed=seed + 1000 * fi)
       acc = MapAccumulator()
+      last = len(route.segments) - 1
       for step in sim.run(route):
-        if step.segment == 0:
+        if step.segment != last:
           continue
         acc.add_step(step)
         per_dir[name].add_step(step)
@@ -41,7 +49,8 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
   return doc
 
 
-def main(terrain_spec: Path | None = None, seed: int = 0, json_out: JsonFlag = False) -> int:
+def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Literal["median", "max"] = "median",
+         json_out: JsonFlag = False) -> int:
   """Coverage and error (G-MSE, E-MAE, F-MAE, F-Rgh on valid cells) of both maps per direction.
 
   Every stairs feature of the spec is walked along its centre line forward, backward and sideways,
@@ -53,6 +62,7 @@ def main(terrain_spec: Path | None = None, seed: int = 0, json_out: JsonFlag = F
   Args:
     terrain_spec: YAML/JSON course (default: the built-in demo course).
     seed: simulation seed.
+    cell_statistic: rolling-map cell statistic (see docs/perception.md).
     json_out: print JSON instead of a table.
   """
   from omnistair.sim.courses import demo_course
@@ -62,7 +72,7 @@ def main(terrain_spec: Path | None = None, seed: int = 0, json_out: JsonFlag = F
   if not spec.stairs():
     print(f"omnistair eval mapping: {spec.name} has no stairs feature")
     return 2
-  doc = evaluate_mapping(spec, seed)
+  doc = evaluate_mapping(spec, seed, cell_statistic=cell_statistic)
   if json_out:
     print(json.dumps(doc, indent=2))
     return 0

@@ -143,15 +143,18 @@ def expire_rows(row0, nrows, slot_t, t_expired):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
-              bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_singles):  # pragma: no cover
+              bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_per_cell,
+              use_max):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
-  Cell statistic: the highest *supported* point (merged from >= 2 returns); a cell with single
-  returns only takes their median, so one stray return never sets a cell that has support. Returns (height, invalid, confidence).
+  Cell statistic: the median (or, with ``use_max``, the highest) of the cell's *supported* points
+  (slots merged from >= 2 returns); a cell with single returns only takes their median, so one
+  stray return never sets a cell that has support. Returns (height, invalid, confidence).
   """
-  best = np.full((nx, ny), -np.inf)
   conf_cell = np.zeros((nx, ny))
-  singles = np.empty((nx, ny, max_singles))
+  sup = np.empty((nx, ny, max_per_cell))
+  nsup = np.zeros((nx, ny), np.int64)
+  singles = np.empty((nx, ny, max_per_cell))
   nsing = np.zeros((nx, ny), np.int64)
   p2 = protect_r * protect_r
   for p in range(xyz.shape[0]):
@@ -180,17 +183,21 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
     if c > conf_cell[i, j]:
       conf_cell[i, j] = c
     if cnt[p] >= 2:
-      if h > best[i, j]:
-        best[i, j] = h
-    elif nsing[i, j] < max_singles:
+      if nsup[i, j] < max_per_cell:
+        sup[i, j, nsup[i, j]] = h
+        nsup[i, j] += 1
+      elif use_max:
+        sup[i, j, 0] = max(sup[i, j, 0], h)
+    elif nsing[i, j] < max_per_cell:
       singles[i, j, nsing[i, j]] = h
       nsing[i, j] += 1
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
   for i in range(nx):
     for j in range(ny):
-      if best[i, j] > -np.inf:
-        height[i, j] = best[i, j]
+      if nsup[i, j] > 0:
+        v = sup[i, j, :nsup[i, j]]
+        height[i, j] = v.max() if use_max else np.median(v)
         invalid[i, j] = False
       elif nsing[i, j] > 0:
         height[i, j] = np.median(singles[i, j, :nsing[i, j]])

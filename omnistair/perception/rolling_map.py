@@ -81,7 +81,10 @@ class RollingMapCfg:
   """A base jump larger than this between two fusions re-anchors (clears) the map (m)."""
   expire_rows_per_fusion: int = 40
   """Column rows swept for expired points at each fusion (the whole window every W/40 fusions)."""
-  max_singles_per_cell: int = 16
+  max_points_per_cell: int = 32
+  """Points kept per output cell for the cell statistic."""
+  cell_statistic: str = "median"
+  """'median' or 'max' of the supported points of a cell (see the module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -281,7 +284,7 @@ class RollingMap:
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_singles_per_cell)
+      g.x_min, g.y_min, c.max_points_per_cell, c.cell_statistic == "max")
     return LocalMap(height, invalid, float(t),
                     {"status": "ok", "version": snap.version, "snapshot_t": snap.t,
                      "n_points": int(snap.xyz.shape[0]), "confidence": conf.astype(np.float32)})

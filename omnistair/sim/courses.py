@@ -55,6 +55,8 @@ def stairs_traversals(f: Stairs, speed: float = 0.6, lateral_speed: float = 0.5,
                                          (Segment(dist / speed, vx=-speed, name=f"backward_{updown}"),))
     routes[f"lateral_{updown}"] = Route(at(u0), travel + math.pi / 2,
                                         (Segment(dist / lateral_speed, vy=-lateral_speed, name=f"lateral_{updown}"),))
-  top = u_hi if ascending else u_lo + 0.6
-  routes["in_place_landing"] = Route(at(top), f.yaw, (Segment(in_place, name="in_place_landing"),))
+  # Walk up onto the landing first (as a robot arrives there), then step in place.
+  up = routes["forward_up"]
+  routes["in_place_landing"] = Route(up.start_xy, up.start_yaw,
+                                     up.segments + (Segment(in_place, name="in_place_landing"),))
   return routes
