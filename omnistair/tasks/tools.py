@@ -1,0 +1,176 @@
+"""Training, export and throughput benchmark of the stair tasks (mjlab / rsl_rl side of the CLI)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+import mjlab  # noqa: F401  (registers tasks through the entry points)
+from mjlab.envs import ManagerBasedRlEnv
+from mjlab.rl import RslRlVecEnvWrapper
+from mjlab.rl.exporter_utils import attach_metadata_to_onnx, get_base_metadata
+from mjlab.tasks.registry import load_env_cfg, load_rl_cfg, load_runner_cls
+from mjlab.tasks.velocity.rl import VelocityOnPolicyRunner
+from omnistair.grid import GRID
+
+CURRICULUM_KEY = "Curriculum/terrain_levels/mean"
+
+
+def pick_device(device: str = "auto") -> str:
+  if device == "auto":
+    return "cuda:0" if torch.cuda.is_available() else "cpu"
+  return device
+
+
+def make_env(task: str, num_envs: int, device: str, play: bool = False, seed: int | None = None,
+             env_cfg=None) -> ManagerBasedRlEnv:
+  cfg = env_cfg if env_cfg is not None else load_env_cfg(task, play=play)
+  cfg.scene.num_envs = num_envs
+  if seed is not None:
+    cfg.seed = seed
+  return ManagerBasedRlEnv(cfg=cfg, device=device)
+
+
+def make_runner(env: ManagerBasedRlEnv, task: str, log_dir: str | None, device: str,
+                overrides: dict | None = None):
+  agent = load_rl_cfg(task)
+  for k, v in (overrides or {}).items():
+    setattr(agent, k, v)
+  cls = load_runner_cls(task) or VelocityOnPolicyRunner
+  wrapped = RslRlVecEnvWrapper(env, clip_actions=agent.clip_actions)
+  return cls(wrapped, asdict(agent), log_dir, device), agent
+
+
+class _TimeUp(Exception):
+  pass
+
+
+def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, log_dir: str,
+          resume: str | None = None, device: str = "auto", seed: int = 42,
+          num_steps_per_env: int | None = None) -> dict:
+  """PPO on a stair task; writes checkpoints, the ONNX policy and the terrain-level curve to log_dir."""
+  device = pick_device(device)
+  out = Path(log_dir)
+  out.mkdir(parents=True, exist_ok=True)
+  env = make_env(task, num_envs, device, seed=seed)
+  overrides = {"seed": seed, "logger": "tensorboard", "upload_model": False}
+  if num_steps_per_env is not None:
+    overrides["num_steps_per_env"] = num_steps_per_env
+  runner, agent = make_runner(env, task, str(out), device, overrides)
+  if resume:
+    runner.load(resume)
+  # Terrain-level curve (Fig. 3b): the last curriculum value seen in each iteration.
+  curve: list[tuple[int, float]] = []
+  latest = {"level": float("nan")}
+  env_step = runner.env.step
+
+  def step(actions):
+    obs, rew, dones, extras = env_step(actions)
+    val = extras.get("log", {}).get(CURRICULUM_KEY)
+    if val is not None:
+      latest["level"] = float(val)
+    return obs, rew, dones, extras
+
+  runner.env.step = step
+  log_fn = runner.logger.log
+  t0 = time.time()
+  steps_per_it = num_envs * agent.num_steps_per_env
+
+  def log(**kw):
+    log_fn(**kw)
+    curve.append((int(kw["it"]), latest["level"]))
+    if minutes is not None and time.time() - t0 > minutes * 60:
+      raise _TimeUp
+
+  runner.logger.log = log
+  try:
+    runner.learn(num_learning_iterations=max_iterations, init_at_random_ep_len=True)
+  except _TimeUp:
+    runner.save(str(out / f"model_{runner.current_learning_iteration}.pt"))
+    runner.logger.stop_logging_writer()
+  wall = time.time() - t0
+  with open(out / "terrain_levels.csv", "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(["iteration", "mean_terrain_level"])
+    w.writerows(curve)
+  ckpts = sorted(out.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+  summary = {
+    "task": task, "device": device, "num_envs": num_envs, "iterations": len(curve),
+    "last_iteration": runner.current_learning_iteration, "wall_s": wall,
+    "env_steps_per_s": len(curve) * steps_per_it / wall if wall > 0 else 0.0,
+    "final_terrain_level": curve[-1][1] if curve else None,
+    "checkpoint": str(ckpts[-1]) if ckpts else None,
+  }
+  (out / "summary.json").write_text(json.dumps(summary, indent=2))
+  env.close()
+  return summary
+
+
+def deployment_metadata(env: ManagerBasedRlEnv, task: str) -> dict:
+  """mjlab's base metadata (joints, PD gains, default pose, action scale, obs terms) plus the map layout."""
+  meta = get_base_metadata(env, task)
+  om = env.observation_manager
+  groups = {g: {"terms": om.active_terms[g], "dims": [list(d) for d in om.group_obs_term_dim[g]]}
+            for g in ("actor", "actor_map")}
+  meta.update({
+    "task": task,
+    "policy_dt": float(env.step_dt),
+    "observation_layout": json.dumps(groups),
+    "map_grid": json.dumps({"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution,
+                            "x_min": GRID.x_min, "y_min": GRID.y_min, "frame": "foot frame F",
+                            "index": "map[i, j], i along +x (forward), j along +y (left)"}),
+    "map_history": int(om.get_term_cfg("actor_map", "height_map").history_length),
+    "map_history_order": "oldest first (mjlab circular buffer)",
+  })
+  return meta
+
+
+def export(checkpoint: str, task: str, out: str | None = None, device: str = "cpu") -> dict:
+  """ONNX policy (observation normalization baked in) with deployment metadata."""
+  env = make_env(task, 1, device, play=True)
+  runner, _ = make_runner(env, task, None, device, {"logger": "tensorboard", "upload_model": False})
+  runner.load(checkpoint, map_location=device)
+  path = Path(out) if out else Path(checkpoint).with_suffix(".onnx")
+  path.parent.mkdir(parents=True, exist_ok=True)
+  runner.export_policy_to_onnx(str(path.parent), path.name)
+  meta = deployment_metadata(env, task)
+  attach_metadata_to_onnx(str(path), meta)
+  policy = runner.alg.get_policy().as_onnx(verbose=False)
+  env.close()
+  return {"onnx": str(path), "inputs": list(policy.input_names), "metadata_keys": sorted(meta)}
+
+
+def steps_per_second(task: str, num_envs: int, steps: int, warmup: int, device: str) -> float:
+  """Env-steps per second of a task under zero actions (after warm-up and kernel compilation)."""
+  env = make_env(task, num_envs, device)
+  env.reset()
+  act = torch.zeros(num_envs, env.action_manager.total_action_dim, device=device)
+  for _ in range(warmup):
+    env.step(act)
+  if device.startswith("cuda"):
+    torch.cuda.synchronize()
+  t = time.perf_counter()
+  for _ in range(steps):
+    env.step(act)
+  if device.startswith("cuda"):
+    torch.cuda.synchronize()
+  dt = time.perf_counter() - t
+  env.close()
+  return num_envs * steps / dt
+
+
+def bench(task: str, stock_task: str, num_envs: int, steps: int, warmup: int, device: str = "auto") -> dict:
+  device = pick_device(device)
+  ours = steps_per_second(task, num_envs, steps, warmup, device)
+  stock = steps_per_second(stock_task, num_envs, steps, warmup, device)
+  return {"task": task, "stock_task": stock_task, "device": device, "num_envs": num_envs, "steps": steps,
+          "steps_per_s": ours, "stock_steps_per_s": stock, "step_time_ratio": stock / ours}
+
+
+os.environ.setdefault("MJLAB_WARP_QUIET", "1")
