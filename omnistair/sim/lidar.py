@@ -177,6 +177,7 @@ class Mid360:
   def cast(self, data: mujoco.MjData, pos: np.ndarray, world_dirs: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Raw mj_multiRay from pos [3] along world_dirs [n, 3]: (geom id [n] or -1, dist [n], normals [n, 3])."""
+    # The returned arrays are buffers reused by the next call; hits beyond max_range may be reported.
     n = world_dirs.shape[0]
     if n != self._geomid.shape[0]:
       self._geomid = np.empty(n, dtype=np.int32)

@@ -46,12 +46,10 @@ def _leg_ik(x: float, z: float, lateral: float) -> tuple[float, float, float, fl
 
 def gait_joint_pos(phase: float, stride: float = 0.25, lift: float = 0.08, lateral: float = 0.0,
                    leg_height: float = GAIT_LEG_HEIGHT, arm_swing: float = 0.3) -> dict[str, float]:
-  """Joint angles of a walking cycle at ``phase`` (cycles, wraps): left swings in [0, 0.5), right in [0.5, 1).
-
-  ``stride`` is the foot travel relative to the hip per half cycle (m, negative walks backward),
-  ``lateral`` the same sideways (m, positive = left), ``lift`` the swing-foot clearance (m).
-  Feet stay flat; the stance sole is ``gait_base_height(leg_height)`` below the pelvis.
-  """
+  """Joint angles of a walking cycle at ``phase`` (cycles, wraps): left swings in [0, 0.5), right in [0.5, 1)."""
+  # stride: foot travel relative to the hip per half cycle (m, negative walks backward); lateral: the
+  # same sideways (m, positive = left); lift: swing-foot clearance (m). Feet stay flat; the stance
+  # sole is gait_base_height(leg_height) below the pelvis.
   out = dict(DEFAULT_JOINT_POS)
   for side, offset in (("left", 0.0), ("right", 0.5)):
     s = (phase + offset) % 1.0
