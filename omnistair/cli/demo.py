@@ -31,6 +31,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   from omnistair import viz
 
   console = Console()
+  if not console.is_terminal:
+    console = Console(width=150)  # keep the table whole in logs and pipes
   out.mkdir(parents=True, exist_ok=True)
   spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
   route = demo_route()

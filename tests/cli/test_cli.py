@@ -1,0 +1,45 @@
+"""The `omnistair` command: routing, bench JSON keys, the demo's outputs."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from omnistair.cli.main import COMMANDS, main, resolve
+
+
+def run(*args, timeout=600):
+  r = subprocess.run([sys.executable, "-m", "omnistair.cli.main", *args], capture_output=True, text=True, timeout=timeout)
+  assert r.returncode == 0, r.stderr[-3000:]
+  return r.stdout
+
+
+def test_routing_and_unknown_commands(capsys):
+  assert resolve(["bench", "mapping", "--json"]) == ("bench mapping", ["--json"])
+  assert resolve(["demo", "--out", "x"]) == ("demo", ["--out", "x"])
+  assert main(["nope"]) == 2
+  assert "unknown command" in capsys.readouterr().err
+  assert all(":" in target for target, _ in COMMANDS.values())
+
+
+def test_bench_mapping_json_keys():
+  doc = json.loads(run("bench", "mapping", "--frames", "4", "--json"))
+  for k in ("fusion_ms_median", "fusion_ms_p99", "extract_ms_median", "extract_ms_p99", "points_per_s",
+            "memory_mb", "baseline_fusion_ms_median", "baseline_extract_ms_median"):
+    assert doc[k] > 0, k
+
+
+@pytest.mark.slow
+def test_demo_writes_figures_and_metrics(tmp_path):
+  out = run("demo", "--out", str(tmp_path), "--no-reconstruct")
+  assert "forward_ascent" in out
+  names = {p.name for p in tmp_path.iterdir()}
+  assert "timeline.png" in names and "metrics.json" in names
+  assert sum(n.startswith("phase_") for n in names) == 7
+  m = json.loads((tmp_path / "metrics.json").read_text())
+  ph = m["phases"]["00_forward_ascent"]
+  assert ph["frames"] > 100
+  assert 0.3 < ph["rolling_map"]["coverage"] <= 1.0
+  assert ph["rolling_map"]["f_mae"] < 0.02  # centimetre-level flat error on the raw map
+  assert m["latency_ms"]["extraction"]["median"] < 5.0

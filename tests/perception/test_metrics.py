@@ -1,0 +1,56 @@
+"""Metrics on hand-made maps: a flat plane, a plane of known slope, one step."""
+
+import math
+
+import numpy as np
+
+from omnistair.grid import GRID
+from omnistair.perception.metrics import (EDGE_THRESHOLD, edge_flat_masks, in_table2_units, map_metrics,
+                                          sobel_magnitude)
+
+XS = GRID.centers_xy()[..., 0]
+
+
+def test_plane_of_slope_s_reads_s():
+  s = math.tan(0.2)
+  g = sobel_magnitude(0.3 + s * XS)
+  np.testing.assert_allclose(g[1:-1, 1:-1], s, atol=1e-12)
+
+
+def test_step_edge_and_flat_masks():
+  h = np.where(XS >= 0.0, 0.15, 0.0)
+  edge, flat = edge_flat_masks(h)
+  # the step lies between rows 13 and 14: Sobel responds on both, 0.15 * 4 / 0.4 = 1.5 m/m
+  assert edge[13].all() and edge[14].all() and edge.sum() == 2 * GRID.ny
+  assert flat[:12].all() and flat[16:].all() and not flat[13:15].any()
+  assert np.isclose(sobel_magnitude(h)[13, 5], 1.5)
+  # a 0.4 rad slope is no edge
+  assert not edge_flat_masks(math.tan(0.4) * XS)[0].any()
+  assert EDGE_THRESHOLD > math.tan(0.4)
+
+
+def test_metrics_by_hand():
+  gt = np.where(XS >= 0.0, 0.15, 0.0)
+  pred = gt + 0.01
+  m = map_metrics(pred, gt)
+  assert np.isclose(m["g_mse"], 1e-4) and np.isclose(m["e_mae"], 0.01) and np.isclose(m["f_mae"], 0.01)
+  assert np.isclose(m["f_rgh"], 0.0) and m["coverage"] == 1.0
+  # an edge smeared over the flat side raises E-MAE and roughness
+  smeared = gt.copy()
+  smeared[14] = 0.075
+  m2 = map_metrics(smeared, gt)
+  assert np.isclose(m2["e_mae"], 0.075 / 2)
+  t = in_table2_units(m)
+  assert np.isclose(t["g_mse"], 1.0) and np.isclose(t["e_mae"], 1.0) and np.isclose(t["f_mae"], 10.0)
+
+
+def test_raw_maps_are_scored_on_valid_cells_only():
+  gt = np.zeros(GRID.shape)
+  pred = np.zeros(GRID.shape)
+  valid = np.ones(GRID.shape, bool)
+  valid[5, 5] = False
+  pred[5, 5] = 9.0  # garbage in an invalid cell does not count, nor does it fake roughness
+  m = map_metrics(pred, gt, valid)
+  assert m["g_mse"] == 0.0 and m["f_rgh"] == 0.0
+  assert np.isclose(m["coverage"], 1 - 1 / 560)
+  assert math.isnan(map_metrics(pred, gt, np.zeros(GRID.shape, bool))["g_mse"])
