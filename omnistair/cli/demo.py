@@ -46,11 +46,11 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     route = stairs_traversals(flights[0])["forward_up"]
   recon = None
   if reconstruct:
-    try:
-      from omnistair.perception.recon_onnx import load_default_reconstructor
+    from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
 
-      recon = load_default_reconstructor()
-    except (ImportError, FileNotFoundError, AttributeError) as e:
+    try:
+      recon = ReconRunner(num_threads=1)
+    except ReconModelError as e:
       console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
   sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline), seed=seed)
   names = [s.name for s in route.segments]
@@ -77,7 +77,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       h = None
       if recon is not None:
         t0 = time.perf_counter()
-        h, _ = recon(step.local.height, step.local.invalid)
+        h = recon.run(step.local.height, step.local.invalid).height
         rec["recon_ms"].append((time.perf_counter() - t0) * 1e3)
       acc.add_step(step, recon=h)
       mid = step.segment not in figure_steps and step.t >= phase_mid[step.segment]
