@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -88,11 +89,22 @@ def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
   rec = record_frames(frames, seed)
   ours = _time_map(RollingMap, rec, True)
   base = _time_map(ProbElevationMap, rec, False)
+  # A real frame returns about half of its 24,000 rays (sky, range, drop, self-filter); two
+  # consecutive frames merged and cut at 24,000 points give the "24k-point frame" figures.
+  merged = [dataclasses.replace(a, points=np.vstack([a.points, b.points])[:24_000]) for a, b in zip(rec[::2], rec[1::2])]
+  ours24 = _time_map(RollingMap, merged, True)
+  base24 = _time_map(ProbElevationMap, merged, False)
   result = dict(ours)
   result.update({f"baseline_{k}": v for k, v in base.items()})
+  for prefix, r in (("", ours24), ("baseline_", base24)):
+    result[f"{prefix}fusion_ms_median_24k"] = r["fusion_ms_median"]
+    result[f"{prefix}fusion_ms_p99_24k"] = r["fusion_ms_p99"]
+    result[f"{prefix}points_per_frame_24k"] = r["points_per_frame"]
   result["frames"] = len(rec)
-  result["targets"] = {"fusion_ms_median": 2.0, "extract_ms_median": 0.5}
-  result["targets_met"] = {"fusion": ours["fusion_ms_median"] <= 2.0, "extraction": ours["extract_ms_median"] <= 0.5}
+  result["targets"] = {"fusion_ms_median_24k": 2.0, "points_per_s": 1e7, "extract_ms_median": 0.5}
+  result["targets_met"] = {"fusion_24k": ours24["fusion_ms_median"] <= 2.0,
+                           "points_per_s_10M": ours["points_per_s"] >= 1e7,
+                           "extraction": ours["extract_ms_median"] <= 0.5}
   _print(result, json_out, "bench mapping (one thread, real Mid-360 frames)")
   return 0
 
@@ -108,8 +120,6 @@ def soak(minutes: float = 2.0, seed: int = 0, json_out: JsonFlag = False) -> int
     seed: simulation seed.
     json_out: print JSON instead of a table.
   """
-  import dataclasses
-
   from omnistair.perception.frames import FootFrame
   from omnistair.perception.rolling_map import RollingMap
 
