@@ -67,9 +67,9 @@ class RollingMapCfg:
   min_confidence: float = 0.05
   """Points below this confidence are removed (age > tau * ln(1 / 0.05) = 4.5 s)."""
   protect_radius: float = 0.75
-  """Radius of the self-protection cylinder Z_safe under the base (m). The head-mounted, inverted
-  Mid-360 (lowest ray about 55 deg below horizontal, ~1.2 m above the soles) cannot see the ground
-  closer than ~0.8 m, so the zone covers that blind disc."""
+  """Radius of the self-protection cylinder Z_safe under the base (m). The inverted head-mounted
+  Mid-360 cannot see the ground closer than 0.94-1.21 m, so this keeps the inner part of that blind
+  disc (where the feet go) and lets the rest decay normally."""
   protect_depth: float = 1.3
   """Depth of Z_safe below the base origin (m)."""
   min_range: float = 0.1
