@@ -22,14 +22,15 @@ def train(task: str = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, max_i
 def evaluate(checkpoint: str | None = None, policy: Literal["checkpoint", "zero"] = "checkpoint",
              task: str = "Omnistair-Stairs-Unitree-G1", heights: tuple[float, ...] = (0.05, 0.095, 0.14, 0.185, 0.23),
              tread: float = 0.3, duration_s: float = 10.0, repeats: int = 1, out_dir: str = "logs/omnistair/eval",
-             device: str = "auto", plots: bool = True, json: bool = False) -> int:
+             device: str = "auto", plots: bool = True, settle_s: float = 0.5, json: bool = False) -> int:
   """Safe stepping rate vs stair height per direction (Fig. 3a) and velocity tracking (Fig. 3c)."""
   from omnistair.tasks.evaluation import evaluate as _evaluate
 
   if policy == "checkpoint" and checkpoint is None:
     raise SystemExit("give --checkpoint FILE or --policy zero")
   res = _evaluate(task=task, checkpoint=checkpoint if policy == "checkpoint" else None, heights=heights,
-                  tread=tread, duration_s=duration_s, repeats=repeats, out_dir=out_dir, device=device, plots=plots)
+                  tread=tread, duration_s=duration_s, repeats=repeats, out_dir=out_dir, device=device, plots=plots,
+                  settle_s=settle_s)
   print(_json.dumps(res) if json else _json.dumps(res, indent=2))
   return 0
 

@@ -67,7 +67,8 @@ def _heights_of_rows(heights: tuple[float, ...]) -> list[float]:
 
 
 def evaluate(task: str, checkpoint: str | None, heights: tuple[float, ...], tread: float, duration_s: float,
-             repeats: int, out_dir: str, device: str = "auto", plots: bool = True) -> dict:
+             repeats: int, out_dir: str, device: str = "auto", plots: bool = True, settle_s: float = 0.5) -> dict:
+  """Run the evaluation; footsteps are counted after ``settle_s`` (the spawn drop is no step)."""
   device = pick_device(device)
   heights = tuple(sorted(heights))
   row_heights = _heights_of_rows(heights)  # the generator spaces risers linearly between min and max
@@ -111,7 +112,7 @@ def evaluate(task: str, checkpoint: str | None, heights: tuple[float, ...], trea
   num_act = env.action_manager.total_action_dim
   steps = int(math.ceil(duration_s / env.step_dt))
   with torch.inference_mode():
-    for _ in range(steps):
+    for k in range(steps):
       if policy is None:
         act = torch.zeros(n, num_act, device=device)
       else:
@@ -130,18 +131,19 @@ def evaluate(task: str, checkpoint: str | None, heights: tuple[float, ...], trea
       site_yaw = base_yaw(robot.data.site_quat_w[:, feet.site_ids].reshape(-1, 4)).view(n, 2)
       pts = sole_points(site_pos, site_yaw, sole)
       frac = unsupported_fraction(site_pos[..., 2], hf.sample(pts), sole.support_tol)
-      counter.update(first, riser, frac, active)
+      counting = active if k * env.step_dt >= settle_s else torch.zeros_like(active)
+      counter.update(first, riser & counting.unsqueeze(-1), frac, counting)
       if track_ids:
         vel_trace.append(float(robot.data.root_link_lin_vel_b[track_ids, 0].mean()))
   steps_e, haz_e = counter.steps.sum(-1), counter.hazards.sum(-1)
   riser_e, edge_e = counter.riser.sum(-1), counter.edge.sum(-1)
   result: dict = {"task": task, "policy": "zero" if checkpoint is None else checkpoint, "device": device,
-                  "tread": tread, "duration_s": duration_s, "repeats": repeats, "safe_stepping": {}}
+                  "tread": tread, "duration_s": duration_s, "settle_s": settle_s, "repeats": repeats, "safe_stepping": {}}
   for d in DIRECTIONS:
     for c, kind in enumerate(("ascent", "descent")):
       rows_out = []
       for r, h in enumerate(row_heights):
-        ids = [i for i, x in enumerate(layout) if x == (r, c, d) or (x[0] == r and x[1] == c and x[2] == d)]
+        ids = [i for i, x in enumerate(layout) if x == (r, c, d)]
         s, hz = float(steps_e[ids].sum()), float(haz_e[ids].sum())
         rows_out.append({"height": round(h, 4), "steps": int(s), "hazards": int(hz),
                          "riser_collisions": int(riser_e[ids].sum()), "edge_landings": int(edge_e[ids].sum()),

@@ -19,7 +19,6 @@ from mjlab.tasks.registry import load_env_cfg, load_rl_cfg, load_runner_cls
 from mjlab.tasks.velocity.rl import VelocityOnPolicyRunner
 from omnistair.grid import GRID
 
-CURRICULUM_KEY = "Curriculum/terrain_levels/mean"
 
 
 def pick_device(device: str = "auto") -> str:
@@ -65,26 +64,16 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   runner, agent = make_runner(env, task, str(out), device, overrides)
   if resume:
     runner.load(resume)
-  # Terrain-level curve (Fig. 3b): the last curriculum value seen in each iteration.
+  # Terrain-level curve (Fig. 3b): mean terrain level of all envs after each iteration.
   curve: list[tuple[int, float]] = []
-  latest = {"level": float("nan")}
-  env_step = runner.env.step
-
-  def step(actions):
-    obs, rew, dones, extras = env_step(actions)
-    val = extras.get("log", {}).get(CURRICULUM_KEY)
-    if val is not None:
-      latest["level"] = float(val)
-    return obs, rew, dones, extras
-
-  runner.env.step = step
+  terrain = env.scene.terrain
   log_fn = runner.logger.log
   t0 = time.time()
   steps_per_it = num_envs * agent.num_steps_per_env
 
   def log(**kw):
     log_fn(**kw)
-    curve.append((int(kw["it"]), latest["level"]))
+    curve.append((int(kw["it"]), float(terrain.terrain_levels.float().mean())))
     if minutes is not None and time.time() - t0 > minutes * 60:
       raise _TimeUp
 
