@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Train Omnistair-Stairs-Unitree-G1 on a CUDA machine for a fixed wall-clock budget and collect
+# everything a later session needs in one folder: checkpoint, ONNX policy (with metadata),
+# terrain-level curve (Fig. 3b), throughput, and a bench line.
+#
+#   scripts/gpu_train.sh [MINUTES=8] [RESUME_CHECKPOINT] [OUT_DIR=runs/gpu_<date>] [NUM_ENVS=4096]
+#
+# Keep checkpoints small: only the last checkpoint is kept in OUT_DIR (about 10 MB).
+set -euo pipefail
+MINUTES="${1:-8}"
+RESUME="${2:-}"
+OUT="${3:-runs/gpu_$(date +%Y%m%d_%H%M%S)}"
+NUM_ENVS="${4:-4096}"
+TASK="${TASK:-Omnistair-Stairs-Unitree-G1}"
+PY="${PY:-.venv/bin/python}"
+export MJLAB_WARP_QUIET=1
+mkdir -p "$OUT"
+"$PY" - <<'PY' > "$OUT/device.txt"
+import torch
+print(torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu")
+PY
+ARGS=(--task "$TASK" --num-envs "$NUM_ENVS" --minutes "$MINUTES" --log-dir "$OUT/run" --device auto --json)
+if [ -n "$RESUME" ]; then ARGS+=(--resume "$RESUME"); fi
+"$PY" -m omnistair.cli.main loco train "${ARGS[@]}" 2>&1 | tee "$OUT/train.log" | tail -n 1 > "$OUT/summary.json"
+CKPT=$("$PY" -c "import json,sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$OUT/summary.json")
+cp "$CKPT" "$OUT/model.pt"
+cp "$OUT/run/terrain_levels.csv" "$OUT/terrain_levels.csv"
+"$PY" -m omnistair.cli.main loco export --checkpoint "$OUT/model.pt" --task "$TASK" --out "$OUT/policy.onnx" --json \
+  | tail -n 1 > "$OUT/export.json"
+"$PY" -m omnistair.cli.main bench loco --num-envs "$NUM_ENVS" --steps 50 --warmup 10 --json | tail -n 1 > "$OUT/bench.json"
+# Drop the intermediate checkpoints and per-save ONNX copies; keep logs and the final files.
+find "$OUT/run" -name "model_*.pt" -delete
+find "$OUT/run" -name "*.onnx" -delete
+cat "$OUT/summary.json" "$OUT/bench.json"
