@@ -162,6 +162,15 @@ class RollingMap:
     extra = 0 if snap is None else sum(a.nbytes for a in (snap.xyz, snap.t_obs, snap.count, snap.protected))
     return int(sum(a.nbytes for a in arrays) + extra)
 
+  def warmup(self) -> None:
+    """Compile (or load from the on-disk cache) every kernel on a throwaway map, so the first real
+    fusion and extraction run at full speed."""
+    scratch = RollingMap(RollingMapCfg(window_size=1.0), self.grid)
+    pts = np.array([[0.1, 0.1, 0.0], [0.1, 0.1, 0.0]])
+    for t, dtype in ((1.0, np.float32), (2.0, np.float64)):
+      scratch.fuse(pts.astype(dtype), np.array([0.0, 0.0, 1.0]), np.zeros(3), t)
+    scratch.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 2.0, np.zeros(3))
+
   def reset(self) -> None:
     """Forget every point (re-anchoring)."""
     with self._lock:
