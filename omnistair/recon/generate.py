@@ -191,6 +191,21 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool) -> FrameArrays
   return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32))
 
 
+def code_version() -> str:
+  """git commit of the omnistair checkout (+ "-dirty" when sim/perception/terrain have local edits)."""
+  import subprocess
+
+  root = Path(__file__).resolve().parents[2]
+  try:
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10,
+                          check=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", "omnistair/sim", "omnistair/perception",
+                            "omnistair/terrain"], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+    return head + ("-dirty" if dirty else "")
+  except (OSError, subprocess.SubprocessError):
+    return "unknown"
+
+
 def _run_job_star(args) -> FrameArrays:
   return run_job(*args)
 
@@ -242,6 +257,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   meta = {
     "format_version": FORMAT_VERSION,
     "source": SOURCES[cfg.source],
+    "code_version": code_version(),
     "config": {k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")},
     "grid": {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min},
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}
