@@ -91,11 +91,8 @@ from numba import njit
 
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception.frames import FootFrame
+from omnistair.perception.inputs import check_frame, frame_pose_ok, is_teleport
 from omnistair.perception.local_map import LocalMap
-
-_POSE_LIMIT = 1e7
-"""Positions beyond this magnitude (m) are treated as a missing pose."""
-
 
 @dataclass(frozen=True)
 class ProbMapCfg:
@@ -314,26 +311,6 @@ _COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "dropped_non
              "extractions", "no_pose_extractions")
 
 
-def _finite_vec(v, n: int) -> np.ndarray | None:
-  if v is None:
-    return None
-  try:
-    a = np.asarray(v, dtype=np.float64).reshape(-1)
-  except (TypeError, ValueError):
-    return None
-  if a.shape[0] != n or not np.all(np.isfinite(a)) or np.any(np.abs(a) > _POSE_LIMIT):
-    return None
-  return a
-
-
-def _finite_scalar(v) -> float | None:
-  try:
-    f = float(v)
-  except (TypeError, ValueError):
-    return None
-  return f if math.isfinite(f) else None
-
-
 class ProbElevationMap:
   """Per-cell Kalman elevation map in a rolling odometry-frame window; ``fuse`` then ``extract``."""
 
@@ -403,46 +380,22 @@ class ProbElevationMap:
     out = {"status": "ok", "points_in": 0, "points_fused": 0, "gated": 0, "dropped_nonfinite": 0,
            "dropped_range": 0, "dropped_outside": 0, "decimated_points": 0, "cells_updated": 0,
            "cells_initialized": 0, "cells_invalidated": 0, "cells_scrolled_out": 0}
-    origin = _finite_vec(sensor_origin, 3)
-    base = _finite_vec(base_pos, 3)
-    tf = _finite_scalar(t)
-    if origin is None or base is None or tf is None:
-      st["no_pose_frames"] += 1
-      out["status"] = "no_pose"
+    status, fr = check_frame(points, sensor_origin, base_pos, t, self._last_t, c.max_points_per_frame, st)
+    if fr is None:
+      out["status"] = status
       return out
-    if tf <= self._last_t:
-      st["stale_frames"] += 1
-      out["status"] = "stale"
-      return out
-    try:
-      pts = np.asarray(points)
-      if pts.dtype != np.float32 and pts.dtype != np.float64:
-        pts = pts.astype(np.float64)
-    except (TypeError, ValueError):
-      pts = None
-    if pts is not None and pts.size == 0:
-      pts = pts.reshape(0, 3)
-    if pts is None or pts.ndim != 2 or pts.shape[1] < 3:
-      st["bad_frames"] += 1
-      out["status"] = "bad_shape"
-      return out
-    n_in = pts.shape[0]
+    pts, origin, base, tf, n_in = fr.points, fr.origin, fr.base, fr.t, fr.n_in
     if n_in == 0:
       st["empty_frames"] += 1
       out["status"] = "empty"
       return out
     st["points_in"] += n_in
     out["points_in"] = n_in
-    if self._last_base is not None and math.hypot(*(base[:2] - self._last_base[:2])) > c.teleport_distance:
+    out["decimated_points"] = fr.decimated
+    if is_teleport(base, self._last_base, c.teleport_distance):
       self._clear()
       st["resets"] += 1
       out["status"] = "reset"
-    if n_in > c.max_points_per_frame:
-      stride = int(math.ceil(n_in / c.max_points_per_frame))
-      pts = pts[::stride]
-      out["decimated_points"] = n_in - pts.shape[0]
-    if not pts.flags.c_contiguous:
-      pts = np.ascontiguousarray(pts)
     out["cells_scrolled_out"] = self._recentre(base)
     self._frame_id += 1
     k = _fuse_kernel(pts, origin[0], origin[1], origin[2], self._origin[0], self._origin[1], self._n,
@@ -455,7 +408,7 @@ class ProbElevationMap:
                dropped_outside=int(k[_K_OUTSIDE]), cells_updated=int(k[_K_CELLS]),
                cells_initialized=int(k[_K_INIT]), cells_invalidated=int(k[_K_INVALID]))
     for key in ("points_fused", "gated", "dropped_nonfinite", "dropped_range", "dropped_outside",
-                "decimated_points", "cells_initialized", "cells_invalidated", "cells_scrolled_out"):
+                "cells_initialized", "cells_invalidated", "cells_scrolled_out"):
       st[key] += out[key]
     st["fused_frames"] += 1
     return out
@@ -497,11 +450,10 @@ class ProbElevationMap:
     g = self.grid
     with self._lock:
       self.stats["extractions"] += 1
-      vals = [_finite_scalar(v) for v in (frame.x, frame.y, frame.z, frame.yaw, t)]
-      if any(v is None for v in vals) or max(abs(vals[0]), abs(vals[1])) > _POSE_LIMIT:
+      if not frame_pose_ok(frame, t):
         self.stats["no_pose_extractions"] += 1
         return LocalMap.empty(0.0, status="no_pose")
-      fx, fy, fz, yaw, tf = vals
+      fx, fy, fz, yaw, tf = (float(v) for v in (frame.x, frame.y, frame.z, frame.yaw, t))
       if self._origin is None:
         return LocalMap.empty(tf, status="empty", version=-1)
       m = g.nx * g.ny

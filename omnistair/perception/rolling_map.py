@@ -27,7 +27,7 @@ points outside range         dropped (``dropped_range``: distance to the sensor 
 points outside the window    dropped (``dropped_outside``)
 clouds > max_points_per_frame  decimated by a uniform stride (``decimated_points``)
 empty cloud                  a no-op fusion that still refreshes the snapshot (``empty_frames``)
-wrong shape / dtype          frame dropped (``bad_frames``)
+wrong shape / dtype          frame dropped (``bad_frames``); extra columns (intensity) ignored
 timestamp <= last fused      frame dropped (``stale_frames``)
 missing / non-finite pose    frame dropped (``no_pose_frames``); extraction returns an
                              all-invalid map (``no_pose_extractions``)
@@ -47,6 +47,7 @@ import numpy as np
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
+from omnistair.perception.inputs import check_frame, finite_vector, frame_pose_ok, is_teleport
 from omnistair.perception.local_map import LocalMap
 
 
@@ -108,15 +109,6 @@ class MapSnapshot:
 _COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "dropped_nonfinite", "dropped_range",
              "dropped_outside", "decimated_points", "empty_frames", "bad_frames", "stale_frames",
              "no_pose_frames", "resets", "extractions", "no_pose_extractions")
-
-
-def _finite_vec(v, n: int) -> np.ndarray | None:
-  if v is None:
-    return None
-  a = np.asarray(v, dtype=np.float64).reshape(-1)
-  if a.shape[0] != n or not np.all(np.isfinite(a)):
-    return None
-  return a
 
 
 def sensor_to_odom(points_sensor: np.ndarray, sensor_pos: np.ndarray, sensor_mat: np.ndarray) -> np.ndarray:
@@ -195,48 +187,25 @@ class RollingMap:
     st = self.stats
     st["frames"] += 1
     out = {"accepted": 0, "dropped": 0}
-    origin = _finite_vec(sensor_origin, 3)
-    base = _finite_vec(base_pos, 3)
-    if origin is None or base is None or t is None or not math.isfinite(float(t)):
-      st["no_pose_frames"] += 1
-      out["status"] = "no_pose"
+    status, fr = check_frame(points, sensor_origin, base_pos, t, self._last_t, c.max_points_per_frame, st)
+    if fr is None:
+      out["status"] = status
       return out
-    t = float(t)
-    if t <= self._last_t:
-      st["stale_frames"] += 1
-      out["status"] = "stale"
-      return out
-    try:
-      pts = np.asarray(points)
-      if pts.dtype not in (np.float32, np.float64):
-        pts = pts.astype(np.float64)
-    except (TypeError, ValueError):
-      pts = None
-    if pts is not None and pts.size == 0:
-      pts = pts.reshape(0, 3)
-    if pts is None or pts.ndim != 2 or pts.shape[1] != 3:
-      st["bad_frames"] += 1
-      out["status"] = "bad_shape"
-      return out
-    if self._last_base is not None and np.hypot(*(base[:2] - self._last_base[:2])) > c.teleport_distance:
+    if is_teleport(fr.base, self._last_base, c.teleport_distance):
       self._clear()
       st["resets"] += 1
       out["status"] = "reset"
+    t, base, origin, pts, n_in = fr.t, fr.base, fr.origin, fr.points, fr.n_in
     self._last_t = t
     self._last_base = base
-    n_in = pts.shape[0]
     st["points_in"] += n_in
-    if n_in > c.max_points_per_frame:
-      stride = int(math.ceil(n_in / c.max_points_per_frame))
-      pts = pts[::stride]
-      st["decimated_points"] += n_in - pts.shape[0]
     if n_in == 0:
       st["empty_frames"] += 1
     res = c.column_resolution
     cgx, cgy = int(math.floor(base[0] / res)), int(math.floor(base[1] / res))
     t_exp = t - self.max_age
     n_bad, n_range, n_out = kernels.fuse_points(
-      np.ascontiguousarray(pts), origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
+      pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
       self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp)
     st["dropped_nonfinite"] += n_bad
     st["dropped_range"] += n_range
@@ -279,13 +248,12 @@ class RollingMap:
     """
     self.stats["extractions"] += 1
     snap = self._snapshot  # one read of one reference: a consistent snapshot
-    vals = (frame.x, frame.y, frame.z, frame.yaw, t)
-    if not all(v is not None and math.isfinite(float(v)) for v in vals):
+    if not frame_pose_ok(frame, t):
       self.stats["no_pose_extractions"] += 1
       return LocalMap.empty(0.0, status="no_pose")
     if snap is None:
       return LocalMap.empty(float(t), status="empty", version=-1)
-    base = _finite_vec(base_pos, 3)
+    base = finite_vector(base_pos, 3)
     if base is None:
       base = np.array([frame.x, frame.y, snap.base_pos[2]])
     c, g = self.cfg, self.grid

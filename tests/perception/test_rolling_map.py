@@ -197,3 +197,12 @@ def test_concurrent_fusion_and_extraction_have_no_torn_reads():
     th.join()
   assert n > 50
   assert not errors, f"torn reads: {errors[:3]}"
+
+
+def test_extra_columns_such_as_intensity_are_ignored():
+  m = RollingMap()
+  pts = plane_points(lambda x, y: np.full_like(x, 0.2))
+  m.fuse(np.column_stack([pts, np.full(len(pts), 55.0)]).astype(np.float32), SENSOR, BASE, 0.1)
+  lm = m.extract(frame_at(), 0.1)
+  assert lm.coverage == 1.0
+  np.testing.assert_allclose(lm.height, 0.2, atol=1e-6)
