@@ -35,16 +35,20 @@ class HeightField:
   def to(self, device: str | torch.device) -> "HeightField":
     return HeightField(self.data.to(device), self.x0, self.y0, self.resolution, self.fill_value)
 
+  def _padded(self) -> torch.Tensor:
+    """The raster with a one-cell frame of ``fill_value``, flattened (clamped indices land on it)."""
+    pad = self.__dict__.get("_pad")
+    if pad is None or pad.device != self.data.device:
+      pad = torch.nn.functional.pad(self.data, (1, 1, 1, 1), value=self.fill_value).reshape(-1).contiguous()
+      self.__dict__["_pad"] = pad
+    return pad
+
   def sample(self, xy: torch.Tensor) -> torch.Tensor:
-    """Surface height at world points (nearest cell); [..., 2] -> [...]."""
+    """Surface height at world points (nearest cell, ``fill_value`` outside); [..., 2] -> [...]."""
     nx, ny = self.shape
-    fi = torch.floor((xy[..., 0] - self.x0) / self.resolution)
-    fj = torch.floor((xy[..., 1] - self.y0) / self.resolution)
-    inside = (fi >= 0) & (fi < nx) & (fj >= 0) & (fj < ny)
-    i = fi.clamp(0, nx - 1).long()
-    j = fj.clamp(0, ny - 1).long()
-    z = self.data[i, j]
-    return torch.where(inside, z, torch.full_like(z, self.fill_value))
+    i = torch.floor((xy[..., 0] - self.x0) / self.resolution).clamp_(-1, nx).long() + 1
+    j = torch.floor((xy[..., 1] - self.y0) / self.resolution).clamp_(-1, ny).long() + 1
+    return torch.take(self._padded(), i * (ny + 2) + j)
 
   def slope(self, xy: torch.Tensor, step: float | None = None) -> torch.Tensor:
     """Terrain slope magnitude |grad h| by central differences; [..., 2] -> [...]."""

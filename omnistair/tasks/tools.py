@@ -135,29 +135,38 @@ def export(checkpoint: str, task: str, out: str | None = None, device: str = "cp
   return {"onnx": str(path), "inputs": list(policy.input_names), "metadata_keys": sorted(meta)}
 
 
-def steps_per_second(task: str, num_envs: int, steps: int, warmup: int, device: str) -> float:
-  """Env-steps per second of a task under zero actions (after warm-up and kernel compilation)."""
-  env = make_env(task, num_envs, device)
-  env.reset()
-  act = torch.zeros(num_envs, env.action_manager.total_action_dim, device=device)
-  for _ in range(warmup):
-    env.step(act)
+def _timed_steps(env: ManagerBasedRlEnv, act: torch.Tensor, n: int, device: str) -> float:
   if device.startswith("cuda"):
     torch.cuda.synchronize()
   t = time.perf_counter()
-  for _ in range(steps):
+  for _ in range(n):
     env.step(act)
   if device.startswith("cuda"):
     torch.cuda.synchronize()
-  dt = time.perf_counter() - t
-  env.close()
-  return num_envs * steps / dt
+  return time.perf_counter() - t
 
 
-def bench(task: str, stock_task: str, num_envs: int, steps: int, warmup: int, device: str = "auto") -> dict:
+def bench(task: str, stock_task: str, num_envs: int, steps: int, warmup: int, device: str = "auto",
+          chunk: int = 10) -> dict:
+  """Env-steps/s of both tasks (zero actions) in one process, stepped in alternating chunks so that
+  load from other processes hits both alike; warm-up steps (kernel compilation) are not timed."""
   device = pick_device(device)
-  ours = steps_per_second(task, num_envs, steps, warmup, device)
-  stock = steps_per_second(stock_task, num_envs, steps, warmup, device)
+  envs = [make_env(t, num_envs, device) for t in (task, stock_task)]
+  acts = []
+  for env in envs:
+    env.reset()
+    acts.append(torch.zeros(num_envs, env.action_manager.total_action_dim, device=device))
+    _timed_steps(env, acts[-1], warmup, device)
+  elapsed = [0.0, 0.0]
+  done = 0
+  while done < steps:
+    n = min(chunk, steps - done)
+    for k in (0, 1):
+      elapsed[k] += _timed_steps(envs[k], acts[k], n, device)
+    done += n
+  for env in envs:
+    env.close()
+  ours, stock = num_envs * steps / elapsed[0], num_envs * steps / elapsed[1]
   return {"task": task, "stock_task": stock_task, "device": device, "num_envs": num_envs, "steps": steps,
           "steps_per_s": ours, "stock_steps_per_s": stock, "step_time_ratio": stock / ours}
 
