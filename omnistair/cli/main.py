@@ -12,6 +12,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
   "demo": ("omnistair.cli.demo:main", "the main job: stair course, Mid-360, rolling map, figures"),
   "eval mapping": ("omnistair.cli.eval_mapping:main", "rolling map vs probabilistic baseline per direction"),
+  "record": ("omnistair.cli.replay:record", "write a simulated run as a ROS 2 bag (PointCloud2 + Odometry)"),
+  "replay": ("omnistair.cli.replay:main", "replay a ROS 2 bag through the rolling map and EGAU"),
   "bench lidar": ("omnistair.cli.bench:lidar", "Mid-360 simulation throughput per frame"),
   "bench mapping": ("omnistair.cli.bench:mapping", "fusion and extraction time, rolling map vs baseline"),
   "bench soak": ("omnistair.cli.bench:soak", "long run in simulated time: memory and latency drift"),

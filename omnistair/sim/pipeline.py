@@ -67,6 +67,7 @@ class StepResult:
   baseline_extract_ms: float = float("nan")
   points_odom: np.ndarray | None = None  # [N, 3] the fused cloud, on fusion steps
   sensor_origin: np.ndarray | None = None  # [3] estimated sensor position, on fusion steps
+  points_sensor: np.ndarray | None = None  # [N, 3] the same cloud in the sensor frame (float32)
 
 
 class MappingSim:
@@ -130,7 +131,8 @@ class MappingSim:
       est_pos = np.asarray(est_pos, float)
       est_quat = np.asarray(est_quat, float)
       fused = k % fuse_every == 0
-      res = dict(fuse_ms=float("nan"), baseline_fuse_ms=float("nan"), points_odom=None, sensor_origin=None)
+      res = dict(fuse_ms=float("nan"), baseline_fuse_ms=float("nan"), points_odom=None, sensor_origin=None,
+                 points_sensor=None)
       if fused:
         scan = self.lidar.scan(self.robot.data)
         # Base-to-sensor extrinsic from the robot's kinematics, applied to the estimated base pose.
@@ -144,7 +146,8 @@ class MappingSim:
         # link-geometry self-filter does on the robot); in simulation the hit geom is known exactly.
         body = np.asarray(scan.hit_robot, bool)
         self.self_filtered += int(body.sum())
-        pts = sensor_to_odom(scan.points_sensor[~body], s_pos, s_mat)
+        pts_sensor = scan.points_sensor[~body]
+        pts = sensor_to_odom(pts_sensor, s_pos, s_mat)
         t0 = time.perf_counter()
         self.map.fuse(pts, s_pos, est_pos, t)
         res["fuse_ms"] = (time.perf_counter() - t0) * 1e3
@@ -154,6 +157,7 @@ class MappingSim:
           res["baseline_fuse_ms"] = (time.perf_counter() - t0) * 1e3
         res["points_odom"] = pts
         res["sensor_origin"] = s_pos
+        res["points_sensor"] = pts_sensor
       if k % every:
         continue
       frame_true = FootFrame.from_base(base, quat, support_z=support)
