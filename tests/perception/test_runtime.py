@@ -43,3 +43,22 @@ def test_bad_input_in_the_background_is_counted_not_fatal():
     assert fusion.wait_idle()
   assert m.stats["bad_frames"] == 1 and m.stats["fused_frames"] == 1
   assert m.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 0.2).coverage == 1.0
+
+
+def test_a_million_point_cloud_does_not_stall_extraction():
+  m = RollingMap()
+  with AsyncFusion(m) as fusion:
+    fusion.submit(plane(0.0), SENSOR, BASE, 0.1)
+    assert fusion.wait_idle()
+    huge = plane(0.05, n=1_000_000, seed=1)
+    fusion.submit(huge, SENSOR, BASE, 0.2)
+    worst = 0.0
+    t_end = time.perf_counter() + 0.5
+    while time.perf_counter() < t_end:
+      t0 = time.perf_counter()
+      lm = m.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 0.2)
+      worst = max(worst, time.perf_counter() - t0)
+      assert lm.coverage == 1.0
+    assert fusion.wait_idle(timeout=30.0)
+  assert worst < 0.1, f"an extraction took {worst * 1e3:.1f} ms while a 1e6-point cloud was fused"
+  assert m.stats["decimated_points"] == 800_000
