@@ -45,10 +45,15 @@ def export(checkpoint: str, task: str = "Omnistair-Stairs-Unitree-G1", out: str 
 
 
 def bench(task: str = "Omnistair-Stairs-Unitree-G1", stock_task: str = STOCK_TASK, num_envs: int = 16,
-          steps: int = 50, warmup: int = 5, device: str = "auto", json: bool = False) -> int:
-  """Env-steps/s of the stair task and mjlab's stock rough task, same run and number of envs."""
+          steps: int = 50, warmup: int = 5, chunk: int = 10, threads: int = 1, device: str = "auto",
+          json: bool = False) -> int:
+  """Env-steps/s of the stair task and mjlab's stock rough task, same run and number of envs.
+
+  Alternating rounds of ``chunk`` steps; medians over rounds; ``--threads 0`` keeps torch's default
+  CPU intra-op thread count.
+  """
   from omnistair.tasks.tools import bench as _bench
 
-  res = _bench(task, stock_task, num_envs, steps, warmup, device)
+  res = _bench(task, stock_task, num_envs, steps, warmup, device, chunk=chunk, threads=threads or None)
   print(_json.dumps(res) if json else _json.dumps(res, indent=2))
   return 0

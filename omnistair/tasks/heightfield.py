@@ -44,19 +44,37 @@ class HeightField:
     return pad
 
   def sample(self, xy: torch.Tensor) -> torch.Tensor:
-    """Surface height at world points (nearest cell, ``fill_value`` outside); [..., 2] -> [...]."""
+    """Surface height at world points (nearest cell, ``fill_value`` outside); [..., 2] -> [...].
+
+    Cell indices are floor((p - origin) / res), clamped onto the fill frame of the padded raster.
+    Clamping before the floor gives the same integers (the bounds are integers) and keeps
+    infinities finite; the floor is a floor-mode division and the lookup an ``index_select`` on
+    the flat raster: same values as ``torch.floor``/``torch.take``, but on CPU those two split
+    tensors of a few thousand elements across threads, and each such parallel region waits
+    milliseconds for a busy core on a loaded machine.
+    """
     nx, ny = self.shape
-    i = torch.floor((xy[..., 0] - self.x0) / self.resolution).clamp_(-1, nx).long() + 1
-    j = torch.floor((xy[..., 1] - self.y0) / self.resolution).clamp_(-1, ny).long() + 1
-    return torch.take(self._padded(), i * (ny + 2) + j)
+    u = ((xy[..., 0] - self.x0) / self.resolution).clamp_(-1, nx)
+    v = ((xy[..., 1] - self.y0) / self.resolution).clamp_(-1, ny)
+    i = torch.div(u, 1.0, rounding_mode="floor").long()
+    j = torch.div(v, 1.0, rounding_mode="floor").long()
+    flat = i.mul_(ny + 2).add_(j).add_(ny + 3)  # (i + 1) * (ny + 2) + (j + 1)
+    return self._padded().index_select(0, flat.reshape(-1)).view(flat.shape)
 
   def slope(self, xy: torch.Tensor, step: float | None = None) -> torch.Tensor:
-    """Terrain slope magnitude |grad h| by central differences; [..., 2] -> [...]."""
+    """Terrain slope magnitude |grad h| by central differences; [..., 2] -> [...].
+
+    The four neighbours (+x, -x, +y, -y) are read in one lookup.
+    """
     h = self.resolution if step is None else step
-    ex = torch.tensor([h, 0.0], device=xy.device, dtype=xy.dtype)
-    ey = torch.tensor([0.0, h], device=xy.device, dtype=xy.dtype)
-    gx = (self.sample(xy + ex) - self.sample(xy - ex)) / (2 * h)
-    gy = (self.sample(xy + ey) - self.sample(xy - ey)) / (2 * h)
+    off = torch.tensor([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]], device=xy.device, dtype=xy.dtype)
+    return self.slope_from_neighbours(self.sample(xy.unsqueeze(-2) + off), h)
+
+  @staticmethod
+  def slope_from_neighbours(s: torch.Tensor, step: float) -> torch.Tensor:
+    """|grad h| from heights at (+x, -x, +y, -y) neighbours ``step`` away; [..., 4] -> [...]."""
+    gx = (s[..., 0] - s[..., 1]) / (2 * step)
+    gy = (s[..., 2] - s[..., 3]) / (2 * step)
     return torch.sqrt(gx * gx + gy * gy)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from omnistair.tasks.heightfield import HeightField
@@ -139,12 +140,18 @@ def edge_penalty(patch: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor
   The patch is centred on the sole centre and laid out like the policy map (i along the base
   heading, j to the left), so the command (base frame) and the patch share axes.
   """
-  b, f, p, q = patch.shape
   gx, gy = sobel_gradient(patch, cfg.patch_resolution)  # [B, F, P-2, Q-2]
   mag = torch.sqrt(gx * gx + gy * gy)
   edge = (mag > cfg.edge_threshold).float()  # [B, F, P-2, Q-2] edge points e_i
-  n_edge = edge.sum(dim=(-1, -2))  # [B, F]
   coords = patch_offsets(cfg, patch.device)[1:-1, 1:-1]  # [P-2, Q-2, 2]
+  return _edge_from_points(patch, gx, gy, edge, coords, foot_z, cmd_xy, cfg)
+
+
+def _edge_from_points(patch: torch.Tensor, gx: torch.Tensor, gy: torch.Tensor, edge: torch.Tensor,
+                      coords: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor,
+                      cfg: UnsafeSteppingCfg) -> torch.Tensor:
+  """Eqs. (8)-(9) from the Sobel gradient and the edge points (0/1); [B, F, P-2, Q-2] -> [B, F]."""
+  n_edge = edge.sum(dim=(-1, -2))  # [B, F]
   e_c = (edge.unsqueeze(-1) * coords).sum(dim=(-2, -3)) / n_edge.clamp(min=1.0).unsqueeze(-1)  # [B, F, 2]
   g = torch.stack([gx.mean(dim=(-1, -2)), gy.mean(dim=(-1, -2))], dim=-1)  # [B, F, 2] local mean gradient
   cmd_norm = torch.linalg.norm(cmd_xy, dim=-1, keepdim=True)  # [B, 1]
@@ -183,6 +190,89 @@ def unsafe_stepping_penalty(hf: HeightField, foot_xy: torch.Tensor, foot_z: torc
   r_edge = edge_term(hf, foot_xy, foot_z, yaw, cmd_xy, cfg)
   r_safe = (cfg.w_colli * r_colli + cfg.w_edge * r_edge).sum(-1)
   return r_safe, r_colli, r_edge
+
+
+def sqrt_threshold_squared(threshold: float) -> float:
+  """The float32 ``t2`` with ``sqrt(x) > threshold`` iff ``x > t2`` for every float32 ``x >= 0``.
+
+  ``sqrt`` is correctly rounded (IEEE, CPU and CUDA) and monotone, so the set of float32 squares
+  whose root exceeds the (float32) threshold is exactly those above the largest square whose
+  root does not; comparing squares gives the same edge mask as comparing magnitudes.
+  """
+  t = np.float32(threshold)
+  x = np.float32(t * t)
+  while np.sqrt(x) > t:
+    x = np.nextafter(x, np.float32(-np.inf))
+  while np.sqrt(np.nextafter(x, np.float32(np.inf))) <= t:
+    x = np.nextafter(x, np.float32(np.inf))
+  return float(x)
+
+
+class UnsafeSteppingPenalty:
+  """``unsafe_stepping_penalty`` with its constants built once and one terrain lookup per stage.
+
+  Same values as the reference functions above (tested equal): the cone directions, sample
+  distances, patch offsets and slope neighbours are tensors made at construction; the collision
+  samples and the foot patches of all feet are read in one raster lookup, the four slope
+  neighbours of all feet in a second; the edge mask compares squared Sobel magnitudes with
+  ``sqrt_threshold_squared`` (no square root). Device-agnostic torch.
+  """
+
+  def __init__(self, cfg: UnsafeSteppingCfg, device: str | torch.device = "cpu"):
+    self.cfg = cfg
+    k = cfg.num_rays
+    self.rel = torch.linspace(-cfg.cone_half_angle, cfg.cone_half_angle, k, device=device) if k > 1 \
+      else torch.zeros(1, device=device)  # [K]
+    m = max(1, int(math.floor(cfg.d_unsafe / cfg.ray_step + 1e-9)))
+    self.dist = (torch.arange(1, m + 1, device=device, dtype=torch.float32) * cfg.ray_step).view(1, 1, 1, -1, 1)
+    self.num_samples = k * m
+    self.fallback = torch.tensor([1.0, 0.0], device=device)  # direction of a foot at rest
+    self.patch = patch_offsets(cfg, device)  # [P, Q, 2]
+    self.coords = self.patch[1:-1, 1:-1]  # [P-2, Q-2, 2]
+    self.edge_sq = sqrt_threshold_squared(cfg.edge_threshold)
+    self._slope_off: dict[float, torch.Tensor] = {}
+
+  def _slope_offsets(self, h: float) -> torch.Tensor:
+    off = self._slope_off.get(h)
+    if off is None:
+      off = torch.tensor([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]], device=self.patch.device)
+      self._slope_off[h] = off
+    return off
+
+  def __call__(self, hf: HeightField, foot_xy: torch.Tensor, foot_z: torch.Tensor, foot_vel_xy: torch.Tensor,
+               yaw: torch.Tensor, cmd_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """r_safe [B] and the per-foot r_colli, r_edge [B, F], as ``unsafe_stepping_penalty``."""
+    cfg = self.cfg
+    b, f = foot_xy.shape[:2]
+    p, q = self.patch.shape[:2]
+    # Cone rays around the foot velocity (cone_ray_offsets).
+    speed = torch.linalg.norm(foot_vel_xy, dim=-1, keepdim=True)  # [B, F, 1]
+    direction = torch.where(speed > 1e-9, foot_vel_xy / speed.clamp(min=1e-9), self.fallback)
+    ang = torch.atan2(direction[..., 1], direction[..., 0]).unsqueeze(-1) + self.rel  # [B, F, K]
+    dirs = torch.stack([torch.cos(ang), torch.sin(ang)], dim=-1)  # [B, F, K, 2]
+    offsets = dirs.unsqueeze(-2) * self.dist  # [B, F, K, M, 2]
+    # Heading-aligned patch offsets (foot_patch_points).
+    c, s = torch.cos(yaw).view(-1, 1, 1), torch.sin(yaw).view(-1, 1, 1)
+    wx = c * self.patch[..., 0] - s * self.patch[..., 1]  # [B, P, Q]
+    wy = s * self.patch[..., 0] + c * self.patch[..., 1]
+    patch_rel = torch.stack([wx, wy], dim=-1).view(b, 1, p * q, 2).expand(b, f, p * q, 2)
+    # One lookup for the collision samples and the patch cells of every foot.
+    rel = torch.cat([offsets.view(b, f, self.num_samples, 2), patch_rel], dim=2)  # [B, F, KM + PQ, 2]
+    heights = hf.sample(foot_xy.unsqueeze(2) + rel)  # [B, F, KM + PQ]
+    k, m = offsets.shape[2:4]
+    d_xy, found = nearest_obstacle(offsets, heights[..., :self.num_samples].view(b, f, k, m), foot_z,
+                                   cfg.obstacle_height)
+    # Slope at the end of d_xy: the four neighbours in one lookup (HeightField.slope).
+    h = hf.resolution
+    nb = hf.sample((foot_xy + d_xy).unsqueeze(-2) + self._slope_offsets(h))  # [B, F, 4]
+    r_colli = collision_penalty(foot_vel_xy, d_xy, found, HeightField.slope_from_neighbours(nb, h), cfg)
+    # Edge term (edge_penalty) on the patch heights.
+    patch = heights[..., self.num_samples:].view(b, f, p, q)
+    gx, gy = sobel_gradient(patch, cfg.patch_resolution)
+    edge = (gx * gx + gy * gy > self.edge_sq).float()
+    r_edge = _edge_from_points(patch, gx, gy, edge, self.coords, foot_z, cmd_xy, cfg)
+    r_safe = (cfg.w_colli * r_colli + cfg.w_edge * r_edge).sum(-1)
+    return r_safe, r_colli, r_edge
 
 
 # ----------------------------------------------------------------------------------------------

@@ -146,29 +146,52 @@ def _timed_steps(env: ManagerBasedRlEnv, act: torch.Tensor, n: int, device: str)
   return time.perf_counter() - t
 
 
+def _median(xs: list[float]) -> float:
+  s = sorted(xs)
+  n = len(s)
+  return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
 def bench(task: str, stock_task: str, num_envs: int, steps: int, warmup: int, device: str = "auto",
-          chunk: int = 10) -> dict:
-  """Env-steps/s of both tasks (zero actions) in one process, stepped in alternating chunks so that
-  load from other processes hits both alike; warm-up steps (kernel compilation) are not timed."""
+          chunk: int = 10, threads: int | None = 1) -> dict:
+  """Env-steps/s of both tasks (zero actions) in one process with the same number of envs.
+
+  The timed steps run in rounds: each round steps both tasks ``chunk`` steps, in alternating
+  order (ours first on even rounds, stock first on odd ones), so that load from other processes
+  and slow drift hit both alike. Reported rates use the median per-step time over the rounds;
+  ``step_time_ratio`` is their ratio and ``round_ratios`` the per-round ratios (the spread).
+  Warm-up steps (kernel compilation, first resets) are not timed. ``threads`` sets torch's CPU
+  intra-op threads for the run (None keeps torch's default): on a few shared cores, a parallel
+  region waits for a busy core, which costs milliseconds per op and swamps the measurement.
+  """
   device = pick_device(device)
+  if threads is not None and threads > 0:
+    torch.set_num_threads(threads)
   envs = [make_env(t, num_envs, device) for t in (task, stock_task)]
   acts = []
   for env in envs:
     env.reset()
     acts.append(torch.zeros(num_envs, env.action_manager.total_action_dim, device=device))
     _timed_steps(env, acts[-1], warmup, device)
-  elapsed = [0.0, 0.0]
-  done = 0
+  per_step: list[list[float]] = [[], []]  # seconds per env step, per round
+  done, rnd = 0, 0
   while done < steps:
     n = min(chunk, steps - done)
-    for k in (0, 1):
-      elapsed[k] += _timed_steps(envs[k], acts[k], n, device)
+    for k in ((0, 1) if rnd % 2 == 0 else (1, 0)):
+      per_step[k].append(_timed_steps(envs[k], acts[k], n, device) / n)
     done += n
+    rnd += 1
   for env in envs:
     env.close()
-  ours, stock = num_envs * steps / elapsed[0], num_envs * steps / elapsed[1]
+  t_ours, t_stock = _median(per_step[0]), _median(per_step[1])
+  ratios = [a / b for a, b in zip(per_step[0], per_step[1])]
   return {"task": task, "stock_task": stock_task, "device": device, "num_envs": num_envs, "steps": steps,
-          "steps_per_s": ours, "stock_steps_per_s": stock, "step_time_ratio": stock / ours}
+          "chunk": chunk, "rounds": rnd, "threads": torch.get_num_threads(),
+          "steps_per_s": num_envs / t_ours, "stock_steps_per_s": num_envs / t_stock,
+          "step_time_ratio": t_ours / t_stock,
+          "step_ms": {"ours": [1e3 * x for x in per_step[0]], "stock": [1e3 * x for x in per_step[1]]},
+          "round_ratios": ratios,
+          "ratio_spread": {"min": min(ratios), "median": _median(ratios), "max": max(ratios)}}
 
 
 os.environ.setdefault("MJLAB_WARP_QUIET", "1")

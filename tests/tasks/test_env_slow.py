@@ -86,6 +86,17 @@ def test_env_map_is_the_perception_grid_in_the_foot_frame(envs):
   assert float(diff[~dropped].max()) <= 0.05 + 1e-5
 
 
+def test_site_positions_without_site_quaternions(envs):
+  from omnistair.tasks.mdp import FEET_SITES, sites_pos_w
+
+  env = envs[0]
+  env.step(torch.zeros(2, 29))
+  robot = env.scene["robot"]
+  feet = robot.find_sites(FEET_SITES)[0]
+  assert torch.equal(sites_pos_w(robot, feet), robot.data.site_pos_w[:, feet])
+  assert torch.equal(sites_pos_w(robot, slice(None)), robot.data.site_pos_w)
+
+
 def test_smoke_train_export_eval(tmp_path):
   from omnistair.tasks.evaluation import evaluate
   from omnistair.tasks.tools import export, train

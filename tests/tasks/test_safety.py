@@ -8,8 +8,9 @@ import torch
 
 from omnistair.tasks.heightfield import from_function
 from omnistair.tasks.safety import (
-  FootstepHazardCounter, SoleCfg, UnsafeSteppingCfg, collision_penalty, collision_term, edge_penalty,
-  edge_term, patch_offsets, riser_contact, sole_points, unsupported_fraction,
+  FootstepHazardCounter, SoleCfg, UnsafeSteppingCfg, UnsafeSteppingPenalty, collision_penalty, collision_term,
+  edge_penalty, edge_term, patch_offsets, riser_contact, sole_points, sqrt_threshold_squared, unsafe_stepping_penalty,
+  unsupported_fraction,
 )
 
 CFG = UnsafeSteppingCfg()
@@ -171,3 +172,66 @@ def test_hazard_sole_support_and_counter():
   assert counter.hazards.tolist() == [[1.0, 1.0]]
   counter.update(torch.tensor([[True, False]]), torch.tensor([[False, False]]), torch.zeros(1, 2))
   assert counter.hazards.tolist() == [[1.0, 1.0]] and counter.steps.tolist() == [[2.0, 1.0]]
+
+
+# ----------------------------------------------------------------------------------------------
+# The fused evaluator the env uses gives the reference functions' values, bit for bit.
+
+
+def _stairs_and_slope(x, y):
+  return (0.17 * np.floor(np.abs(x) / 0.31) + 0.05 * np.sin(y)
+          + np.where((x > 1) & (y > 1), np.clip(x - 1, 0, None) * 0.4, 0.0))
+
+
+def test_sample_is_floor_and_take_of_the_padded_raster():
+  hf = from_function(_stairs_and_slope, (-4, 4), (-3, 3), 0.02)
+  xy = torch.rand(5000, 2, generator=torch.Generator().manual_seed(1)) * 12 - 6
+  xy[:3] = torch.tensor([[-4.0, -3.0], [3.99, 2.99], [-4.0001, 0.0]])  # cell borders, just outside
+  nx, ny = hf.shape
+  i = torch.floor((xy[:, 0] - hf.x0) / hf.resolution).clamp(-1, nx).long() + 1
+  j = torch.floor((xy[:, 1] - hf.y0) / hf.resolution).clamp(-1, ny).long() + 1
+  pad = torch.nn.functional.pad(hf.data, (1, 1, 1, 1), value=hf.fill_value)
+  assert torch.equal(hf.sample(xy), pad[i, j])
+  assert torch.equal(hf.sample(torch.tensor([[float("inf"), 0.0], [0.0, -float("inf")]])), torch.zeros(2))
+  h = hf.resolution
+  ex, ey = torch.tensor([h, 0.0]), torch.tensor([0.0, h])
+  gx = (hf.sample(xy + ex) - hf.sample(xy - ex)) / (2 * h)
+  gy = (hf.sample(xy + ey) - hf.sample(xy - ey)) / (2 * h)
+  assert torch.equal(hf.slope(xy), torch.sqrt(gx * gx + gy * gy))
+
+
+@pytest.mark.parametrize("thr", [0.6, 0.42, 1.0, 0.1234])
+def test_squared_edge_threshold_gives_the_same_mask(thr):
+  t2 = np.float32(sqrt_threshold_squared(thr))
+  near = [t2]
+  for direction in (np.inf, -np.inf):
+    x = t2
+    for _ in range(1000):
+      x = np.nextafter(x, np.float32(direction))
+      near.append(x)
+  v = torch.cat([torch.tensor(np.array(near, dtype=np.float32)), torch.rand(100_000) * 4])
+  assert torch.equal(torch.sqrt(v) > thr, v > t2)
+
+
+@pytest.mark.parametrize("res", [0.02, 0.05])
+def test_fused_penalty_equals_reference(res):
+  hf = from_function(_stairs_and_slope, (-4, 4), (-3, 3), res)
+  pen = UnsafeSteppingPenalty(CFG)
+  g = torch.Generator().manual_seed(2)
+  nonzero = 0
+  for b in (1, 7, 16):
+    for _ in range(20):
+      foot_xy = torch.rand(b, 2, 2, generator=g) * 6 - 3
+      ground = torch.from_numpy(_stairs_and_slope(foot_xy[..., 0].numpy(), foot_xy[..., 1].numpy())).float()
+      foot_z = ground + torch.rand(b, 2, generator=g) * 0.12 - 0.02
+      vel = torch.randn(b, 2, 2, generator=g) * 0.6
+      vel[0, 0] = 0.0  # a foot at rest
+      yaw = torch.rand(b, generator=g) * 2 * math.pi - math.pi
+      cmd = torch.randn(b, 2, generator=g) * 0.6
+      cmd[0] = 0.0  # standing command
+      ref = unsafe_stepping_penalty(hf, foot_xy, foot_z, vel, yaw, cmd, CFG)
+      out = pen(hf, foot_xy, foot_z, vel, yaw, cmd)
+      for a, o in zip(ref, out):
+        assert torch.equal(a, o)
+      nonzero += int((ref[1] != 0).sum() + (ref[2] != 0).sum())
+  assert nonzero > 100  # both terms were exercised

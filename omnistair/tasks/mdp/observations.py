@@ -49,10 +49,20 @@ def base_yaw(quat_w: torch.Tensor) -> torch.Tensor:
   return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def sites_pos_w(asset: Entity, site_ids: list[int] | slice) -> torch.Tensor:
+  """World positions of an entity's sites, ``asset.data.site_pos_w[:, site_ids]``; [B, S, 3].
+
+  Read straight from the sim's ``site_xpos``: mjlab's ``site_pos_w`` slices ``site_pose_w``, which
+  also converts the rotation matrix of every site of the entity to a quaternion on each access.
+  """
+  d = asset.data
+  return d.data.site_xpos[:, d.indexing.site_ids[site_ids]]
+
+
 def support_z(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg = _FEET_CFG) -> torch.Tensor:
   """Foot frame origin height: z of the lowest sole; [B]."""
   asset: Entity = env.scene[asset_cfg.name]
-  return asset.data.site_pos_w[:, asset_cfg.site_ids, 2].amin(dim=-1)
+  return sites_pos_w(asset, asset_cfg.site_ids)[..., 2].amin(dim=-1)
 
 
 def grid_points_w(base_xy: torch.Tensor, yaw: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:

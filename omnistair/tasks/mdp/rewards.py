@@ -11,10 +11,12 @@ from typing import TYPE_CHECKING
 import torch
 
 from mjlab.entity import Entity
+from mjlab.managers.manager_base import ManagerTermBase
+from mjlab.managers.reward_manager import RewardTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 from mjlab.sensor import ContactSensor
-from omnistair.tasks.mdp.observations import FEET_SITES, base_yaw, get_height_field, support_z
-from omnistair.tasks.safety import UnsafeSteppingCfg, unsafe_stepping_penalty
+from omnistair.tasks.mdp.observations import FEET_SITES, base_yaw, get_height_field, sites_pos_w, support_z
+from omnistair.tasks.safety import UnsafeSteppingCfg, UnsafeSteppingPenalty
 
 if TYPE_CHECKING:
   from mjlab.envs import ManagerBasedRlEnv
@@ -56,7 +58,8 @@ def feet_air_time(env: ManagerBasedRlEnv, sensor_name: str, command_name: str, t
   in_contact = contact > 0.0
   in_mode = torch.where(in_contact, contact, air)  # [B, F]
   single = torch.sum(in_contact.int(), dim=1) == 1
-  r = torch.clamp(torch.min(torch.where(single.unsqueeze(-1), in_mode, 0.0), dim=1).values, max=threshold)
+  # amin, not min(dim).values: same value, but ATen's min-with-indices splits even [B, 2] across threads.
+  r = torch.clamp(torch.amin(torch.where(single.unsqueeze(-1), in_mode, 0.0), dim=1), max=threshold)
   cmd = env.command_manager.get_command(command_name)
   return r * (torch.linalg.norm(cmd[:, :2], dim=1) > command_threshold).float()
 
@@ -125,18 +128,28 @@ def termination(env: ManagerBasedRlEnv) -> torch.Tensor:
   return env.termination_manager.terminated.float()
 
 
-def unsafe_stepping(env: ManagerBasedRlEnv, command_name: str, cfg: UnsafeSteppingCfg | None = None,
-                    asset_cfg: SceneEntityCfg = _FEET) -> torch.Tensor:
-  """r_safe = w1 r_colli + w2 r_edge summed over feet (Eq. (10), <= 0); [B]."""
-  cfg = cfg or UnsafeSteppingCfg()
-  asset: Entity = env.scene[asset_cfg.name]
-  hf = get_height_field(env)
-  feet = asset.data.site_pos_w[:, asset_cfg.site_ids]  # [B, F, 3]
-  vel = asset.data.site_lin_vel_w[:, asset_cfg.site_ids, :2]  # [B, F, 2]
-  yaw = base_yaw(asset.data.root_link_quat_w)  # [B]
-  cmd = env.command_manager.get_command(command_name)[:, :2]  # [B, 2] base frame
-  r_safe, r_colli, r_edge = unsafe_stepping_penalty(hf, feet[..., :2], feet[..., 2], vel, yaw, cmd, cfg)
-  log = env.extras.setdefault("log", {})
-  log["Metrics/unsafe_colli_mean"] = r_colli.sum(-1).mean()
-  log["Metrics/unsafe_edge_mean"] = r_edge.sum(-1).mean()
-  return r_safe
+class unsafe_stepping(ManagerTermBase):
+  """r_safe = w1 r_colli + w2 r_edge summed over feet (Eq. (10), <= 0); [B].
+
+  Class-based so that the penalty's constant tensors (cone, samples, patch) are built once; the
+  value is ``safety.unsafe_stepping_penalty``'s (tested equal).
+  """
+
+  def __init__(self, cfg: RewardTermCfg, env: ManagerBasedRlEnv):
+    super().__init__(env)
+    self.penalty = UnsafeSteppingPenalty(cfg.params.get("cfg") or UnsafeSteppingCfg(), env.device)
+
+  def __call__(self, env: ManagerBasedRlEnv, command_name: str, cfg: UnsafeSteppingCfg | None = None,
+               asset_cfg: SceneEntityCfg = _FEET) -> torch.Tensor:
+    # ``cfg`` (the same params object every call) was read once in __init__.
+    asset: Entity = env.scene[asset_cfg.name]
+    hf = get_height_field(env)
+    feet = sites_pos_w(asset, asset_cfg.site_ids)  # [B, F, 3]
+    vel = asset.data.site_lin_vel_w[:, asset_cfg.site_ids, :2]  # [B, F, 2]
+    yaw = base_yaw(asset.data.root_link_quat_w)  # [B]
+    cmd = env.command_manager.get_command(command_name)[:, :2]  # [B, 2] base frame
+    r_safe, r_colli, r_edge = self.penalty(hf, feet[..., :2], feet[..., 2], vel, yaw, cmd)
+    log = env.extras.setdefault("log", {})
+    log["Metrics/unsafe_colli_mean"] = r_colli.sum(-1).mean()
+    log["Metrics/unsafe_edge_mean"] = r_edge.sum(-1).mean()
+    return r_safe
