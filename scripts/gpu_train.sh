@@ -19,7 +19,11 @@ mkdir -p "$OUT"
 import torch
 print(torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu")
 PY
-ARGS=(--task "$TASK" --num-envs "$NUM_ENVS" --minutes "$MINUTES" --log-dir "$OUT/run" --device auto --json)
+# Table I prints -0.2 on ||tau||^2, which outweighs every other term (docs/loco.md); train with
+# JT_WEIGHT (default -2e-5) until the intended normalisation is settled. JT_WEIGHT=-0.2 trains as printed.
+JT_WEIGHT="${JT_WEIGHT:--2e-5}"
+ARGS=(--task "$TASK" --num-envs "$NUM_ENVS" --minutes "$MINUTES" --log-dir "$OUT/run" --device auto
+      --joint-torques-weight "$JT_WEIGHT" --json)
 if [ -n "$RESUME" ]; then ARGS+=(--resume "$RESUME"); fi
 "$PY" -m omnistair.cli.main loco train "${ARGS[@]}" 2>&1 | tee "$OUT/train.log" | tail -n 1 > "$OUT/summary.json"
 CKPT=$("$PY" -c "import json,sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$OUT/summary.json")

@@ -10,11 +10,17 @@ STOCK_TASK = "Mjlab-Velocity-Rough-Unitree-G1"
 
 def train(task: str = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, max_iterations: int = 12_000,
           minutes: float | None = None, log_dir: str = "logs/omnistair/g1_stairs", resume: str | None = None,
-          device: str = "auto", seed: int = 42, num_steps_per_env: int | None = None, json: bool = False) -> int:
-  """PPO training of a stair task (rsl_rl through mjlab); optional wall-clock limit and resume."""
+          device: str = "auto", seed: int = 42, num_steps_per_env: int | None = None,
+          joint_torques_weight: float | None = None, json: bool = False) -> int:
+  """PPO training of a stair task (rsl_rl through mjlab); optional wall-clock limit and resume.
+
+  ``--joint-torques-weight`` overrides Table I's -0.2 on ||tau||^2 (see docs/loco.md: as printed
+  it outweighs every other term; scripts/gpu_train.sh uses -2e-5).
+  """
   from omnistair.tasks.tools import train as _train
 
-  s = _train(task, num_envs, max_iterations, minutes, log_dir, resume, device, seed, num_steps_per_env)
+  weights = None if joint_torques_weight is None else {"joint_torques": joint_torques_weight}
+  s = _train(task, num_envs, max_iterations, minutes, log_dir, resume, device, seed, num_steps_per_env, weights)
   print(_json.dumps(s, indent=None if json else 2))
   return 0
 

@@ -52,12 +52,20 @@ class _TimeUp(Exception):
 
 def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, log_dir: str,
           resume: str | None = None, device: str = "auto", seed: int = 42,
-          num_steps_per_env: int | None = None) -> dict:
-  """PPO on a stair task; writes checkpoints, the ONNX policy and the terrain-level curve to log_dir."""
+          num_steps_per_env: int | None = None, reward_weights: dict[str, float] | None = None) -> dict:
+  """PPO on a stair task; writes checkpoints, the ONNX policy and the terrain-level curve to log_dir.
+
+  ``reward_weights`` overrides term weights by name (e.g. ``{"joint_torques": -2e-5}``).
+  """
   device = pick_device(device)
   out = Path(log_dir)
   out.mkdir(parents=True, exist_ok=True)
-  env = make_env(task, num_envs, device, seed=seed)
+  env_cfg = load_env_cfg(task)
+  for name, weight in (reward_weights or {}).items():
+    if name not in env_cfg.rewards:
+      raise KeyError(f"unknown reward term {name!r}; terms are {sorted(env_cfg.rewards)}")
+    env_cfg.rewards[name].weight = float(weight)
+  env = make_env(task, num_envs, device, seed=seed, env_cfg=env_cfg)
   overrides = {"seed": seed, "logger": "tensorboard", "upload_model": False}
   if num_steps_per_env is not None:
     overrides["num_steps_per_env"] = num_steps_per_env
@@ -91,6 +99,7 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   ckpts = sorted(out.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
   summary = {
     "task": task, "device": device, "num_envs": num_envs, "iterations": len(curve),
+    "reward_weight_overrides": dict(reward_weights or {}),
     "last_iteration": runner.current_learning_iteration, "wall_s": wall,
     "env_steps_per_s": len(curve) * steps_per_it / wall if wall > 0 else 0.0,
     "final_terrain_level": curve[-1][1] if curve else None,

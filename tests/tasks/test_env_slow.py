@@ -108,8 +108,12 @@ def test_smoke_train_export_eval(tmp_path):
   # Resume continues the iteration count (rsl_rl restarts at the loaded iteration; a fresh
   # one-iteration run would end at 0).
   s2 = train(TASK, num_envs=4, max_iterations=1, minutes=None, log_dir=str(tmp_path / "run2"), device="cpu",
-             num_steps_per_env=4, resume=s["checkpoint"])
+             num_steps_per_env=4, resume=s["checkpoint"], reward_weights={"joint_torques": -2e-5})
   assert s2["last_iteration"] == s["last_iteration"] == 1
+  assert s2["reward_weight_overrides"] == {"joint_torques": -2e-5}
+  with pytest.raises(KeyError, match="unknown reward term"):
+    train(TASK, num_envs=4, max_iterations=1, minutes=None, log_dir=str(tmp_path / "run3"), device="cpu",
+          reward_weights={"joint_torque": -1.0})
   e = export(s["checkpoint"], TASK, str(tmp_path / "policy.onnx"))
   sess = ort.InferenceSession(e["onnx"])
   assert [i.name for i in sess.get_inputs()] == ["obs", "actor_map"]
