@@ -131,3 +131,25 @@ def test_bad_model_files_name_the_problem(tmp_path, exported):
   onnx.save(proto, other_grid)
   with pytest.raises(ReconModelError, match="differs from omnistair.grid.GRID"):
     ReconRunner(other_grid)
+
+
+@pytest.mark.parametrize("name,params", [("egau.onnx", 2791947), ("egau_light.onnx", 1058442)])
+def test_shipped_models_load_and_beat_telea_on_real_frames(name, params, real_frames):
+  from omnistair.perception.metrics import map_metrics
+  from omnistair.perception.recon_onnx import ASSETS
+  from omnistair.recon.references import telea_inpaint
+
+  raw, inv, gt = real_frames
+  r = ReconRunner(ASSETS / name, num_threads=1)
+  assert r.params == params
+  training = json.loads(r.metadata["omnistair.training"])
+  assert training["loss_terms"] == ["h", "e", "r", "s", "g"] and training["steps_done"] > 0
+  out = r.run(raw, inv)
+  assert np.isfinite(out.height).all() and ((out.edge_prob >= 0) & (out.edge_prob <= 1)).all()
+  net = map_metrics(out.height, gt)
+  telea = map_metrics(telea_inpaint(raw, inv), gt)
+  assert net["g_mse"] < telea["g_mse"] and net["e_mae"] < telea["e_mae"]
+
+
+def test_default_runner_is_the_shipped_full_model():
+  assert ReconRunner().path == SHIPPED_MODEL and SHIPPED_MODEL.stat().st_size < 15e6
