@@ -187,7 +187,7 @@ class FrameSample:
 
 
 def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float, float], float]:
-  """A start pose near the first stairs (or slope) feature, random heading."""
+  """A start pose on the first stairs (or slope) feature, away from its sides, random heading."""
   from omnistair.terrain.spec import Slope, Stairs
 
   feats = [f for f in spec.features if isinstance(f, (Stairs, Slope))]
@@ -196,33 +196,58 @@ def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float
   f = feats[int(rng.integers(len(feats)))]
   length = f.length
   u = float(rng.uniform(-0.8, length + 0.2))
-  v = float(rng.uniform(-0.3, 0.3)) * f.width
+  v = float(rng.uniform(-1.0, 1.0)) * max(0.0, f.width / 2 - 1.2)
   c, s = math.cos(f.yaw), math.sin(f.yaw)
   return (f.origin[0] + c * u - s * v, f.origin[1] + s * u + c * v), float(rng.uniform(-math.pi, math.pi))
 
 
+MAX_DROP = 0.25
+"""Largest height jump between neighbouring ground-truth cells that a sampled route may see (m):
+above every curriculum riser (0.23 m), below the sides and ends of a free-standing flight."""
+
+
+def route_stays_on_terrain(spec: TerrainSpec, route: Route, max_drop: float = MAX_DROP, dt: float = 0.25) -> bool:
+  """True when no ground-truth map along the route holds a jump above ``max_drop`` (no cliff in view)."""
+  samples = sample_route(route, dt)
+  for xy, yaw in zip(samples.xy, samples.yaw):  # a few dozen poses per route
+    gt = ground_truth_map(spec, FootFrame(float(xy[0]), float(xy[1]), 0.0, float(yaw)))
+    if max(np.abs(np.diff(gt, axis=0)).max(), np.abs(np.diff(gt, axis=1)).max()) > max_drop:
+      return False
+  return True
+
+
 def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motion: bool = True,
-                    warmup: float = 1.0, every: int = 5, cfg: PipelineCfg | None = None,
-                    lidar_cfg=None, odom_cfg=None) -> Iterator[FrameSample]:
-  """``n_frames`` samples (every ``every``-th control step after ``warmup`` s) from random motion."""
+                    warmup: float = 2.5, every: int = 5, cfg: PipelineCfg | None = None,
+                    lidar_cfg=None, odom_cfg=None, max_tries: int = 20) -> Iterator[FrameSample]:
+  """``n_frames`` samples (every ``every``-th control step after ``warmup`` s) from random motion.
+
+  The route is redrawn (up to ``max_tries`` times, deterministically) until its maps never show
+  a drop above :data:`MAX_DROP`, so the data holds stairs, slopes and boxes but not the sides of
+  a free-standing flight; ``info['route_ok']`` says whether the last draw met that.
+  """
   from omnistair.sim.motion import Segment, random_route
 
   cfg = cfg or PipelineCfg(with_baseline=False)
   sim = MappingSim(spec, cfg, seed=seed, lidar_cfg=lidar_cfg, odom_cfg=odom_cfg)
   rng = np.random.default_rng([seed, 1])
-  start, yaw = spawn_pose(spec, rng)
   duration = warmup + n_frames * every * cfg.control_dt + 1.0
-  if randomize_motion:
-    route = random_route(rng, start, yaw, duration)
-  else:
-    route = Route(start, yaw, (Segment(duration, 0.5, 0.0, 0.0, "forward"),))
+  ok = False
+  for _ in range(max_tries):
+    start, yaw = spawn_pose(spec, rng)
+    if randomize_motion:
+      route = random_route(rng, start, yaw, duration)
+    else:
+      route = Route(start, yaw, (Segment(duration, 0.5, 0.0, 0.0, "forward"),))
+    ok = route_stays_on_terrain(spec, route)
+    if ok:
+      break
   produced = 0
   for step in sim.run(route, every=every):
     if step.t < warmup:
       continue
     lm = step.local
     yield FrameSample(lm.height.copy(), lm.invalid.copy(), step.gt, step.t,
-                      {"seed": seed, "segment": step.segment, "terrain": spec.name,
+                      {"seed": seed, "segment": step.segment, "terrain": spec.name, "route_ok": ok,
                        "base_pos": step.base_pos.tolist(), "yaw": step.frame_true.yaw})
     produced += 1
     if produced >= n_frames:

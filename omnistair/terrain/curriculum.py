@@ -45,9 +45,10 @@ class CurriculumTerrainCfg:
   """Layout of one generated sub-terrain (a straight flight around the origin)."""
 
   num_steps: int = 6
-  width: float = 2.0
-  landing: float = 1.5
-  run_in: float = 1.5
+  width: float = 6.0
+  """Wide enough that a robot-centric map away from the sides never shows them."""
+  landing: float = 3.0
+  run_in: float = 3.0
 
 
 def make_stairs(riser: float, tread: float, descending: bool, cfg: CurriculumTerrainCfg = CurriculumTerrainCfg(),
@@ -76,8 +77,8 @@ def sample_terrain(family: str, level: int, rng: np.random.Generator,
     feats = [Slope(origin=(0.0, 0.0), yaw=0.0, length=length, width=cfg.width, angle=ang, start_height=start)]
     top = start + length * math.tan(ang)
     if top > 0:  # a plateau after an ascending slope
-      feats.append(Box(center=(length + 0.75, 0.0), size=(1.5, cfg.width), height=top))
+      feats.append(Box(center=(length + cfg.landing / 2, 0.0), size=(cfg.landing, cfg.width), height=top))
     if start > 0:  # a plateau before a descending slope
-      feats.append(Box(center=(-0.75, 0.0), size=(1.5, cfg.width), height=start))
+      feats.append(Box(center=(-cfg.run_in / 2, 0.0), size=(cfg.run_in, cfg.width), height=start))
     return TerrainSpec(tuple(feats), name=f"{family}_L{level}")
   return TerrainSpec((), name=f"flat_L{level}")

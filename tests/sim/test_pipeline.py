@@ -33,3 +33,14 @@ def test_generate_frames_is_deterministic_for_a_seed():
   assert len(a) == 3
   for x, y in zip(a, b):
     np.testing.assert_array_equal(x, y)
+
+
+def test_generated_routes_keep_cliffs_out_of_view():
+  from omnistair.sim.pipeline import MAX_DROP
+  from omnistair.terrain.curriculum import sample_terrain
+
+  spec = sample_terrain("stairs_up", 9, np.random.default_rng(0))  # 6 risers of 0.23 m: a 1.38 m block
+  frames = list(generate_frames(spec, seed=2, n_frames=20))
+  assert frames[0].info["route_ok"]
+  for f in frames:
+    assert max(np.abs(np.diff(f.gt, axis=0)).max(), np.abs(np.diff(f.gt, axis=1)).max()) <= MAX_DROP
