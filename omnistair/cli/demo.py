@@ -117,11 +117,11 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
 
   table = Table(title=f"omnistair demo: {spec.name}, {metrics['sim_s']:.1f} s simulated in {wall:.1f} s")
-  cols = ["phase", "frames", "cov", "G-MSE e-4", "E-MAE e-2", "F-MAE e-3"]
+  cols = ["phase", "frames", "cov", "raw G-MSE e-4", "raw E-MAE e-2", "raw F-MAE e-3"]
   if with_baseline:
     cols += ["base cov", "base E-MAE e-2"]
   if recon is not None:
-    cols += ["EGAU G-MSE e-4", "EGAU E-MAE e-2"]
+    cols += ["EGAU G-MSE e-4 (all cells)", "EGAU E-MAE e-2 (all cells)"]
   for c in cols:
     table.add_column(c, justify="right")
   f = lambda v, s=1.0: "-" if v is None or not np.isfinite(v) else f"{v / s:.2f}"
