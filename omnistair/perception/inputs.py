@@ -11,6 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+FRAME_COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "dropped_nonfinite", "dropped_range",
+                  "dropped_outside", "decimated_points", "empty_frames", "bad_frames", "stale_frames",
+                  "no_pose_frames", "resets", "extractions", "no_pose_extractions")
+"""Counters every map producer keeps in ``stats`` (:func:`check_frame` increments some of them)."""
+
 POSE_LIMIT = 1e7
 """Positions beyond this magnitude (m) are treated as a missing pose."""
 

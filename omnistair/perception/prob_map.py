@@ -91,7 +91,7 @@ from numba import njit
 
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import check_frame, frame_pose_ok, is_teleport
+from omnistair.perception.inputs import FRAME_COUNTERS, check_frame, frame_pose_ok, is_teleport
 from omnistair.perception.local_map import LocalMap
 
 @dataclass(frozen=True)
@@ -305,10 +305,7 @@ def _extract_kernel(lx, ly, fx, fy, fz, c, s_, ox, oy, n, res, t, q, max_var, he
 
 
 # ------------------------------------------------------------------------------------- the map
-_COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "dropped_nonfinite", "dropped_range",
-             "dropped_outside", "decimated_points", "gated", "empty_frames", "bad_frames", "stale_frames",
-             "no_pose_frames", "resets", "cells_initialized", "cells_invalidated", "cells_scrolled_out",
-             "extractions", "no_pose_extractions")
+_COUNTERS = FRAME_COUNTERS + ("gated", "cells_initialized", "cells_invalidated", "cells_scrolled_out")
 
 
 class ProbElevationMap:

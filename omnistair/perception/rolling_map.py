@@ -47,7 +47,7 @@ import numpy as np
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import check_frame, finite_vector, frame_pose_ok, is_teleport
+from omnistair.perception.inputs import FRAME_COUNTERS, check_frame, finite_vector, frame_pose_ok, is_teleport
 from omnistair.perception.local_map import LocalMap
 
 
@@ -106,9 +106,7 @@ class MapSnapshot:
     return np.where(self.protected, 1.0, c)
 
 
-_COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "dropped_nonfinite", "dropped_range",
-             "dropped_outside", "decimated_points", "empty_frames", "bad_frames", "stale_frames",
-             "no_pose_frames", "resets", "extractions", "no_pose_extractions")
+_COUNTERS = FRAME_COUNTERS
 
 
 def sensor_to_odom(points_sensor: np.ndarray, sensor_pos: np.ndarray, sensor_mat: np.ndarray) -> np.ndarray:
