@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from dataclasses import dataclass
 
@@ -113,20 +114,24 @@ def soak(minutes: float = 2.0, seed: int = 0, json_out: JsonFlag = False) -> int
   """Run the rolling map for `minutes` of simulated time (faster than real time) and compare drift.
 
   A clip of real frames (stepping in place and turning on the demo landing) is replayed in a loop
-  while the whole scene is translated at 0.5 m/s, so the window keeps scrolling.
+  while the whole scene is translated at 0.5 m/s, so the window keeps scrolling. "First" and
+  "last" are the first and last 10% of the frames after the map has filled (one point lifetime,
+  4.5 s), so the ratio measures drift, not the fill-up.
 
   Args:
     minutes: simulated duration.
     seed: simulation seed.
     json_out: print JSON instead of a table.
   """
-  from omnistair.perception.frames import FootFrame
   from omnistair.perception.rolling_map import RollingMap
 
   clip = record_frames(50, seed, segment_names=("in_place", "turning"))
   n_total = int(minutes * 60 / 0.1)
   m = RollingMap()
-  ext_ms, fuse_ms, mem, rss = [], [], [], []
+  ext_ms, ext_frame, fuse_ms, mem, rss = [], [], [], [], []
+  warm = int(math.ceil(m.max_age / 0.1))
+  if n_total < warm + 20:
+    raise SystemExit(f"bench soak: --minutes must cover at least {(warm + 20) * 0.1 / 60:.2f} simulated minutes")
   wall0 = time.perf_counter()
   for k in range(n_total):
     f = clip[k % len(clip)]
@@ -136,22 +141,27 @@ def soak(minutes: float = 2.0, seed: int = 0, json_out: JsonFlag = False) -> int
     m.fuse(f.points + off, f.sensor_origin + off, f.base_pos + off, t)
     fuse_ms.append((time.perf_counter() - t0) * 1e3)
     for j, (fr, b) in enumerate(zip(f.frames_est, f.bases_est)):
-      fr2 = dataclasses.replace(fr, x=fr.x + off[0]) if isinstance(fr, FootFrame) else fr
+      fr2 = dataclasses.replace(fr, x=fr.x + off[0])
       t0 = time.perf_counter()
       m.extract(fr2, t + 0.02 * j, b + off)
       ext_ms.append((time.perf_counter() - t0) * 1e3)
+      ext_frame.append(k)
     mem.append(m.memory_bytes())
     rss.append(_rss_bytes())
   wall = time.perf_counter() - wall0
-  n10 = max(1, len(ext_ms) // 10)
-  f10 = max(1, len(fuse_ms) // 10)
-  first, last = np.percentile(ext_ms[:n10], 99), np.percentile(ext_ms[-n10:], 99)
+  w = max(1, (n_total - warm) // 10)
+  a, b = slice(warm, warm + w), slice(n_total - w, n_total)  # frame windows
+  ext_ms, ext_frame = np.asarray(ext_ms), np.asarray(ext_frame)
+  first = np.percentile(ext_ms[(ext_frame >= a.start) & (ext_frame < a.stop)], 99)
+  last = np.percentile(ext_ms[ext_frame >= b.start], 99)
+  mb = lambda v, s: float(np.mean(v[s])) / 2**20
   result = {"simulated_s": n_total * 0.1, "wall_s": wall, "realtime_factor": n_total * 0.1 / wall,
+            "warmup_s": warm * 0.1,
             "extract_p99_first_ms": float(first), "extract_p99_last_ms": float(last), "p99_ratio": float(last / first),
-            "fusion_p99_first_ms": float(np.percentile(fuse_ms[:f10], 99)),
-            "fusion_p99_last_ms": float(np.percentile(fuse_ms[-f10:], 99)),
-            "map_memory_first_mb": float(np.mean(mem[:f10])) / 2**20, "map_memory_last_mb": float(np.mean(mem[-f10:])) / 2**20,
-            "rss_first_mb": float(np.mean(rss[:f10])) / 2**20, "rss_last_mb": float(np.mean(rss[-f10:])) / 2**20,
+            "fusion_p99_first_ms": float(np.percentile(fuse_ms[a], 99)),
+            "fusion_p99_last_ms": float(np.percentile(fuse_ms[b], 99)),
+            "map_memory_first_mb": mb(mem, a), "map_memory_last_mb": mb(mem, b),
+            "rss_first_mb": mb(rss, a), "rss_last_mb": mb(rss, b),
             "resets": m.stats["resets"], "target_p99_ratio": 1.2}
   result["target_met"] = result["p99_ratio"] <= 1.2
   _print(result, json_out, f"bench soak ({minutes:g} simulated minutes)")

@@ -139,7 +139,7 @@ def test_teleport_reanchors_the_map():
 def test_window_scrolls_and_memory_is_fixed():
   m = RollingMap()
   mem0 = m.memory_bytes()
-  for k in range(60):  # walk 12 m, four times farther than... the window is 8 m
+  for k in range(60):  # walk 12 m through an 8 m window
     off = np.array([0.2 * k, 0.0, 0.0])
     m.fuse(plane_points(lambda x, y: np.zeros_like(x), n=3000, seed=k) + off, SENSOR + off, BASE + off, 0.1 * (k + 1))
   lm = m.extract(frame_at(x=0.2 * 59), 6.0)
@@ -176,7 +176,7 @@ def test_concurrent_fusion_and_extraction_have_no_torn_reads():
     while not stop.is_set():
       k += 1
       p = pts_all.copy()
-      p[:, 2] = 0.001 * k
+      p[:, 2] = 0.001 * (k % 500)  # stays > 0.7 m from the sensor, so every point is in range
       m.fuse(p, SENSOR, BASE, 0.01 * k)
 
   th = threading.Thread(target=fuser)
@@ -185,7 +185,7 @@ def test_concurrent_fusion_and_extraction_have_no_torn_reads():
   try:
     t_end = time.time() + 3.0
     while time.time() < t_end:
-      lm = m.extract(frame_at(), 1e9 if False else 0.0)
+      lm = m.extract(frame_at(), 0.0)
       if lm.info.get("status") != "ok":
         continue
       vals = np.unique(lm.height[lm.valid])

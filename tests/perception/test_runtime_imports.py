@@ -14,7 +14,7 @@ def test_perception_imports_without_heavy_packages():
     "import importlib.util\n"
     "for opt in ('omnistair.perception.prob_map', 'omnistair.perception.recon_onnx'):\n"
     "  if importlib.util.find_spec(opt):\n"
-    "    importlib.import_module(opt) if False else __import__(opt)\n"
+    "    importlib.import_module(opt)\n"
     "print('ok')\n"
   )
   r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
