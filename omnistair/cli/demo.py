@@ -123,7 +123,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   if recon is not None:
     cols += ["EGAU G-MSE e-4 (all cells)", "EGAU E-MAE e-2 (all cells)"]
   for c in cols:
-    table.add_column(c, justify="right")
+    table.add_column(c, justify="right", no_wrap=c == "phase")
   f = lambda v, s=1.0: "-" if v is None or not np.isfinite(v) else f"{v / s:.2f}"
   for phase, m in metrics["phases"].items():
     r = m["rolling_map"]
