@@ -106,9 +106,6 @@ class MapSnapshot:
     return np.where(self.protected, 1.0, c)
 
 
-_COUNTERS = FRAME_COUNTERS
-
-
 def sensor_to_odom(points_sensor: np.ndarray, sensor_pos: np.ndarray, sensor_mat: np.ndarray) -> np.ndarray:
   """Sensor-frame points [N, 3] expressed in the odometry frame given the sensor pose."""
   return np.asarray(points_sensor, np.float64) @ np.asarray(sensor_mat).T + np.asarray(sensor_pos)
@@ -134,7 +131,7 @@ class RollingMap:
     self._last_t = -math.inf
     self._last_base: np.ndarray | None = None
     self._expire_row = 0
-    self.stats: dict[str, int] = {k: 0 for k in _COUNTERS}
+    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS}
 
   @property
   def max_age(self) -> float:
@@ -230,12 +227,6 @@ class RollingMap:
       a.setflags(write=False)
     version = 0 if self._snapshot is None else self._snapshot.version + 1
     self._snapshot = MapSnapshot(xyz, t_obs, cnt, prot, t, base.copy(), version)  # atomic swap
-
-  def count_live_points(self) -> int:
-    """Exact number of live (unexpired) points in the whole window."""
-    with self._lock:
-      t_exp = self._last_t - self.max_age
-      return int(kernels.expire_rows(0, self._w, self._slot_t, t_exp))
 
   # ---------------------------------------------------------------- extraction (>= 50 Hz)
   def extract(self, frame: FootFrame, t: float, base_pos: np.ndarray | None = None) -> LocalMap:
