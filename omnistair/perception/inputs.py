@@ -16,6 +16,20 @@ FRAME_COUNTERS = ("frames", "fused_frames", "points_in", "points_fused", "droppe
                   "no_pose_frames", "resets", "extractions", "no_pose_extractions")
 """Counters every map producer keeps in ``stats`` (:func:`check_frame` increments some of them)."""
 
+@dataclass(frozen=True)
+class FrameInputCfg:
+  """Limits on incoming clouds and poses, shared by every map producer's config."""
+
+  min_range: float = 0.1
+  """Returns closer to the sensor origin than this are dropped (m)."""
+  max_range: float = 40.0
+  """Returns farther than this are dropped (m; Mid-360: 40 m at 10 % reflectivity)."""
+  max_points_per_frame: int = 200_000
+  """Larger clouds are decimated by a uniform stride."""
+  teleport_distance: float = 1.0
+  """A base jump larger than this between two fusions re-anchors (clears) the map (m)."""
+
+
 POSE_LIMIT = 1e7
 """Positions beyond this magnitude (m) are treated as a missing pose."""
 

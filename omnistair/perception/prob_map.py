@@ -91,12 +91,13 @@ from numba import njit
 
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import FRAME_COUNTERS, check_frame, frame_pose_ok, is_teleport
+from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_frame, frame_pose_ok, is_teleport
 from omnistair.perception.local_map import LocalMap
 
 @dataclass(frozen=True)
-class ProbMapCfg:
-  """Probabilistic elevation map parameters (ETH defaults where ETH has one)."""
+class ProbMapCfg(FrameInputCfg):
+  """Probabilistic elevation map parameters (ETH defaults where ETH has one); the input limits
+  come from :class:`~omnistair.perception.inputs.FrameInputCfg`, as the rolling map's."""
 
   resolution: float = 0.05
   """Cell size of the odometry-frame map (m)."""
@@ -125,11 +126,6 @@ class ProbMapCfg:
   process_noise: float = 1.8e-4
   """Height random-walk variance per second (m^2/s): a cell at min_variance turns invalid
   (max_variance - min_variance) / process_noise = 4.95 s after its last observation."""
-  min_range: float = 0.1
-  max_range: float = 40.0
-  max_points_per_frame: int = 200_000
-  teleport_distance: float = 1.0
-  """A base jump larger than this between two fusions clears the map (m), as the rolling map."""
 
 
 def measurement_variance(points: np.ndarray, sensor_origin: np.ndarray,

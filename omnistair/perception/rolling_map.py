@@ -47,13 +47,14 @@ import numpy as np
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import FRAME_COUNTERS, check_frame, finite_vector, frame_pose_ok, is_teleport
+from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok, is_teleport
 from omnistair.perception.local_map import LocalMap
 
 
 @dataclass(frozen=True)
-class RollingMapCfg:
-  """Rolling map parameters (defaults used by the demo, the benches and data generation)."""
+class RollingMapCfg(FrameInputCfg):
+  """Rolling map parameters (defaults used by the demo, the benches and data generation); the
+  input limits come from :class:`~omnistair.perception.inputs.FrameInputCfg`."""
 
   column_resolution: float = 0.025
   """Storage column size (m); 4 columns per 0.05 m output cell."""
@@ -73,13 +74,8 @@ class RollingMapCfg:
   disc (where the feet go) and lets the rest decay normally."""
   protect_depth: float = 1.3
   """Depth of Z_safe below the base origin (m)."""
-  min_range: float = 0.1
-  max_range: float = 40.0
-  max_points_per_frame: int = 200_000
   snapshot_radius: float = 1.3
   """Points within this distance of the base are published for extraction (m)."""
-  teleport_distance: float = 1.0
-  """A base jump larger than this between two fusions re-anchors (clears) the map (m)."""
   expire_rows_per_fusion: int = 40
   """Column rows swept for expired points at each fusion (the whole window every W/40 fusions)."""
   max_points_per_cell: int = 32
