@@ -16,7 +16,7 @@ KEYS = ("coverage", "g_mse", "e_mae", "f_mae", "f_rgh")
 
 
 def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.6, lateral_speed: float = 0.5,
-                     cell_statistic: str = "median"):
+                     cell_statistic: str = "median", noiseless: bool = False):
   """Walk every stairs feature in every direction; returns the JSON document (see `main`).
 
   Only the last segment of each route is scored (the walk itself, or the stepping in place after
@@ -26,16 +26,18 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
   from omnistair.sim.courses import stairs_traversals
   from omnistair.sim.evaluation import MapAccumulator
   from omnistair.sim.motion import Route, Segment
-  from omnistair.sim.pipeline import MappingSim, PipelineCfg
+  from omnistair.sim.pipeline import MappingSim, PipelineCfg, noiseless_sensing
 
-  doc = {"terrain": spec.name, "seed": seed, "cell_statistic": cell_statistic, "speed": speed, "lateral_speed": lateral_speed, "routes": {},
-         "per_direction": {}}
+  doc = {"terrain": spec.name, "seed": seed, "cell_statistic": cell_statistic, "noiseless": noiseless,
+         "speed": speed, "lateral_speed": lateral_speed, "routes": {}, "per_direction": {}}
+  lidar_cfg, odom_cfg = noiseless_sensing() if noiseless else (None, None)
   per_dir: dict[str, MapAccumulator] = {d: MapAccumulator() for d in DIRECTIONS}
   for fi, flight in enumerate(spec.stairs()):
     for name, route in stairs_traversals(flight, speed, lateral_speed).items():
       # Stand still for `warmup` s first so the map is populated as it would be when walking up to the stairs.
       route = Route(route.start_xy, route.start_yaw, (Segment(warmup, gait=False, name="warmup"),) + route.segments)
-      sim = MappingSim(spec, PipelineCfg(map=RollingMapCfg(cell_statistic=cell_statistic)), seed=seed + 1000 * fi)
+      sim = MappingSim(spec, PipelineCfg(map=RollingMapCfg(cell_statistic=cell_statistic)), seed=seed + 1000 * fi,
+                       lidar_cfg=lidar_cfg, odom_cfg=odom_cfg)
       acc = MapAccumulator()
       last = len(route.segments) - 1
       for step in sim.run(route):
@@ -50,7 +52,7 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
 
 
 def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Literal["median", "max"] = "median",
-         json_out: JsonFlag = False) -> int:
+         noiseless: bool = False, json_out: JsonFlag = False) -> int:
   """Coverage and error (G-MSE, E-MAE, F-MAE, F-Rgh on valid cells) of both maps per direction.
 
   Every stairs feature of the spec is walked along its centre line forward, backward and sideways,
@@ -63,6 +65,8 @@ def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Litera
     terrain_spec: YAML/JSON course (default: the built-in demo course).
     seed: simulation seed.
     cell_statistic: rolling-map cell statistic (see docs/perception.md).
+    noiseless: no range noise and perfect odometry (ray drop and occlusion kept), to measure the
+      error the 2.5D rasterization alone leaves (riser faces inside edge cells).
     json_out: print JSON instead of a table.
   """
   from omnistair.sim.courses import demo_course
@@ -72,14 +76,15 @@ def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Litera
   if not spec.stairs():
     print(f"omnistair eval mapping: {spec.name} has no stairs feature")
     return 2
-  doc = evaluate_mapping(spec, seed, cell_statistic=cell_statistic)
+  doc = evaluate_mapping(spec, seed, cell_statistic=cell_statistic, noiseless=noiseless)
   if json_out:
     print(json.dumps(doc, indent=2))
     return 0
   from rich.console import Console
   from rich.table import Table
 
-  table = Table(title=f"eval mapping: {spec.name} ({len(spec.stairs())} flights), rolling map | baseline")
+  tag = ", noiseless sensing" if noiseless else ""
+  table = Table(title=f"eval mapping: {spec.name} ({len(spec.stairs())} flights{tag}), rolling map | baseline")
   table.add_column("direction")
   table.add_column("frames", justify="right")
   for k, s in (("coverage", ""), ("G-MSE", "e-4"), ("E-MAE", "e-2"), ("F-MAE", "e-3"), ("F-Rgh", "e-2")):

@@ -13,6 +13,7 @@ kinematics would give on the robot.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -177,6 +178,18 @@ class MappingSim:
       yield StepResult(t, base, quat, est_pos, est_quat, frame_true, frame_est,
                        ground_truth_map(self.spec, frame_true), local, base_map, int(samples.segment[k]),
                        fused, extract_ms=extract_ms, baseline_extract_ms=base_ms, **res)
+
+
+def noiseless_sensing() -> tuple[Mid360Cfg, OdometryCfg]:
+  """(lidar, odometry) configs with no range noise and a perfect pose (ray drop and occlusion kept):
+  what error remains in a map comes from the 2.5D rasterization itself."""
+  from omnistair.sim.lidar import Mid360Cfg
+  from omnistair.sim.odometry import OdometryCfg
+
+  lidar = dataclasses.replace(Mid360Cfg(), noise_sigma0=0.0, noise_sigma_per_m=0.0)
+  odom = dataclasses.replace(OdometryCfg(), pos_rw=0.0, z_rw=0.0, yaw_rw=0.0, pos_noise=0.0, yaw_noise=0.0,
+                             rp_noise=0.0)
+  return lidar, odom
 
 
 @dataclass(frozen=True)

@@ -44,3 +44,17 @@ def test_generated_routes_keep_cliffs_out_of_view():
   assert frames[0].info["route_ok"]
   for f in frames:
     assert max(np.abs(np.diff(f.gt, axis=0)).max(), np.abs(np.diff(f.gt, axis=1)).max()) <= MAX_DROP
+
+
+def test_noiseless_sensing_maps_a_flat_floor_exactly():
+  from omnistair.sim.pipeline import noiseless_sensing
+
+  flat = parse_terrain({"features": []})
+  lidar, odom = noiseless_sensing()
+  frames = list(generate_frames(flat, seed=1, n_frames=3, lidar_cfg=lidar, odom_cfg=odom))
+  noisy = list(generate_frames(flat, seed=1, n_frames=3))
+  for f, g in zip(frames, noisy):
+    valid = ~f.invalid
+    assert valid.sum() >= 20  # the head-mounted sensor's blind disc leaves most of a flat map empty
+    np.testing.assert_allclose(f.raw[valid], 0.0, atol=1e-4)  # the floor is at the foot frame's z = 0
+    assert np.abs(g.raw[~g.invalid]).max() > 1e-3  # the default sensor does have noise
