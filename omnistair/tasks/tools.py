@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 from dataclasses import asdict
@@ -50,6 +51,16 @@ class _TimeUp(Exception):
   pass
 
 
+def _mean(values) -> float:
+  """Mean of a sequence, NaN when empty."""
+  values = list(values)
+  return float(sum(values) / len(values)) if values else float("nan")
+
+
+def _finite_or_none(x: float) -> float | None:
+  return x if math.isfinite(x) else None
+
+
 def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, log_dir: str,
           resume: str | None = None, device: str = "auto", seed: int = 42,
           num_steps_per_env: int | None = None, reward_weights: dict[str, float] | None = None) -> dict:
@@ -72,8 +83,9 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   runner, agent = make_runner(env, task, str(out), device, overrides)
   if resume:
     runner.load(resume)
-  # Terrain-level curve (Fig. 3b): mean terrain level of all envs after each iteration.
-  curve: list[tuple[int, float]] = []
+  # Training curve: mean terrain level of all envs after each iteration (Fig. 3b), and the mean
+  # return and length of the last 100 finished episodes (NaN before the first one ends).
+  curve: list[tuple[int, float, float, float]] = []
   terrain = env.scene.terrain
   log_fn = runner.logger.log
   t0 = time.time()
@@ -81,7 +93,9 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
 
   def log(**kw):
     log_fn(**kw)
-    curve.append((int(kw["it"]), float(terrain.terrain_levels.float().mean())))
+    lg = runner.logger
+    curve.append((int(kw["it"]), float(terrain.terrain_levels.float().mean()),
+                  _mean(getattr(lg, "rewbuffer", ())), _mean(getattr(lg, "lenbuffer", ()))))
     if minutes is not None and time.time() - t0 > minutes * 60:
       raise _TimeUp
 
@@ -94,7 +108,7 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   wall = time.time() - t0
   with open(out / "terrain_levels.csv", "w", newline="") as f:
     w = csv.writer(f)
-    w.writerow(["iteration", "mean_terrain_level"])
+    w.writerow(["iteration", "mean_terrain_level", "mean_episode_return", "mean_episode_length"])
     w.writerows(curve)
   ckpts = sorted(out.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
   summary = {
@@ -103,6 +117,8 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
     "last_iteration": runner.current_learning_iteration, "wall_s": wall,
     "env_steps_per_s": len(curve) * steps_per_it / wall if wall > 0 else 0.0,
     "final_terrain_level": curve[-1][1] if curve else None,
+    "final_mean_episode_return": _finite_or_none(curve[-1][2]) if curve else None,
+    "final_mean_episode_length": _finite_or_none(curve[-1][3]) if curve else None,
     "checkpoint": str(ckpts[-1]) if ckpts else None,
   }
   (out / "summary.json").write_text(json.dumps(summary, indent=2))

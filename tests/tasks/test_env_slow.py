@@ -104,7 +104,9 @@ def test_smoke_train_export_eval(tmp_path):
   s = train(TASK, num_envs=4, max_iterations=2, minutes=None, log_dir=str(tmp_path / "run"), device="cpu",
             num_steps_per_env=4)
   assert s["iterations"] == 2 and s["checkpoint"].endswith("model_1.pt")
-  assert (tmp_path / "run" / "terrain_levels.csv").read_text().count("\n") == 3
+  rows = (tmp_path / "run" / "terrain_levels.csv").read_text().splitlines()
+  assert rows[0] == "iteration,mean_terrain_level,mean_episode_return,mean_episode_length" and len(rows) == 3
+  assert [int(r.split(",")[0]) for r in rows[1:]] == [0, 1]
   # Resume continues the iteration count (rsl_rl restarts at the loaded iteration; a fresh
   # one-iteration run would end at 0).
   s2 = train(TASK, num_envs=4, max_iterations=1, minutes=None, log_dir=str(tmp_path / "run2"), device="cpu",
