@@ -349,6 +349,13 @@ class ProbElevationMap:
               self._params)
     return int(sum(a.nbytes for a in arrays))
 
+  def warmup(self) -> None:
+    """Compile (or load from the on-disk cache) every kernel on a throwaway map, as
+    :meth:`RollingMap.warmup <omnistair.perception.rolling_map.RollingMap.warmup>` does."""
+    scratch = ProbElevationMap(ProbMapCfg(size=1.0), self.grid)
+    scratch.fuse(np.array([[0.1, 0.1, 0.0]]), np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0)
+    scratch.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 1.0)
+
   def reset(self) -> None:
     """Forget every cell (re-anchoring); counted in ``stats['resets']``."""
     with self._lock:

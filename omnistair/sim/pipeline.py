@@ -95,9 +95,7 @@ class MappingSim:
       from omnistair.perception.prob_map import ProbElevationMap
 
       self.baseline = ProbElevationMap()
-      scratch = ProbElevationMap()  # compile its kernels outside the timed loop
-      scratch.fuse(np.array([[0.1, 0.1, 0.0]]), np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0)
-      scratch.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 1.0)
+      self.baseline.warmup()  # compile its kernels outside the timed loop
     self.map.warmup()
 
   def _pose(self, xy, yaw, phase, v_body, stepping):

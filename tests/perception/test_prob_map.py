@@ -388,3 +388,10 @@ def test_concurrent_fuse_and_extract_see_whole_frames():
     seen.update(np.round(vals.astype(np.float64), 3).tolist())
   th.join()
   assert not errors and seen <= {0.1, 0.2}
+
+
+def test_warmup_leaves_the_map_untouched():
+  m = ProbElevationMap()
+  m.warmup()
+  assert all(v == 0 for v in m.stats.values())
+  assert m.last_t == -math.inf
