@@ -190,79 +190,46 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
   return 0
 
 
-def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seed: int = 0,
-             max_minutes: float | None = None, threads: int = 0, max_eval_frames: int | None = None,
-             resume: bool = True, json: bool = False) -> int:
-  """Train and evaluate the five rows of Table II on one dataset; print the table (Markdown + JSON).
+def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seeds: str = "0",
+             rows: str = "all", max_minutes: float | None = None, threads: int = 0,
+             max_eval_frames: int | None = None, resume: bool = True, json: bool = False) -> int:
+  """Train and evaluate the rows of Table II on one dataset; print the table (Markdown + JSON).
+
+  With several seeds each metric is the mean +- sample std over seeds, and the full-vs-baseline
+  comparison is given on the means and per seed. Seed 0 runs in OUT/<model>_<terms>, seed S in
+  OUT/<model>_<terms>_seed<S>; finished runs there are evaluated, not retrained.
 
   Args:
     data: dataset directory.
-    out: directory of the five runs (and ablation.json / ablation.md).
+    out: directory of the runs (and ablation.json / ablation.md).
     steps: optimiser steps per row (same for every row).
     batch_size: frames per step.
-    seed: training seed (same for every row).
-    max_minutes: wall-time cap per row (rows stopped early report the steps reached).
+    seeds: comma-separated training seeds, e.g. 0,1,2.
+    rows: 'all' or comma-separated row labels (Baseline, EGAU, EGAU +Lr, EGAU +Lr+Ls, EGAU +Lr+Ls+Lg).
+    max_minutes: wall-time cap per run (runs stopped early report the steps reached).
     threads: torch CPU threads (0: default).
     max_eval_frames: evaluate only the first N frames of each split.
-    resume: reuse a row's finished checkpoint (same steps) instead of retraining it.
+    resume: reuse a finished checkpoint (same steps, model, losses, seed) instead of retraining it.
     json: print only the JSON.
   """
-  from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units
-  from omnistair.recon.evaluate import PAPER_TABLE2, checkpoint_predictor, evaluate as run_eval, markdown_table
-  from omnistair.recon.losses import LossConfig
-  from omnistair.recon.train import ABLATION_ROWS, TrainConfig, load_checkpoint, train as run_train
+  from omnistair.recon.ablation import AblationConfig, ablation_markdown, run_ablation
+  from omnistair.recon.train import ABLATION_ROWS
 
-  rows, marks, report = {}, {}, {"data": data, "steps": steps, "batch_size": batch_size, "seed": seed,
-                                 "max_minutes": max_minutes, "rows": []}
-  refs = None
-  for label, model, terms in ABLATION_ROWS:
-    run = Path(out) / f"{model}_{''.join(terms)}"
-    ck = run / "last.pt"
-    done = False
-    if resume and ck.exists():
-      _, c = load_checkpoint(ck)
-      done = c["train_config"].get("steps") == steps and (c["step"] >= steps or max_minutes is not None)
-    if not done:
-      cfg = TrainConfig(data=data, out=str(run), model=model, loss=LossConfig(terms=terms), steps=steps,
-                        batch_size=batch_size, seed=seed, threads=threads, max_minutes=max_minutes,
-                        resume=resume, progress=not json)
-      run_train(cfg)
-    pred, info = checkpoint_predictor(ck)
-    _, c = load_checkpoint(ck)
-    res = run_eval(pred, data, ("test", "heldout"), name=label, max_frames=max_eval_frames,
-                   references=refs is None, per_family=False)
-    if refs is None:
-      refs = {s: {k: v for k, v in e["rows"].items() if k in ("raw", "telea")} for s, e in res.items()}
-    rows[label] = res["test"]["rows"][label]
-    marks[label] = terms
-    report["rows"].append({"label": label, "model": model, "loss_terms": list(terms), "params": c.get("params"),
-                           "steps_done": c["step"], "wall_s": c.get("wall_s"), "train_frames": c.get("train_frames"),
-                           **{s: e["table2"][label] for s, e in res.items()}})
-  report["references"] = {s: {k: in_table2_units(v) for k, v in r.items()} for s, r in refs.items()}
-  keys = ("g_mse", "e_mae", "f_mae", "f_rgh")
-
-  def si(table2_row: dict) -> dict:
-    return {k: table2_row[k] * TABLE2_SCALE[k] for k in keys}
-
-  base, full = rows["Baseline"], rows["EGAU +Lr+Ls+Lg"]
-  report["full_vs_baseline"] = {
-    "beats_on_all_four": all(full[k] < base[k] for k in keys),
-    "e_mae_reduction": 1.0 - full["e_mae"] / base["e_mae"],
-    "at_or_below_paper": {k: full[k] <= si(PAPER_TABLE2["EGAU +Lr+Ls+Lg"])[k] for k in keys},
-  }
-  md = [markdown_table(rows, title=f"Table II (test split, {steps} steps x batch {batch_size}, seed {seed})",
-                       loss_marks=marks, coverage=False)]
-  held = {r["label"]: r["heldout"] for r in report["rows"] if "heldout" in r}
-  if held:
-    md += ["", markdown_table({k: si(v) for k, v in held.items()},
-                              title="held-out families (narrow 0.20 m treads, 0.18-0.23 m risers)",
-                              loss_marks=marks, coverage=False)]
-  md += ["", markdown_table(refs["test"], title="references on the test split (raw: valid cells only)")]
-  md += ["", markdown_table({k: si(v) for k, v in PAPER_TABLE2.items()},
-                            title="the paper's Table II (for comparison)", loss_marks=marks, coverage=False)]
-  md += ["", f"EGAU +Lr+Ls+Lg vs Baseline: beats on all four = {report['full_vs_baseline']['beats_on_all_four']}, "
-             f"E-MAE reduction = {100 * report['full_vs_baseline']['e_mae_reduction']:.1f} %"]
-  text = "\n".join(md)
+  try:
+    seed_list = tuple(int(x) for x in seeds.split(",") if x.strip())
+  except ValueError:
+    print(f"omnistair recon ablation: --seeds must be comma-separated integers, got {seeds!r}", file=sys.stderr)
+    return 2
+  row_list = tuple(r[0] for r in ABLATION_ROWS) if rows == "all" else tuple(x.strip() for x in rows.split(","))
+  cfg = AblationConfig(data=data, out=out, steps=steps, batch_size=batch_size, seeds=seed_list, rows=row_list,
+                       max_minutes=max_minutes, threads=threads, max_eval_frames=max_eval_frames, resume=resume,
+                       progress=not json)
+  try:
+    report = run_ablation(cfg)
+  except ValueError as e:
+    print(f"omnistair recon ablation: {e}", file=sys.stderr)
+    return 2
+  text = ablation_markdown(report)
   Path(out).mkdir(parents=True, exist_ok=True)
   (Path(out) / "ablation.json").write_text(_json.dumps(report, indent=1))
   (Path(out) / "ablation.md").write_text(text + "\n")

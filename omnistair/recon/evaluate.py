@@ -98,8 +98,9 @@ def _fmt(v: float) -> str:
 
 
 def markdown_table(rows: dict[str, dict[str, float]], title: str = "", loss_marks: dict[str, tuple] | None = None,
-                   coverage: bool = True) -> str:
-  """Rows in Table II units as Markdown; ``loss_marks`` adds the paper's L_r / L_s / L_g columns."""
+                   coverage: bool = True, spread: dict[str, dict[str, float | None]] | None = None) -> str:
+  """Rows (SI metrics) in Table II units as Markdown; ``loss_marks`` adds the paper's L_r / L_s / L_g
+  columns; ``spread`` (per row, already in Table II units) prints each value as ``mean +- spread``."""
   head = "| Net |" + (" L_r | L_s | L_g |" if loss_marks else "") + \
          " G-MSE (x1e-4) | E-MAE (x1e-2) | F-MAE (x1e-3) | F-Rgh (x1e-2) |" + (" coverage |" if coverage else "")
   sep = "|" + "---|" * (head.count("|") - 1)
@@ -111,7 +112,9 @@ def markdown_table(rows: dict[str, dict[str, float]], title: str = "", loss_mark
       terms = loss_marks.get(name, ())
       marks = "".join(f" {'x' if x in terms else ''} |" for x in ("r", "s", "g"))
     cov = f" {m.get('coverage', float('nan')):.2f} |" if coverage else ""
-    lines.append(f"| {name} |{marks} " + " | ".join(_fmt(t[k]) for k in METRIC_KEYS) + " |" + cov)
+    sd = (spread or {}).get(name)
+    cells = [_fmt(t[k]) + (f" +- {_fmt(sd[k])}" if sd and sd.get(k) is not None else "") for k in METRIC_KEYS]
+    lines.append(f"| {name} |{marks} " + " | ".join(cells) + " |" + cov)
   return "\n".join(lines)
 
 

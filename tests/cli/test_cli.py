@@ -43,3 +43,10 @@ def test_demo_writes_figures_and_metrics(tmp_path):
   assert 0.3 < ph["rolling_map"]["coverage"] <= 1.0
   assert ph["rolling_map"]["f_mae"] < 0.02  # centimetre-level flat error on the raw map
   assert m["latency_ms"]["extraction"]["median"] < 5.0
+
+
+def test_ablation_rejects_bad_seeds_and_rows(tmp_path, capsys):
+  assert main(["recon", "ablation", "--data", str(tmp_path), "--seeds", "0,x"]) == 2
+  assert "--seeds must be comma-separated integers" in capsys.readouterr().err
+  assert main(["recon", "ablation", "--data", str(tmp_path), "--rows", "Baseline,EGAU +Lq"]) == 2
+  assert "unknown ablation rows" in capsys.readouterr().err

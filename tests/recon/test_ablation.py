@@ -1,0 +1,62 @@
+import math
+
+import pytest
+
+from omnistair.recon.ablation import (BASELINE, FULL, AblationConfig, ablation_markdown, full_vs_baseline, mean_std,
+                                      run_ablation, run_dir, summarize)
+
+SMALL = dict(width=4, eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8)
+
+
+def test_mean_and_sample_std_by_hand():
+  m, s = mean_std([1.0, 3.0])
+  assert m == 2.0 and math.isclose(s, math.sqrt(2.0))  # ((1-2)^2 + (3-2)^2) / (2-1) = 2
+  assert mean_std([5.0]) == (5.0, None)
+  per_seed = {"A": {0: {"g_mse": 1.0, "e_mae": 2.0, "f_mae": 3.0, "f_rgh": 4.0},
+                    1: {"g_mse": 3.0, "e_mae": 2.0, "f_mae": 5.0, "f_rgh": 4.0}}}
+  out = summarize(per_seed)["A"]
+  assert out["n"] == 2 and out["mean"] == {"g_mse": 2.0, "e_mae": 2.0, "f_mae": 4.0, "f_rgh": 4.0}
+  assert out["std"]["e_mae"] == 0.0 and math.isclose(out["std"]["f_mae"], math.sqrt(2.0))
+
+
+def test_full_vs_baseline_by_hand():
+  base = {"g_mse": 2.0, "e_mae": 1.0, "f_mae": 5.0, "f_rgh": 2.0}
+  r = full_vs_baseline(base, {"g_mse": 1.0, "e_mae": 0.7, "f_mae": 6.0, "f_rgh": 1.0})
+  assert not r["beats_on_all_four"] and r["beats_on"] == ["g_mse", "e_mae", "f_rgh"]
+  assert math.isclose(r["e_mae_reduction"], 0.3)
+  assert r["at_or_below_paper"]["g_mse"] and not r["at_or_below_paper"]["f_mae"]  # paper: 1.23, 4.24
+
+
+def test_run_dirs_keep_the_single_seed_layout(tmp_path):
+  assert run_dir(tmp_path, "egau", ("h", "e"), 0) == tmp_path / "egau_he"
+  assert run_dir(tmp_path, "egau", ("h", "e"), 2) == tmp_path / "egau_he_seed2"
+
+
+def test_unknown_row_or_no_seed_is_a_clear_error(tmp_path):
+  with pytest.raises(ValueError, match="unknown ablation rows"):
+    run_ablation(AblationConfig(data=str(tmp_path), rows=("EGAU +Lq",)))
+  with pytest.raises(ValueError, match="seeds"):
+    run_ablation(AblationConfig(data=str(tmp_path), seeds=()))
+
+
+def test_two_rows_two_seeds_train_once_then_reuse(synthetic_data, tmp_path):
+  cfg = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=2, batch_size=4, seeds=(0, 1),
+                       rows=(BASELINE, FULL), progress=False, threads=1, train_kwargs=SMALL)
+  rep = run_ablation(cfg)
+  assert [(r["label"], r["seed"]) for r in rep["rows"]] == [(BASELINE, 0), (BASELINE, 1), (FULL, 0), (FULL, 1)]
+  summ = rep["summary"]["test"]
+  assert set(summ) == {BASELINE, FULL} and summ[FULL]["n"] == 2
+  # the mean is the mean of the two seeds' rows (the synthetic test split is a slope: no edges; the
+  # held-out split is stairs)
+  g = [r["test"]["g_mse"] for r in rep["rows"] if r["label"] == FULL]
+  assert math.isclose(summ[FULL]["mean"]["g_mse"], sum(g) / 2)
+  e = [r["heldout"]["e_mae"] for r in rep["rows"] if r["label"] == FULL]
+  assert math.isfinite(e[0]) and math.isclose(rep["summary"]["heldout"][FULL]["mean"]["e_mae"], sum(e) / 2)
+  assert set(rep["full_vs_baseline"]["per_seed"]) == {"0", "1"}
+  md = ablation_markdown(rep)
+  assert "+-" in md and "seeds 0, 1" in md and "seed 1:" in md
+  ck = tmp_path / "egau_hersg_seed1" / "last.pt"
+  before = ck.stat().st_mtime_ns
+  again = run_ablation(cfg)  # finished runs are evaluated, not retrained
+  assert ck.stat().st_mtime_ns == before
+  assert again["summary"]["test"][FULL]["mean"]["g_mse"] == summ[FULL]["mean"]["g_mse"]
