@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import sys
 
 
 def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
              frames_per_terrain: int = 40, heldout_frames: int | None = None, shard_frames: int = 2000,
-             workers: int = 2, progress: bool = True) -> int:
+             workers: int = 2, cell_statistic: str | None = None, progress: bool = True) -> int:
   """Curriculum terrains x random omnidirectional motion -> Mid-360 simulation -> rolling map.
 
   Args:
@@ -19,13 +20,19 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     heldout_frames: frames of the held-out narrow-stairs families (default frames / 10; 0 skips).
     shard_frames: frames per shard file.
     workers: generator processes.
+    cell_statistic: rolling-map cell statistic, median | max | level (default: the runtime's default).
     progress: show a progress bar.
   """
   from omnistair.recon.generate import GenerateConfig, generate_dataset
 
   cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
                        heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
-                       workers=workers, source="pipeline")
+                       workers=workers, source="pipeline", cell_statistic=cell_statistic)
+  try:
+    cfg.resolved_cell_statistic()
+  except ValueError as e:
+    print(f"omnistair data generate: {e}", file=sys.stderr)
+    return 2
   meta = generate_dataset(cfg, progress=progress)
   total = sum(s["frames"] for s in meta["splits"].values())
   print(json.dumps({s: {"frames": d["frames"], "terrains": d["terrains"]} for s, d in meta["splits"].items()}))

@@ -16,7 +16,7 @@ KEYS = ("coverage", "g_mse", "e_mae", "f_mae", "f_rgh")
 
 
 def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.6, lateral_speed: float = 0.5,
-                     cell_statistic: str = "median", noiseless: bool = False):
+                     cell_statistic: str = "level", noiseless: bool = False):
   """Walk every stairs feature in every direction; returns the JSON document (see `main`).
 
   Only the last segment of each route is scored (the walk itself, or the stepping in place after
@@ -51,7 +51,7 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
   return doc
 
 
-def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Literal["median", "max"] = "median",
+def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Literal["level", "median", "max"] = "level",
          noiseless: bool = False, json_out: JsonFlag = False) -> int:
   """Coverage and error (G-MSE, E-MAE, F-MAE, F-Rgh on valid cells) of both maps per direction.
 

@@ -141,20 +141,73 @@ def expire_rows(row0, nrows, slot_t, t_expired):  # pragma: no cover - compiled
   return live
 
 
+STAT_MEDIAN, STAT_MAX, STAT_LEVEL = 0, 1, 2
+"""Cell statistics of :func:`rasterize` (``RollingMapCfg.cell_statistic`` 'median', 'max', 'level')."""
+
+
+@njit(cache=True, nogil=True)
+def _sorted_median(v, order, start, stop):  # pragma: no cover - compiled
+  """Median of v[order[start:stop]] where v[order] is ascending."""
+  m = stop - start
+  if m % 2:
+    return v[order[start + m // 2]]
+  return 0.5 * (v[order[start + m // 2 - 1]] + v[order[start + m // 2]])
+
+
+@njit(cache=True, nogil=True)
+def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
+  """Height of the level whose points' xy centroid is nearest the cell centre (cx, cy).
+
+  The heights [n] are split into levels where the sorted heights jump by more than ``gap``; the
+  result is the median height of the chosen level. For a cell split by a straight riser into two
+  uniformly sampled treads, the tread holding the centre has the nearer centroid.
+  """
+  order = np.argsort(h)
+  n = h.shape[0]
+  best_d = np.inf
+  best = 0.0
+  start = 0
+  for q in range(1, n + 1):
+    if q == n or h[order[q]] - h[order[q - 1]] > gap:
+      sx = 0.0
+      sy = 0.0
+      for r in range(start, q):
+        sx += px[order[r]]
+        sy += py[order[r]]
+      m = q - start
+      d = (sx / m - cx) ** 2 + (sy / m - cy) ** 2
+      if d < best_d:
+        best_d = d
+        best = _sorted_median(h, order, start, q)
+      start = q
+  return best
+
+
+@njit(cache=True, nogil=True)
+def _cell_value(h, px, py, cx, cy, mode, gap):  # pragma: no cover - compiled
+  if mode == STAT_MAX:
+    return h.max()
+  if mode == STAT_LEVEL:
+    return level_statistic(h, px, py, cx, cy, gap)
+  return np.median(h)
+
+
 @njit(cache=True, nogil=True)
 def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
               bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_per_cell,
-              use_max):  # pragma: no cover
+              mode, level_gap):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
-  Cell statistic: the median (or, with ``use_max``, the highest) of the cell's *supported* points
-  (slots merged from >= 2 returns); a cell with single returns only takes their median, so one
-  stray return never sets a cell that has support. Returns (height, invalid, confidence).
+  Cell statistic (``mode``): the median, the highest, or the nearest level (:func:`level_statistic`)
+  of the cell's *supported* points (slots merged from >= 2 returns); a cell with single returns
+  only takes the same statistic of those, so one stray return never sets a cell that has support.
+  Beyond ``max_per_cell`` points a cell keeps the first ones (the running maximum for 'max').
+  Returns (height, invalid, confidence).
   """
   conf_cell = np.zeros((nx, ny))
-  sup = np.empty((nx, ny, max_per_cell))
+  sup = np.empty((nx, ny, max_per_cell, 3))
   nsup = np.zeros((nx, ny), np.int64)
-  singles = np.empty((nx, ny, max_per_cell))
+  singles = np.empty((nx, ny, max_per_cell, 3))
   nsing = np.zeros((nx, ny), np.int64)
   p2 = protect_r * protect_r
   for p in range(xyz.shape[0]):
@@ -183,23 +236,32 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
     if c > conf_cell[i, j]:
       conf_cell[i, j] = c
     if cnt[p] >= 2:
-      if nsup[i, j] < max_per_cell:
-        sup[i, j, nsup[i, j]] = h
+      k = nsup[i, j]
+      if k < max_per_cell:
+        sup[i, j, k, 0] = h
+        sup[i, j, k, 1] = lx
+        sup[i, j, k, 2] = ly
         nsup[i, j] += 1
-      elif use_max:
-        sup[i, j, 0] = max(sup[i, j, 0], h)
+      elif mode == STAT_MAX:
+        sup[i, j, 0, 0] = max(sup[i, j, 0, 0], h)
     elif nsing[i, j] < max_per_cell:
-      singles[i, j, nsing[i, j]] = h
+      k = nsing[i, j]
+      singles[i, j, k, 0] = h
+      singles[i, j, k, 1] = lx
+      singles[i, j, k, 2] = ly
       nsing[i, j] += 1
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
   for i in range(nx):
+    cx = x_min + (i + 0.5) * res
     for j in range(ny):
+      cy = y_min + (j + 0.5) * res
       if nsup[i, j] > 0:
         v = sup[i, j, :nsup[i, j]]
-        height[i, j] = v.max() if use_max else np.median(v)
-        invalid[i, j] = False
       elif nsing[i, j] > 0:
-        height[i, j] = np.median(singles[i, j, :nsing[i, j]])
-        invalid[i, j] = False
+        v = singles[i, j, :nsing[i, j]]
+      else:
+        continue
+      height[i, j] = _cell_value(v[:, 0].copy(), v[:, 1].copy(), v[:, 2].copy(), cx, cy, mode, level_gap)
+      invalid[i, j] = False
   return height, invalid, conf_cell

@@ -51,6 +51,9 @@ from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_fra
 from omnistair.perception.local_map import LocalMap
 
 
+CELL_STATISTICS = {"median": kernels.STAT_MEDIAN, "max": kernels.STAT_MAX, "level": kernels.STAT_LEVEL}
+
+
 @dataclass(frozen=True)
 class RollingMapCfg(FrameInputCfg):
   """Rolling map parameters (defaults used by the demo, the benches and data generation); the
@@ -80,8 +83,14 @@ class RollingMapCfg(FrameInputCfg):
   """Column rows swept for expired points at each fusion (the whole window every W/40 fusions)."""
   max_points_per_cell: int = 32
   """Points kept per output cell for the cell statistic."""
-  cell_statistic: str = "median"
-  """'median' or 'max' of the supported points of a cell (see the module docstring)."""
+  cell_statistic: str = "level"
+  """'level' (default), 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
+  level_gap: float = 0.03
+  """'level' statistic: a jump above this between sorted heights starts a new level (m)."""
+
+  def __post_init__(self):
+    if self.cell_statistic not in CELL_STATISTICS:
+      raise ValueError(f"cell_statistic must be one of {tuple(CELL_STATISTICS)}, got {self.cell_statistic!r}")
 
 
 @dataclass(frozen=True)
@@ -246,7 +255,7 @@ class RollingMap:
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_points_per_cell, c.cell_statistic == "max")
+      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap)
     return LocalMap(height, invalid, float(t),
                     {"status": "ok", "version": snap.version, "snapshot_t": snap.t,
                      "n_points": int(snap.xyz.shape[0]), "confidence": conf.astype(np.float32)})

@@ -60,6 +60,17 @@ class GenerateConfig:
   workers: int = 2
   source: str = "pipeline"
   randomize_motion: bool = True
+  cell_statistic: str | None = None
+  """Rolling-map cell statistic of the pipeline source (None: the ``RollingMapCfg`` default); the
+  resolved name is recorded in meta.json."""
+
+  def resolved_cell_statistic(self) -> str | None:
+    """The statistic the pipeline source uses (None for the synthetic source, which has no map)."""
+    from omnistair.perception.rolling_map import RollingMapCfg
+
+    if self.source != "pipeline":
+      return None
+    return RollingMapCfg(cell_statistic=self.cell_statistic or RollingMapCfg().cell_statistic).cell_statistic
 
 
 @dataclass(frozen=True)
@@ -170,13 +181,19 @@ def _source(name: str) -> Callable:
   return getattr(importlib.import_module(module), func)
 
 
-def run_job(job: TerrainJob, source: str, randomize_motion: bool) -> FrameArrays:
+def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
   spec = parse_terrain(job.spec, name=job.spec.get("name", "terrain"))
+  kw = {}
+  if cell_statistic is not None:
+    from omnistair.perception.rolling_map import RollingMapCfg
+    from omnistair.sim.pipeline import PipelineCfg
+
+    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic))
   raws, invs, gts, ts = [], [], [], []
-  for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion):
+  for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion, **kw):
     raws.append(np.asarray(fr.raw, np.float32))
     invs.append(np.asarray(fr.invalid, bool))
     gts.append(np.asarray(fr.gt, np.float32))
@@ -234,7 +251,8 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
 
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
-  args = [(j, cfg.source, cfg.randomize_motion) for j in jobs]
+  stat = cfg.resolved_cell_statistic()
+  args = [(j, cfg.source, cfg.randomize_motion, stat) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None
@@ -258,7 +276,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
     "format_version": FORMAT_VERSION,
     "source": SOURCES[cfg.source],
     "code_version": code_version(),
-    "config": {k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")},
+    "config": {**{k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")}, "cell_statistic": stat},
     "grid": {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min},
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}
                for s in counts},

@@ -206,3 +206,54 @@ def test_extra_columns_such_as_intensity_are_ignored():
   lm = m.extract(frame_at(), 0.1)
   assert lm.coverage == 1.0
   np.testing.assert_allclose(lm.height, 0.2, atol=1e-6)
+
+
+def test_level_statistic_picks_the_tread_under_the_cell_centre():
+  from omnistair.perception.kernels import level_statistic
+
+  # One cell centred at (0.025, 0.025): lower tread x < 0.015 (z = 0), upper tread beyond (z = 0.15),
+  # riser face points at x = 0.015. The centre is on the upper tread; the median of the heights
+  # lands on the face, the nearest-centroid level does not.
+  xs = np.linspace(0.001, 0.049, 25)
+  gx, gy = np.meshgrid(xs, xs, indexing="ij")
+  gx, gy = gx.ravel(), gy.ravel()
+  z = np.where(gx < 0.015, 0.0, 0.15)
+  face_y = np.linspace(0.001, 0.049, 40)
+  face_z = np.tile(np.linspace(0.01, 0.14, 8), 5)
+  h = np.concatenate([z, face_z])
+  px = np.concatenate([gx, np.full(40, 0.015)])
+  py = np.concatenate([gy, face_y])
+  assert level_statistic(h, px, py, 0.025, 0.025, 0.03) == pytest.approx(0.15)
+  # the riser moved past the centre: now the lower tread holds it
+  z2 = np.where(gx < 0.035, 0.0, 0.15)
+  h2 = np.concatenate([z2, face_z])
+  px2 = np.concatenate([gx, np.full(40, 0.035)])
+  assert level_statistic(h2, px2, py, 0.025, 0.025, 0.03) == pytest.approx(0.0)
+  assert level_statistic(np.array([0.2]), np.array([0.0]), np.array([0.0]), 0.025, 0.025, 0.03) == 0.2
+
+
+def test_level_statistic_fixes_a_riser_inside_a_cell_that_the_median_misses():
+  # Riser at x = 0.015, inside the cell [0, 0.05) whose centre (0.025) is on the upper tread;
+  # the riser face is sampled too (about 1 return per 2.5 cm storage column and frame).
+  rng = np.random.default_rng(3)
+  step = lambda x, y: np.where(x >= 0.015, 0.15, 0.0)
+  maps = {}
+  for stat in ("median", "level"):
+    m = RollingMap(RollingMapCfg(cell_statistic=stat))
+    for k in range(3):
+      face = np.column_stack([np.full(300, 0.015), rng.uniform(-1.2, 1.2, 300), rng.uniform(0.0, 0.15, 300)])
+      m.fuse(np.vstack([plane_points(step, seed=k), face]), SENSOR, BASE, 0.1 * (k + 1))
+    maps[stat] = m.extract(frame_at(), 0.3).height
+  i = int(np.flatnonzero(np.isclose(GRID.x_centers(), 0.025))[0])
+  err = {k: np.abs(v[i] - 0.15) for k, v in maps.items()}  # ground truth at the centres: 0.15
+  assert err["median"].mean() > 0.03  # the face points pull the median down the riser
+  assert err["level"].mean() < 0.01 and err["level"].mean() < err["median"].mean() / 4
+  # away from the riser both statistics are exact
+  xs = GRID.x_centers()
+  far = (xs < -0.05) | (xs > 0.1)
+  np.testing.assert_allclose(maps["level"][far], maps["median"][far], atol=1e-6)
+
+
+def test_unknown_cell_statistic_is_a_clear_error():
+  with pytest.raises(ValueError, match="cell_statistic"):
+    RollingMapCfg(cell_statistic="mean")

@@ -76,3 +76,21 @@ def test_missing_and_corrupt_dataset_errors(tmp_path):
   bad.write_bytes(b"not a zip")
   with pytest.raises(DatasetError, match="not a readable shard"):
     read_shard(bad)
+
+
+def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
+  from omnistair.recon.generate import TerrainJob, run_job
+  from omnistair.terrain.curriculum import make_stairs, CurriculumTerrainCfg
+  from omnistair.terrain.spec import TerrainSpec, terrain_to_dict
+
+  spec = terrain_to_dict(TerrainSpec((make_stairs(0.15, 0.3, False, CurriculumTerrainCfg()),), name="up"))
+  job = TerrainJob(0, "train", "stairs_up", 5, 7, 3, spec)
+  med = run_job(job, "pipeline", True, "median")
+  lev = run_job(job, "pipeline", True, "level")
+  assert (med.invalid == lev.invalid).all() and (med.gt == lev.gt).all()  # same route, same cells
+  assert not np.array_equal(med.raw, lev.raw)  # cells crossed by a riser read differently
+  assert _cfg(tmp_path, source="pipeline", cell_statistic="level").resolved_cell_statistic() == "level"
+  assert _cfg(tmp_path, source="pipeline").resolved_cell_statistic() in ("median", "level")
+  assert _cfg(tmp_path).resolved_cell_statistic() is None  # synthetic frames have no map
+  with pytest.raises(ValueError, match="cell_statistic"):
+    _cfg(tmp_path, source="pipeline", cell_statistic="mean").resolved_cell_statistic()
