@@ -190,6 +190,18 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
   return 0
 
 
+def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...]) -> str:
+  """File name (without suffix) of an ablation report, so partial runs never overwrite the full one."""
+  from omnistair.recon.train import ABLATION_ROWS
+
+  stem = "ablation"
+  if tuple(seeds) != (0,):
+    stem += "_seeds" + "-".join(map(str, seeds))
+  if tuple(rows) != tuple(r[0] for r in ABLATION_ROWS):
+    stem += f"_{len(rows)}rows"
+  return stem
+
+
 def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seeds: str = "0",
              rows: str = "all", max_minutes: float | None = None, threads: int = 0,
              max_eval_frames: int | None = None, resume: bool = True, json: bool = False) -> int:
@@ -201,7 +213,8 @@ def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_siz
 
   Args:
     data: dataset directory.
-    out: directory of the runs (and ablation.json / ablation.md).
+    out: directory of the runs and of the report: ablation.json / .md for all rows and seed 0,
+      ablation_seeds0-1[_<n>rows].json / .md otherwise.
     steps: optimiser steps per row (same for every row).
     batch_size: frames per step.
     seeds: comma-separated training seeds, e.g. 0,1,2.
@@ -231,8 +244,9 @@ def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_siz
     return 2
   text = ablation_markdown(report)
   Path(out).mkdir(parents=True, exist_ok=True)
-  (Path(out) / "ablation.json").write_text(_json.dumps(report, indent=1))
-  (Path(out) / "ablation.md").write_text(text + "\n")
+  stem = report_stem(seed_list, row_list)
+  (Path(out) / f"{stem}.json").write_text(_json.dumps(report, indent=1))
+  (Path(out) / f"{stem}.md").write_text(text + "\n")
   if not json:
     print(text)
     print()

@@ -50,3 +50,13 @@ def test_ablation_rejects_bad_seeds_and_rows(tmp_path, capsys):
   assert "--seeds must be comma-separated integers" in capsys.readouterr().err
   assert main(["recon", "ablation", "--data", str(tmp_path), "--rows", "Baseline,EGAU +Lq"]) == 2
   assert "unknown ablation rows" in capsys.readouterr().err
+
+
+def test_partial_ablation_reports_do_not_overwrite_the_full_one():
+  from omnistair.cli.recon import report_stem
+  from omnistair.recon.train import ABLATION_ROWS
+
+  every = tuple(r[0] for r in ABLATION_ROWS)
+  assert report_stem((0,), every) == "ablation"
+  assert report_stem((0, 1), every) == "ablation_seeds0-1"
+  assert report_stem((0, 1), (every[0], every[-1])) == "ablation_seeds0-1_2rows"
