@@ -205,9 +205,9 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   Returns (height, invalid, confidence).
   """
   conf_cell = np.zeros((nx, ny))
-  sup = np.empty((nx, ny, max_per_cell, 3))
+  sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
   nsup = np.zeros((nx, ny), np.int64)
-  singles = np.empty((nx, ny, max_per_cell, 3))
+  singles = np.empty((nx, ny, 3, max_per_cell))
   nsing = np.zeros((nx, ny), np.int64)
   p2 = protect_r * protect_r
   for p in range(xyz.shape[0]):
@@ -238,17 +238,17 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
     if cnt[p] >= 2:
       k = nsup[i, j]
       if k < max_per_cell:
-        sup[i, j, k, 0] = h
-        sup[i, j, k, 1] = lx
-        sup[i, j, k, 2] = ly
+        sup[i, j, 0, k] = h
+        sup[i, j, 1, k] = lx
+        sup[i, j, 2, k] = ly
         nsup[i, j] += 1
       elif mode == STAT_MAX:
         sup[i, j, 0, 0] = max(sup[i, j, 0, 0], h)
     elif nsing[i, j] < max_per_cell:
       k = nsing[i, j]
-      singles[i, j, k, 0] = h
-      singles[i, j, k, 1] = lx
-      singles[i, j, k, 2] = ly
+      singles[i, j, 0, k] = h
+      singles[i, j, 1, k] = lx
+      singles[i, j, 2, k] = ly
       nsing[i, j] += 1
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
@@ -257,11 +257,13 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
     for j in range(ny):
       cy = y_min + (j + 0.5) * res
       if nsup[i, j] > 0:
-        v = sup[i, j, :nsup[i, j]]
+        v = sup[i, j]
+        n = nsup[i, j]
       elif nsing[i, j] > 0:
-        v = singles[i, j, :nsing[i, j]]
+        v = singles[i, j]
+        n = nsing[i, j]
       else:
         continue
-      height[i, j] = _cell_value(v[:, 0].copy(), v[:, 1].copy(), v[:, 2].copy(), cx, cy, mode, level_gap)
+      height[i, j] = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
       invalid[i, j] = False
   return height, invalid, conf_cell

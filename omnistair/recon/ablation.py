@@ -138,7 +138,7 @@ def _si(row: dict[str, float]) -> dict[str, float]:
 
 def ablation_markdown(report: dict) -> str:
   """The report as the paper's table (mean +- std over seeds when there are several)."""
-  marks = {r["label"]: tuple(r["loss_terms"]) for r in report["rows"]}
+  marks = {label: tuple(terms) for label, _, terms in ABLATION_ROWS}
   seeds = report["seeds"]
   seed_txt = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean +- std over seeds {', '.join(map(str, seeds))}"
   md = []

@@ -232,6 +232,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   from tqdm import tqdm
 
   jobs = plan_terrains(cfg)
+  version = code_version()  # at the start: the code the workers run, whatever changes meanwhile
   out = Path(cfg.out)
   out.mkdir(parents=True, exist_ok=True)
   pending: dict[str, list[FrameArrays]] = {s: [] for s in ("train", "val", "test", "heldout")}
@@ -275,7 +276,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   meta = {
     "format_version": FORMAT_VERSION,
     "source": SOURCES[cfg.source],
-    "code_version": code_version(),
+    "code_version": version,
     "config": {**{k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")}, "cell_statistic": stat},
     "grid": {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min},
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}

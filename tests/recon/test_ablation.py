@@ -55,6 +55,7 @@ def test_two_rows_two_seeds_train_once_then_reuse(synthetic_data, tmp_path):
   assert set(rep["full_vs_baseline"]["per_seed"]) == {"0", "1"}
   md = ablation_markdown(rep)
   assert "+-" in md and "seeds 0, 1" in md and "seed 1:" in md
+  assert "| EGAU +Lr | x |  |  | 1.54 |" in md  # the paper's rows keep their loss marks
   ck = tmp_path / "egau_hersg_seed1" / "last.pt"
   before = ck.stat().st_mtime_ns
   again = run_ablation(cfg)  # finished runs are evaluated, not retrained
