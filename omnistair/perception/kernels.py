@@ -146,12 +146,15 @@ STAT_MEDIAN, STAT_MAX, STAT_LEVEL = 0, 1, 2
 
 
 @njit(cache=True, nogil=True)
-def _sorted_median(v, order, start, stop):  # pragma: no cover - compiled
-  """Median of v[order[start:stop]] where v[order] is ascending."""
-  m = stop - start
-  if m % 2:
-    return v[order[start + m // 2]]
-  return 0.5 * (v[order[start + m // 2 - 1]] + v[order[start + m // 2]])
+def _sort_by_height(h, px, py):  # pragma: no cover - compiled
+  """Insertion sort of the (h, px, py) triples by h, in place (cells hold a few dozen points)."""
+  for a in range(1, h.shape[0]):
+    vh, vx, vy = h[a], px[a], py[a]
+    b = a - 1
+    while b >= 0 and h[b] > vh:
+      h[b + 1], px[b + 1], py[b + 1] = h[b], px[b], py[b]
+      b -= 1
+    h[b + 1], px[b + 1], py[b + 1] = vh, vx, vy
 
 
 @njit(cache=True, nogil=True)
@@ -160,26 +163,29 @@ def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
 
   The heights [n] are split into levels where the sorted heights jump by more than ``gap``; the
   result is the median height of the chosen level. For a cell split by a straight riser into two
-  uniformly sampled treads, the tread holding the centre has the nearer centroid.
+  uniformly sampled treads, the tread holding the centre has the nearer centroid. Sorts the
+  three arrays in place.
   """
-  order = np.argsort(h)
+  _sort_by_height(h, px, py)
   n = h.shape[0]
   best_d = np.inf
   best = 0.0
   start = 0
-  for q in range(1, n + 1):
-    if q == n or h[order[q]] - h[order[q - 1]] > gap:
-      sx = 0.0
-      sy = 0.0
-      for r in range(start, q):
-        sx += px[order[r]]
-        sy += py[order[r]]
-      m = q - start
+  sx = 0.0
+  sy = 0.0
+  for q in range(n):
+    sx += px[q]
+    sy += py[q]
+    if q == n - 1 or h[q + 1] - h[q] > gap:
+      m = q + 1 - start
       d = (sx / m - cx) ** 2 + (sy / m - cy) ** 2
       if d < best_d:
         best_d = d
-        best = _sorted_median(h, order, start, q)
-      start = q
+        mid = start + m // 2
+        best = h[mid] if m % 2 else 0.5 * (h[mid - 1] + h[mid])
+      start = q + 1
+      sx = 0.0
+      sy = 0.0
   return best
 
 

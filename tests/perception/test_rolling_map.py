@@ -223,13 +223,17 @@ def test_level_statistic_picks_the_tread_under_the_cell_centre():
   h = np.concatenate([z, face_z])
   px = np.concatenate([gx, np.full(40, 0.015)])
   py = np.concatenate([gy, face_y])
-  assert level_statistic(h, px, py, 0.025, 0.025, 0.03) == pytest.approx(0.15)
+  assert level_statistic(h.copy(), px.copy(), py.copy(), 0.025, 0.025, 0.03) == pytest.approx(0.15)  # sorts in place
   # the riser moved past the centre: now the lower tread holds it
   z2 = np.where(gx < 0.035, 0.0, 0.15)
   h2 = np.concatenate([z2, face_z])
   px2 = np.concatenate([gx, np.full(40, 0.035)])
-  assert level_statistic(h2, px2, py, 0.025, 0.025, 0.03) == pytest.approx(0.0)
+  assert level_statistic(h2, px2, py.copy(), 0.025, 0.025, 0.03) == pytest.approx(0.0)
   assert level_statistic(np.array([0.2]), np.array([0.0]), np.array([0.0]), 0.025, 0.025, 0.03) == 0.2
+  # two levels of two points: the nearer one's median (the mean of its two heights)
+  h3, x3, y3 = np.array([0.31, 0.0, 0.3, 0.01]), np.array([0.03, 0.0, 0.03, 0.0]), np.full(4, 0.025)
+  assert level_statistic(h3, x3, y3, 0.025, 0.025, 0.03) == pytest.approx(0.305)
+  assert list(h3) == [0.0, 0.01, 0.3, 0.31] and list(x3) == [0.0, 0.0, 0.03, 0.03]  # sorted together
 
 
 def test_level_statistic_fixes_a_riser_inside_a_cell_that_the_median_misses():
