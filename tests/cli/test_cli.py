@@ -60,3 +60,9 @@ def test_partial_ablation_reports_do_not_overwrite_the_full_one():
   assert report_stem((0,), every) == "ablation"
   assert report_stem((0, 1), every) == "ablation_seeds0-1"
   assert report_stem((0, 1), (every[0], every[-1])) == "ablation_seeds0-1_2rows"
+
+
+def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):
+  assert main(["data", "generate", "--out", str(tmp_path / "d"), "--frames", "10", "--cell-statistic", "mean"]) == 2
+  assert "cell_statistic must be one of" in capsys.readouterr().err
+  assert not (tmp_path / "d").exists()
