@@ -192,12 +192,12 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
 
 def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...]) -> str:
   """File name (without suffix) of an ablation report, so partial runs never overwrite the full one."""
-  from omnistair.recon.train import ABLATION_ROWS
+  from omnistair.recon.ablation import ROW_LABELS
 
   stem = "ablation"
   if tuple(seeds) != (0,):
     stem += "_seeds" + "-".join(map(str, seeds))
-  if tuple(rows) != tuple(r[0] for r in ABLATION_ROWS):
+  if tuple(rows) != ROW_LABELS:
     stem += f"_{len(rows)}rows"
   return stem
 
@@ -225,15 +225,14 @@ def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_siz
     resume: reuse a finished checkpoint (same steps, model, losses, seed) instead of retraining it.
     json: print only the JSON.
   """
-  from omnistair.recon.ablation import AblationConfig, ablation_markdown, run_ablation
-  from omnistair.recon.train import ABLATION_ROWS
+  from omnistair.recon.ablation import ROW_LABELS, AblationConfig, ablation_markdown, run_ablation
 
   try:
     seed_list = tuple(int(x) for x in seeds.split(",") if x.strip())
   except ValueError:
     print(f"omnistair recon ablation: --seeds must be comma-separated integers, got {seeds!r}", file=sys.stderr)
     return 2
-  row_list = tuple(r[0] for r in ABLATION_ROWS) if rows == "all" else tuple(x.strip() for x in rows.split(","))
+  row_list = ROW_LABELS if rows == "all" else tuple(x.strip() for x in rows.split(","))
   cfg = AblationConfig(data=data, out=out, steps=steps, batch_size=batch_size, seeds=seed_list, rows=row_list,
                        max_minutes=max_minutes, threads=threads, max_eval_frames=max_eval_frames, resume=resume,
                        progress=not json)

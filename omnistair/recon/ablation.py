@@ -20,7 +20,9 @@ from omnistair.recon.evaluate import METRIC_KEYS, PAPER_TABLE2, checkpoint_predi
 from omnistair.recon.losses import LossConfig
 from omnistair.recon.train import ABLATION_ROWS, TrainConfig, load_checkpoint, train
 
-BASELINE, FULL = ABLATION_ROWS[0][0], ABLATION_ROWS[-1][0]
+ROW_LABELS = tuple(r[0] for r in ABLATION_ROWS)
+"""Labels of the five rows, in the paper's order."""
+BASELINE, FULL = ROW_LABELS[0], ROW_LABELS[-1]
 
 
 @dataclass(frozen=True)
@@ -30,7 +32,7 @@ class AblationConfig:
   steps: int = 2000
   batch_size: int = 64
   seeds: tuple[int, ...] = (0,)
-  rows: tuple[str, ...] = field(default_factory=lambda: tuple(r[0] for r in ABLATION_ROWS))
+  rows: tuple[str, ...] = ROW_LABELS
   """Labels of the rows to run (a subset of ``ABLATION_ROWS``, kept in the paper's order)."""
   max_minutes: float | None = None
   threads: int = 0
@@ -86,10 +88,9 @@ def full_vs_baseline(base: dict[str, float], full: dict[str, float]) -> dict:
 
 def run_ablation(cfg: AblationConfig) -> dict:
   """Train (or reuse) and evaluate every requested row and seed; returns the JSON report."""
-  known = [r[0] for r in ABLATION_ROWS]
-  bad = [r for r in cfg.rows if r not in known]
+  bad = [r for r in cfg.rows if r not in ROW_LABELS]
   if bad:
-    raise ValueError(f"unknown ablation rows {bad}; choose from {known}")
+    raise ValueError(f"unknown ablation rows {bad}; choose from {list(ROW_LABELS)}")
   if not cfg.seeds:
     raise ValueError("seeds must not be empty")
   report = {"data": cfg.data, "steps": cfg.steps, "batch_size": cfg.batch_size, "seeds": list(cfg.seeds),
@@ -106,8 +107,7 @@ def run_ablation(cfg: AblationConfig) -> dict:
         train(TrainConfig(data=cfg.data, out=str(run), model=model, loss=LossConfig(terms=terms), steps=cfg.steps,
                           batch_size=cfg.batch_size, seed=seed, threads=cfg.threads, max_minutes=cfg.max_minutes,
                           resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
-      pred, _ = checkpoint_predictor(ck)
-      _, c = load_checkpoint(ck)
+      pred, info = checkpoint_predictor(ck)
       res = evaluate(pred, cfg.data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
                      references=refs is None, per_family=False)
       if refs is None:
@@ -115,8 +115,8 @@ def run_ablation(cfg: AblationConfig) -> dict:
       for s, e in res.items():
         per_seed[s].setdefault(label, {})[seed] = e["table2"][label]
       report["rows"].append({"label": label, "model": model, "loss_terms": list(terms), "seed": seed,
-                             "params": c.get("params"), "steps_done": c["step"], "wall_s": c.get("wall_s"),
-                             "train_frames": c.get("train_frames"), "run": str(run),
+                             "params": info["params"], "steps_done": info["steps"], "wall_s": info["wall_s"],
+                             "train_frames": info["train_frames"], "run": str(run),
                              **{s: e["table2"][label] for s, e in res.items()}})
   report["references"] = {s: {k: in_table2_units(v) for k, v in r.items()} for s, r in (refs or {}).items()}
   report["summary"] = {s: summarize(v) for s, v in per_seed.items() if v}

@@ -35,7 +35,8 @@ def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
   model, ck = load_checkpoint(path)
   return (lambda raw, inv: predict(model, raw, inv)), {"kind": "checkpoint", "path": str(path),
                                                       "model": ck["net_config"]["model"], "params": ck.get("params"),
-                                                      "steps": ck.get("step"), "loss_terms": ck["loss_config"]["terms"]}
+                                                      "steps": ck.get("step"), "loss_terms": ck["loss_config"]["terms"],
+                                                      "wall_s": ck.get("wall_s"), "train_frames": ck.get("train_frames")}
 
 
 def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predictor, dict]:

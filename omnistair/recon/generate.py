@@ -70,7 +70,7 @@ class GenerateConfig:
 
     if self.source != "pipeline":
       return None
-    return RollingMapCfg(cell_statistic=self.cell_statistic or RollingMapCfg().cell_statistic).cell_statistic
+    return RollingMapCfg(cell_statistic=self.cell_statistic or RollingMapCfg.cell_statistic).cell_statistic  # validates
 
 
 @dataclass(frozen=True)
