@@ -8,7 +8,8 @@ import sys
 
 def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
              frames_per_terrain: int = 40, heldout_frames: int | None = None, shard_frames: int = 2000,
-             workers: int = 2, cell_statistic: str | None = None, progress: bool = True) -> int:
+             workers: int = 2, cell_statistic: str | None = None, walk_in: bool = True,
+             progress: bool = True) -> int:
   """Curriculum terrains x random omnidirectional motion -> Mid-360 simulation -> rolling map.
 
   Args:
@@ -21,13 +22,16 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     shard_frames: frames per shard file.
     workers: generator processes.
     cell_statistic: rolling-map cell statistic, median | max | level (default: the runtime's default).
+    walk_in: warm up with a walk into each spawn pose (steady-state maps); --no-walk-in gives cold
+      starts, the robot appearing on the terrain with an empty map.
     progress: show a progress bar.
   """
   from omnistair.recon.generate import GenerateConfig, generate_dataset
 
   cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
                        heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
-                       workers=workers, source="pipeline", cell_statistic=cell_statistic)
+                       workers=workers, source="pipeline", cell_statistic=cell_statistic,
+                       walk_in=walk_in)
   try:
     cfg.resolved_cell_statistic()
   except ValueError as e:

@@ -63,6 +63,10 @@ class GenerateConfig:
   cell_statistic: str | None = None
   """Rolling-map cell statistic of the pipeline source (None: the ``RollingMapCfg`` default); the
   resolved name is recorded in meta.json."""
+  walk_in: bool = True
+  """Pipeline source: the 2.5 s warm-up is a walk into the spawn pose, so frames show a map in
+  steady state (``sim.pipeline.generate_frames``); False gives cold starts (the robot appears at
+  the spawn pose with an empty map; datasets whose meta.json lacks this key were made so)."""
 
   def resolved_cell_statistic(self) -> str | None:
     """The statistic the pipeline source uses (None for the synthetic source, which has no map)."""
@@ -181,12 +185,13 @@ def _source(name: str) -> Callable:
   return getattr(importlib.import_module(module), func)
 
 
-def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None) -> FrameArrays:
+def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
+            walk_in: bool = False) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
   spec = parse_terrain(job.spec, name=job.spec.get("name", "terrain"))
-  kw = {}
+  kw = {"walk_in_warmup": True} if walk_in and source == "pipeline" else {}
   if cell_statistic is not None:
     from omnistair.perception.rolling_map import RollingMapCfg
     from omnistair.sim.pipeline import PipelineCfg
@@ -253,7 +258,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
   stat = cfg.resolved_cell_statistic()
-  args = [(j, cfg.source, cfg.randomize_motion, stat) for j in jobs]
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None

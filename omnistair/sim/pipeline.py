@@ -24,7 +24,7 @@ import numpy as np
 from omnistair.perception.frames import FootFrame, quat_to_mat, rpy_to_quat
 from omnistair.perception.local_map import LocalMap
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg, sensor_to_odom
-from omnistair.sim.motion import Route, sample_route
+from omnistair.sim.motion import Route, Segment, sample_route
 from omnistair.terrain.ground_truth import ground_truth_map
 from omnistair.terrain.heights import height_at
 from omnistair.terrain.spec import TerrainSpec
@@ -231,28 +231,58 @@ def route_stays_on_terrain(spec: TerrainSpec, route: Route, max_drop: float = MA
   return True
 
 
+WALK_IN_SPEED = (0.3, 0.6)
+"""Speed range of the warm-up walk into the spawn pose (m/s)."""
+
+
+def walk_in(rng: np.random.Generator, spawn_xy: tuple[float, float], yaw: float, duration: float,
+            speed: tuple[float, float] = WALK_IN_SPEED) -> tuple[tuple[float, float], Segment]:
+  """(start_xy, segment): a straight walk of ``duration`` s, in a random body-frame direction at a
+  random speed and fixed heading ``yaw``, that ends at ``spawn_xy``."""
+  v = float(rng.uniform(*speed))
+  heading = float(rng.uniform(-math.pi, math.pi))
+  vx, vy = v * math.cos(heading), v * math.sin(heading)
+  c, s = math.cos(yaw), math.sin(yaw)
+  wx, wy = c * vx - s * vy, s * vx + c * vy  # world velocity
+  return (spawn_xy[0] - wx * duration, spawn_xy[1] - wy * duration), Segment(duration, vx, vy, 0.0, "walk_in")
+
+
 def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motion: bool = True,
                     warmup: float = 2.5, every: int = 5, cfg: PipelineCfg | None = None,
-                    lidar_cfg=None, odom_cfg=None, max_tries: int = 20) -> Iterator[FrameSample]:
+                    lidar_cfg=None, odom_cfg=None, max_tries: int = 20,
+                    walk_in_warmup: bool = False) -> Iterator[FrameSample]:
   """``n_frames`` samples (every ``every``-th control step after ``warmup`` s) from random motion.
+
+  ``walk_in_warmup=False`` (cold start): the robot appears at the spawn pose at t = 0 with an
+  empty map and moves at random from there, so the first recorded frames show a map still filling
+  (the inverted head-mounted Mid-360 never sees the ground within ~0.94 m of the head).
+  ``walk_in_warmup=True``: the warm-up is a straight walk (:func:`walk_in`) that ends at the spawn
+  pose, as when a robot walks up to a flight, so recording starts with the map in steady state.
 
   The route is redrawn (up to ``max_tries`` times, deterministically) until its maps never show
   a drop above :data:`MAX_DROP`, so the data holds stairs, slopes and boxes but not the sides of
   a free-standing flight; ``info['route_ok']`` says whether the last draw met that.
   """
-  from omnistair.sim.motion import Segment, random_route
+  from omnistair.sim.motion import random_route
 
   cfg = cfg or PipelineCfg(with_baseline=False)
   sim = MappingSim(spec, cfg, seed=seed, lidar_cfg=lidar_cfg, odom_cfg=odom_cfg)
   rng = np.random.default_rng([seed, 1])
-  duration = warmup + n_frames * every * cfg.control_dt + 1.0
+  # Same float expression as before walk-ins existed, so cold-start data stays byte-identical.
+  duration = (n_frames * every * cfg.control_dt + 1.0) if walk_in_warmup else (
+    warmup + n_frames * every * cfg.control_dt + 1.0)
   ok = False
   for _ in range(max_tries):
     start, yaw = spawn_pose(spec, rng)
+    lead: tuple[Segment, ...] = ()
+    if walk_in_warmup:
+      start, seg = walk_in(rng, start, yaw, warmup)
+      lead = (seg,)
     if randomize_motion:
       route = random_route(rng, start, yaw, duration)
     else:
       route = Route(start, yaw, (Segment(duration, 0.5, 0.0, 0.0, "forward"),))
+    route = Route(route.start_xy, yaw, lead + route.segments)
     ok = route_stays_on_terrain(spec, route)
     if ok:
       break
