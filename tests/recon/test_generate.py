@@ -94,3 +94,15 @@ def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
   assert _cfg(tmp_path).resolved_cell_statistic() is None  # synthetic frames have no map
   with pytest.raises(ValueError, match="cell_statistic"):
     _cfg(tmp_path, source="pipeline", cell_statistic="mean").resolved_cell_statistic()
+
+
+def test_walk_in_is_the_default_and_recorded(tmp_path):
+  from omnistair.recon.generate import TerrainJob, run_job
+  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+
+  meta = generate_dataset(_cfg(tmp_path / "d", frames=10), progress=False)
+  assert meta["config"]["walk_in"] is True
+  job = TerrainJob(0, "train", "flat", 0, 0, 1, terrain_to_dict(TerrainSpec((), name="flat")))
+  cold, warm = run_job(job, "pipeline", True, "level", False), run_job(job, "pipeline", True, "level", True)
+  # motion seed 0 on a flat floor: a cold start sees nothing yet, the walk-in has mapped the floor
+  assert (~cold.invalid).mean() < 0.05 and (~warm.invalid).mean() > 0.5

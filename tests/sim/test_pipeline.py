@@ -58,3 +58,31 @@ def test_noiseless_sensing_maps_a_flat_floor_exactly():
     assert valid.sum() >= 20  # the head-mounted sensor's blind disc leaves most of a flat map empty
     np.testing.assert_allclose(f.raw[valid], 0.0, atol=1e-4)  # the floor is at the foot frame's z = 0
     assert np.abs(g.raw[~g.invalid]).max() > 1e-3  # the default sensor does have noise
+
+
+def test_walk_in_ends_at_the_spawn_pose():
+  import math
+
+  from omnistair.sim.motion import sample_route
+  from omnistair.sim.pipeline import WALK_IN_SPEED, walk_in
+
+  rng = np.random.default_rng(4)
+  start, seg = walk_in(rng, (1.0, 2.0), math.pi / 2, 2.5)
+  speed = math.hypot(seg.vx, seg.vy)
+  assert WALK_IN_SPEED[0] <= speed <= WALK_IN_SPEED[1] and seg.wz == 0.0 and seg.duration == 2.5
+  assert abs(math.dist(start, (1.0, 2.0)) - speed * 2.5) < 1e-12
+  s = sample_route(Route(start, math.pi / 2, (seg, Segment(0.5, gait=False))), 0.02)
+  np.testing.assert_allclose(s.xy[125], (1.0, 2.0), atol=1e-9)  # t = 2.5 s: at the spawn pose
+  # heading pi/2: a body-frame forward walk (vx > 0) moves +y in the world
+  np.testing.assert_allclose(s.xy[1] - s.xy[0], 0.02 * np.array([-seg.vy, seg.vx]), atol=1e-12)
+
+
+def test_walk_in_warmup_records_a_filled_map_where_a_cold_start_has_none():
+  flat = parse_terrain({"features": []})
+  cold, warm = [], []
+  for seed in range(6):
+    cold.append((~next(iter(generate_frames(flat, seed=seed, n_frames=1))).invalid).mean())
+    warm.append((~next(iter(generate_frames(flat, seed=seed, n_frames=1, walk_in_warmup=True))).invalid).mean())
+  # walking >= 0.75 m in brings the ground under the robot into view before recording starts
+  assert min(warm) > 0.25 and np.mean(warm) > 2 * np.mean(cold)
+  assert min(cold) < 0.05  # a cold start can begin with an empty map (the sensor's blind disc)
