@@ -93,10 +93,11 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
     for s, entry in res.items():
       print()
       print(markdown_table(entry["rows"], title=f"{s} split, {entry['frames']} frames"))
-      if entry.get("families"):
-        fam_rows = {f"{f} ({d['frames']})": d["rows"][name] for f, d in entry["families"].items() if name in d["rows"]}
-        print()
-        print(markdown_table(fam_rows, title=f"{s}: {name} per family", coverage=False))
+      for key, what in (("families", "per family"), ("coverage", "per input coverage (fraction of valid cells)")):
+        if entry.get(key):
+          group_rows = {f"{g} ({d['frames']})": d["rows"][name] for g, d in entry[key].items()}
+          print()
+          print(markdown_table(group_rows, title=f"{s}: {name} {what}", coverage=False))
   return 0
 
 

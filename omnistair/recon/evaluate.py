@@ -59,11 +59,13 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
 
 
 def score_frames(predictor: Predictor | None, fr: FrameArrays, name: str = "network",
-                 references: bool = True) -> dict[str, dict[str, float]]:
-  """{row name: SI metrics} for the network and (optionally) the raw and Telea references."""
+                 references: bool = True, pred: np.ndarray | None = None) -> dict[str, dict[str, float]]:
+  """{row name: SI metrics} for the network (``pred``: its heights, if already computed) and
+  (optionally) the raw and Telea references."""
   rows = {}
-  if predictor is not None:
+  if pred is None and predictor is not None:
     pred, _ = predictor(fr.raw, fr.invalid)
+  if pred is not None:
     rows[name] = map_metrics(pred, fr.gt)
   if references:
     rows["raw"] = raw_metrics(fr.raw, fr.invalid, fr.gt)
@@ -71,25 +73,47 @@ def score_frames(predictor: Predictor | None, fr: FrameArrays, name: str = "netw
   return rows
 
 
+COVERAGE_BINS = (0.0, 0.05, 0.2, 0.4, 0.6, 1.0)
+"""Edges of the input-coverage groups of ``recon eval`` (fraction of valid input cells per frame)."""
+
+
+def coverage_groups(fr: FrameArrays) -> np.ndarray:
+  """Label of every frame's input-coverage bin, e.g. ``"0.20-0.40"`` (the last bin includes 1.0). [N]"""
+  cov = (~fr.invalid).mean(axis=(1, 2))  # [N]
+  edges = np.asarray(COVERAGE_BINS)
+  idx = np.clip(np.searchsorted(edges, cov, side="right") - 1, 0, len(edges) - 2)
+  labels = np.array([f"{lo:.2f}-{hi:.2f}" for lo, hi in zip(edges[:-1], edges[1:])])
+  return labels[idx]
+
+
+def grouped_scores(pred: np.ndarray, fr: FrameArrays, labels: np.ndarray, name: str) -> dict:
+  """{label: {"frames", "rows": {name: SI metrics}, "table2"}} of the network on each group of frames."""
+  out = {}
+  for g in sorted(set(labels.tolist())):
+    idx = np.flatnonzero(labels == g)
+    r = {name: map_metrics(pred[idx], fr.gt[idx])}
+    out[g] = {"frames": len(idx), "rows": r, "table2": {k: in_table2_units(v) for k, v in r.items()}}
+  return out
+
+
 def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = ("test", "heldout"),
              name: str = "network", max_frames: int | None = None, references: bool = True,
              per_family: bool = True) -> dict:
-  """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...}}."""
+  """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...,
+  "coverage": ...}}; the last two (network only) group the frames by terrain family and by input
+  coverage (:data:`COVERAGE_BINS`)."""
   meta = read_meta(data)
   out = {}
   for split in splits:
     fr = load_split(data, split, max_frames)
     if len(fr) == 0:
       continue
-    rows = score_frames(predictor, fr, name, references)
+    pred = predictor(fr.raw, fr.invalid)[0] if predictor is not None else None
+    rows = score_frames(None, fr, name, references, pred=pred)
     entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
-    if per_family:
-      fam = terrain_families(meta, fr)
-      entry["families"] = {}
-      for f in sorted(set(fam.tolist())):
-        sub = fr.subset(np.flatnonzero(fam == f))
-        r = score_frames(predictor, sub, name, references=False) if predictor is not None else {}
-        entry["families"][f] = {"frames": len(sub), "rows": r, "table2": {k: in_table2_units(v) for k, v in r.items()}}
+    if per_family and pred is not None:
+      entry["families"] = grouped_scores(pred, fr, terrain_families(meta, fr), name)
+      entry["coverage"] = grouped_scores(pred, fr, coverage_groups(fr), name)
     out[split] = entry
   return out
 
@@ -161,5 +185,5 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
   return paths
 
 
-__all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames",
+__all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames", "coverage_groups", "grouped_scores",
            "checkpoint_predictor", "onnx_predictor"]

@@ -1,0 +1,47 @@
+"""recon eval's groupings: by terrain family and by input coverage, scored from one prediction."""
+
+import numpy as np
+
+from omnistair.grid import GRID
+from omnistair.recon.dataset import FrameArrays
+from omnistair.recon.evaluate import coverage_groups, evaluate, grouped_scores
+
+
+def _frames(valid_fractions):
+  n = len(valid_fractions)
+  inv = np.ones((n,) + GRID.shape, bool)
+  for k, f in enumerate(valid_fractions):
+    inv[k].flat[:int(round(f * (GRID.nx * GRID.ny)))] = False
+  z = np.zeros((n,) + GRID.shape, np.float32)
+  return FrameArrays(z, inv, z.copy(), np.zeros_like(inv), np.zeros(n, np.int32), np.zeros(n, np.float32))
+
+
+def test_coverage_bins_by_hand():
+  fr = _frames([0.0, 0.05, 0.1, 0.45, 0.6, 1.0])
+  assert coverage_groups(fr).tolist() == ["0.00-0.05", "0.05-0.20", "0.05-0.20", "0.40-0.60", "0.60-1.00",
+                                          "0.60-1.00"]
+
+
+def test_grouped_scores_pool_the_cells_of_each_group():
+  fr = _frames([0.0, 0.0, 1.0])
+  pred = np.zeros((3,) + GRID.shape)
+  pred[0] = 0.02  # the two empty frames: errors 2 cm and 0 -> G-MSE 2e-4 over both
+  g = grouped_scores(pred, fr, coverage_groups(fr), "net")
+  assert g["0.00-0.05"]["frames"] == 2 and g["0.60-1.00"]["frames"] == 1
+  np.testing.assert_allclose(g["0.00-0.05"]["rows"]["net"]["g_mse"], 0.5 * 0.02 ** 2)
+  np.testing.assert_allclose(g["0.00-0.05"]["table2"]["net"]["g_mse"], 2.0)
+  assert g["0.60-1.00"]["rows"]["net"]["g_mse"] == 0.0
+
+
+def test_evaluate_groups_by_family_and_coverage_with_one_prediction(synthetic_data):
+  calls = []
+
+  def predictor(raw, inv):
+    calls.append(len(raw))
+    return np.where(inv, 0.0, raw), np.zeros_like(raw)
+
+  res = evaluate(predictor, str(synthetic_data), splits=("test",), name="net", references=False)
+  t = res["test"]
+  assert calls == [t["frames"]]  # the groups reuse the split's prediction
+  for key in ("families", "coverage"):
+    assert sum(d["frames"] for d in t[key].values()) == t["frames"]
