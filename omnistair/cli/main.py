@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "recon train": ("omnistair.cli.recon:train", "train EGAU or the baseline"),
   "recon eval": ("omnistair.cli.recon:evaluate", "Table II metrics of a checkpoint and references"),
   "recon export": ("omnistair.cli.recon:export", "single-file ONNX export"),
+  "recon quantize": ("omnistair.cli.recon:quantize", "int8 copy of an ONNX model, calibrated on training frames"),
   "recon ablation": ("omnistair.cli.recon:ablation", "the five rows of Table II"),
   "loco train": ("omnistair.cli.loco:train", "PPO training of a stair task"),
   "loco eval": ("omnistair.cli.loco:evaluate", "safe stepping rate and velocity tracking"),

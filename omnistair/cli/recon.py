@@ -131,6 +131,42 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
   return 0
 
 
+def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "omnistair/assets/egau_int8.onnx",
+             frames: int = 256, seed: int = 0, check_frames: int = 512) -> int:
+  """Int8 (static QDQ) copy of a reconstruction ONNX, calibrated on training frames; prints its size and
+  its difference from the float model on test frames.
+
+  Args:
+    data: dataset directory; calibration frames come from its train split.
+    onnx: float ONNX file to quantize.
+    out: int8 ONNX file to write.
+    frames: calibration frames (drawn at random with --seed).
+    seed: seed of the calibration draw.
+    check_frames: test-split frames on which the int8 and float outputs are compared.
+  """
+  import numpy as np
+
+  from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
+  from omnistair.recon.dataset import DatasetError, load_split
+  from omnistair.recon.quantize import quantize_onnx
+
+  try:
+    info = quantize_onnx(onnx, out, load_split(data, "train"), frames=frames, seed=seed, data=data)
+  except (ReconModelError, DatasetError, ValueError) as e:
+    print(f"omnistair recon quantize: {e}", file=sys.stderr)
+    return 2
+  print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_convs'])} full-resolution convs "
+        f"kept float; calibrated on {info['calibration']['frames']} train frames)")
+  fr = load_split(data, "test", check_frames)
+  if len(fr):
+    a, b = ReconRunner(onnx).run(fr.raw, fr.invalid), ReconRunner(out).run(fr.raw, fr.invalid)
+    d = np.abs(a.height - b.height)
+    print(_json.dumps({"frames": len(fr), "mean_abs_height_diff_m": float(d.mean()),
+                       "max_abs_height_diff_m": float(d.max()),
+                       "max_abs_edge_prob_diff": float(np.abs(a.edge_prob - b.edge_prob).max())}))
+  return 0
+
+
 def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
   import numpy as np
 
@@ -170,20 +206,22 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
 
   Args:
     onnx: ONNX file (default: the shipped omnistair/assets/egau.onnx).
-    light: also time the shipped light variant (omnistair/assets/egau_light.onnx) when present.
+    light: also time the shipped variants, light (egau_light.onnx) and int8 (egau_int8.onnx), when present.
     iters: timed runs per setting.
     warmup: untimed runs first.
     json: print JSON.
   """
-  from omnistair.perception.recon_onnx import SHIPPED_LIGHT_MODEL
+  from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MODEL
 
   res = bench_model(onnx, iters, warmup)
-  if light and onnx is None and SHIPPED_LIGHT_MODEL.exists():
-    res["light"] = bench_model(str(SHIPPED_LIGHT_MODEL), iters, warmup)
+  variants = [("light", SHIPPED_LIGHT_MODEL), ("int8", SHIPPED_INT8_MODEL)]
+  for key, path in variants:
+    if light and onnx is None and path.exists():
+      res[key] = bench_model(str(path), iters, warmup)
   if json:
     print(_json.dumps(res, indent=1))
   else:
-    for r in [res] + ([res["light"]] if "light" in res else []):
+    for r in [res] + [res[k] for k, _ in variants if k in res]:
       print(f"{r['model']}: {r['params']} params; batch 1: 1 thread median {r['latency_ms_median_1thread']:.3f} ms "
             f"p99 {r['latency_ms_p99_1thread']:.3f} ms; all threads median {r['latency_ms_median_allthreads']:.3f} ms "
             f"p99 {r['latency_ms_p99_allthreads']:.3f} ms; target {r['target_ms']} ms on one core: "

@@ -25,6 +25,8 @@ ONNX_FORMAT = "omnistair-recon-onnx/1"
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 SHIPPED_MODEL = ASSETS / "egau.onnx"
 SHIPPED_LIGHT_MODEL = ASSETS / "egau_light.onnx"
+SHIPPED_INT8_MODEL = ASSETS / "egau_int8.onnx"
+"""The shipped EGAU quantized to int8 (``omnistair recon quantize``), when present."""
 INPUT_NAMES = ("sparse_height", "invalid")
 OUTPUT_NAMES = ("height", "edge_prob")
 

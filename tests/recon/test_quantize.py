@@ -1,0 +1,59 @@
+"""Int8 quantization of the shipped EGAU: runs in the same runner, stays close to float, keeps full-resolution convs float."""
+
+import json
+
+import numpy as np
+import pytest
+
+from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconModelError, ReconRunner
+from omnistair.recon.dataset import FrameArrays, load_split
+from omnistair.recon.quantize import QUANT_KEY, quantize_onnx
+
+
+@pytest.fixture(scope="module")
+def int8_model(synthetic_data, tmp_path_factory):
+  out = tmp_path_factory.mktemp("int8") / "egau_int8.onnx"
+  info = quantize_onnx(SHIPPED_MODEL, out, load_split(synthetic_data, "train"), frames=16, seed=0)
+  return out, info
+
+
+def test_int8_model_runs_close_to_float_and_is_smaller(int8_model, synthetic_data):
+  path, info = int8_model
+  fr = load_split(synthetic_data, "test")
+  a = ReconRunner(SHIPPED_MODEL, num_threads=1).run(fr.raw, fr.invalid)
+  q = ReconRunner(path, num_threads=1)
+  b = q.run(fr.raw, fr.invalid)
+  assert b.height.shape == fr.raw.shape and b.height.dtype == np.float32
+  assert np.abs(a.height - b.height).mean() < 0.005  # mean difference under 5 mm
+  assert path.stat().st_size < 0.4 * SHIPPED_MODEL.stat().st_size
+  meta = json.loads(q.metadata[QUANT_KEY])
+  assert meta["calibration"]["frames"] == 16 and q.params == ReconRunner(SHIPPED_MODEL).params
+
+
+def test_full_resolution_convs_stay_float(int8_model):
+  import onnx
+
+  path, info = int8_model
+  m = onnx.load(str(path))
+  produced_by = {o: n.op_type for n in m.graph.node for o in n.output}
+  convs = [n for n in m.graph.node if n.op_type == "Conv"]
+  float_convs = {n.name for n in convs if produced_by.get(n.input[1]) != "DequantizeLinear"}
+  assert float_convs == set(info["float_convs"])
+  assert len(float_convs) == 9 and len(convs) - len(float_convs) == 21  # the 28 x 20 level: 2 + 5 + 2 heads
+
+
+def test_bad_sources_and_calibration_are_clear_errors(int8_model, synthetic_data, tmp_path):
+  path, _ = int8_model
+  fr = load_split(synthetic_data, "train")
+  with pytest.raises(ReconModelError, match="already quantized"):
+    quantize_onnx(path, tmp_path / "q.onnx", fr)
+  with pytest.raises(ReconModelError, match="not found"):
+    quantize_onnx(tmp_path / "missing.onnx", tmp_path / "q.onnx", fr)
+  with pytest.raises(ValueError, match="calibration frame"):
+    quantize_onnx(SHIPPED_MODEL, tmp_path / "q.onnx", FrameArrays.empty())
+
+
+def test_cli_quantize_reports_bad_data(tmp_path):
+  from omnistair.cli.main import main
+
+  assert main(["recon", "quantize", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "q.onnx")]) == 2
