@@ -10,7 +10,7 @@ import numpy as np
 
 
 def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
-         with_baseline: bool = True, reconstruct: bool = True) -> int:
+         with_baseline: bool = True, reconstruct: bool = True, recon_model: Path | None = None) -> int:
   """Walk the G1 over a stair course with the Mid-360, odometry and the rolling map; write figures.
 
   Args:
@@ -19,6 +19,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     seed: random seed of the LiDAR noise, ray drop and odometry drift.
     with_baseline: also run the probabilistic elevation-map baseline.
     reconstruct: run the shipped EGAU ONNX model on every raw map when it is available.
+    recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
+      holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
   """
   from rich.console import Console
   from rich.progress import Progress
@@ -49,7 +51,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
 
     try:
-      recon = ReconRunner(num_threads=1)
+      recon = ReconRunner(recon_model, num_threads=1)
     except ReconModelError as e:
       console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
   sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline), seed=seed)

@@ -61,7 +61,7 @@ def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
 
 def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odom_topic: str = ODOM_TOPIC,
          cloud_frame: Literal["sensor", "odom"] = "sensor", nominal_base_height: float = 0.78,
-         reconstruct: bool = True, json_out: JsonFlag = False) -> int:
+         reconstruct: bool = True, recon_model: Path | None = None, json_out: JsonFlag = False) -> int:
   """Replay a ROS 2 bag through the rolling map (and EGAU): timings, coverage, saved maps.
 
   Args:
@@ -72,6 +72,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     cloud_frame: 'sensor' for raw Livox clouds, 'odom' for clouds already in the odometry frame.
     nominal_base_height: pelvis height above the soles for the foot frame (m).
     reconstruct: run the shipped EGAU ONNX model on every map.
+    recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
+      holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
     json_out: print JSON instead of text.
   """
   from omnistair.io.ros2 import read_bag
@@ -82,7 +84,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
 
     try:
-      runner = ReconRunner(num_threads=1)
+      runner = ReconRunner(recon_model, num_threads=1)
     except ReconModelError as e:
       print(f"reconstruction skipped: {e}")
   bag_stats: dict = {}
