@@ -66,3 +66,16 @@ def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):
   assert main(["data", "generate", "--out", str(tmp_path / "d"), "--frames", "10", "--cell-statistic", "mean"]) == 2
   assert "cell_statistic must be one of" in capsys.readouterr().err
   assert not (tmp_path / "d").exists()
+
+
+def test_bench_recon_json_keys_and_shipped_variants():
+  from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MODEL
+
+  doc = json.loads(run("bench", "recon", "--iters", "5", "--warmup", "1", "--json"))
+  shipped = [k for k, p in (("light", SHIPPED_LIGHT_MODEL), ("int8", SHIPPED_INT8_MODEL)) if p.exists()]
+  for r in [doc] + [doc[k] for k in shipped]:
+    for k in ("latency_ms_median_1thread", "latency_ms_p99_1thread", "latency_ms_median_allthreads"):
+      assert r[k] > 0, k
+    assert r["meets_target_1thread"] == (r["latency_ms_median_1thread"] <= r["target_ms"])
+    assert r["params"] > 1_000_000
+  assert set(shipped) <= set(doc)
