@@ -26,7 +26,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
-    data: dataset directory.
+    data: dataset directory, or several comma-separated (their train and val splits are concatenated).
     model: egau, baseline or egau_light.
     losses: enabled loss terms, comma separated subset of h,e,r,s,g.
     out: run directory (default runs/recon/<model>_<losses>); holds last.pt and TensorBoard logs.

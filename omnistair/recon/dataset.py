@@ -127,6 +127,18 @@ def load_split(data_dir: str | Path, split: str, max_frames: int | None = None) 
   return out.subset(np.arange(min(len(out), max_frames))) if max_frames is not None else out
 
 
+def load_splits(data: str | Path, split: str, max_frames: int | None = None) -> FrameArrays:
+  """Frames of a split from one dataset or several, given as comma-separated directories (their
+  frames concatenated in that order; ``max_frames`` is shared evenly). ``terrain`` indices then refer
+  to each frame's own dataset, so use this for training, not for per-family scoring."""
+  dirs = [d.strip() for d in str(data).split(",") if d.strip()]
+  if not dirs:
+    raise DatasetError("no dataset directory given")
+  each = None if max_frames is None else -(-max_frames // len(dirs))  # ceil
+  out = FrameArrays.concat([load_split(d, split, each) for d in dirs])
+  return out if max_frames is None or len(out) <= max_frames else out.subset(np.arange(max_frames))
+
+
 def terrain_families(meta: dict, frames: FrameArrays) -> np.ndarray:
   """Family name of every frame (from ``meta["terrains"]``)."""
   fam = np.array([t["family"] for t in meta["terrains"]])

@@ -21,7 +21,7 @@ import torch
 from omnistair import __version__
 from omnistair.grid import GRID
 from omnistair.perception.metrics import map_metrics
-from omnistair.recon.dataset import FrameArrays, load_split
+from omnistair.recon.dataset import FrameArrays, load_splits
 from omnistair.recon.losses import LOSS_TERMS, LossConfig, region_loss
 from omnistair.recon.models import NetConfig, build_model, count_parameters, default_config
 
@@ -184,8 +184,8 @@ def train(cfg: TrainConfig) -> dict:
     torch.set_rng_state(ck["torch_rng"])
     step, history, elapsed_before = int(ck["step"]), list(ck["history"]), float(ck.get("wall_s", 0.0))
 
-  train_fr = load_split(cfg.data, "train", cfg.train_frames)
-  val_fr = load_split(cfg.data, "val", cfg.val_frames)
+  train_fr = load_splits(cfg.data, "train", cfg.train_frames)
+  val_fr = load_splits(cfg.data, "val", cfg.val_frames)
   if len(train_fr) == 0:
     raise ValueError(f"{cfg.data}: the train split is empty")
   raw, inv, gt = _tensors(train_fr, device)

@@ -106,3 +106,16 @@ def test_walk_in_is_the_default_and_recorded(tmp_path):
   cold, warm = run_job(job, "pipeline", True, "level", False), run_job(job, "pipeline", True, "level", True)
   # motion seed 0 on a flat floor: a cold start sees nothing yet, the walk-in has mapped the floor
   assert (~cold.invalid).mean() < 0.05 and (~warm.invalid).mean() > 0.5
+
+
+def test_several_datasets_concatenate_for_training(synthetic_data):
+  from omnistair.recon.dataset import load_split, load_splits
+
+  one = load_split(synthetic_data, "train")
+  two = load_splits(f"{synthetic_data}, {synthetic_data}", "train")
+  assert len(two) == 2 * len(one)
+  np.testing.assert_array_equal(two.raw[len(one):], one.raw)
+  half = load_splits(f"{synthetic_data},{synthetic_data}", "train", max_frames=10)
+  assert len(half) == 10 and np.array_equal(half.raw[5:], one.raw[:5])  # 5 frames from each
+  with pytest.raises(DatasetError, match="no dataset"):
+    load_splits(" , ", "train")
