@@ -3,8 +3,8 @@
 Weights are int8 per output channel, activations uint8 with percentile calibration on frames of
 a dataset's ``train`` split (the runtime's own inputs). The convolutions at the full 28 x 20
 resolution (the first encoder layer, the last decoder level of both streams and the two heads)
-stay float: quantising them roughens the flat ground, while they hold about a fifth of the
-multiply-adds (docs/recon.md gives the measured trade-off). The output uses only standard ONNX
+stay float: quantising them roughens the flat ground, and they are cheap (at most 26 channels;
+docs/recon.md gives the measured trade-off). The output uses only standard ONNX
 ops (QuantizeLinear / DequantizeLinear around float Conv), so :class:`ReconRunner` runs it as
 any other model, and its metadata keeps the source's entries plus ``omnistair.quantization``.
 """
