@@ -137,7 +137,7 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   its difference from the float model on test frames.
 
   Args:
-    data: dataset directory; calibration frames come from its train split.
+    data: dataset directory (or several, comma-separated); calibration frames come from the train split.
     onnx: float ONNX file to quantize.
     out: int8 ONNX file to write.
     frames: calibration frames (drawn at random with --seed).
@@ -147,17 +147,17 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   import numpy as np
 
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
-  from omnistair.recon.dataset import DatasetError, load_split
+  from omnistair.recon.dataset import DatasetError, load_splits
   from omnistair.recon.quantize import quantize_onnx
 
   try:
-    info = quantize_onnx(onnx, out, load_split(data, "train"), frames=frames, seed=seed, data=data)
+    info = quantize_onnx(onnx, out, load_splits(data, "train"), frames=frames, seed=seed, data=data)
   except (ReconModelError, DatasetError, ValueError) as e:
     print(f"omnistair recon quantize: {e}", file=sys.stderr)
     return 2
   print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_convs'])} full-resolution convs "
         f"kept float; calibrated on {info['calibration']['frames']} train frames)")
-  fr = load_split(data, "test", check_frames)
+  fr = load_splits(data, "test", check_frames)
   if len(fr):
     a, b = ReconRunner(onnx).run(fr.raw, fr.invalid), ReconRunner(out).run(fr.raw, fr.invalid)
     d = np.abs(a.height - b.height)
