@@ -58,13 +58,11 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
   return run, {"kind": "onnx", "path": str(runner.path), "model": net.get("model"), "params": runner.params}
 
 
-def score_frames(predictor: Predictor | None, fr: FrameArrays, name: str = "network",
-                 references: bool = True, pred: np.ndarray | None = None) -> dict[str, dict[str, float]]:
-  """{row name: SI metrics} for the network (``pred``: its heights, if already computed) and
-  (optionally) the raw and Telea references."""
+def score_frames(pred: np.ndarray | None, fr: FrameArrays, name: str = "network",
+                 references: bool = True) -> dict[str, dict[str, float]]:
+  """{row name: SI metrics} for the network's heights ``pred`` [N, NX, NY] (None: no network row)
+  and (optionally) the raw and Telea references."""
   rows = {}
-  if pred is None and predictor is not None:
-    pred, _ = predictor(fr.raw, fr.invalid)
   if pred is not None:
     rows[name] = map_metrics(pred, fr.gt)
   if references:
@@ -109,7 +107,7 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
     if len(fr) == 0:
       continue
     pred = predictor(fr.raw, fr.invalid)[0] if predictor is not None else None
-    rows = score_frames(None, fr, name, references, pred=pred)
+    rows = score_frames(pred, fr, name, references)
     entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
     if per_family and pred is not None:
       entry["families"] = grouped_scores(pred, fr, terrain_families(meta, fr), name)
@@ -185,5 +183,5 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
   return paths
 
 
-__all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames", "coverage_groups", "grouped_scores",
-           "checkpoint_predictor", "onnx_predictor"]
+__all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames",
+           "coverage_groups", "grouped_scores", "checkpoint_predictor", "onnx_predictor"]
