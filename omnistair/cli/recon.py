@@ -75,7 +75,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
     json: print JSON instead of Markdown.
   """
   from omnistair.recon.evaluate import checkpoint_predictor, evaluate as run_eval, markdown_table, onnx_predictor
-  from omnistair.recon.evaluate import save_figures
+  from omnistair.recon.evaluate import edge_markdown, save_figures
 
   if checkpoint and onnx:
     print("give --checkpoint or --onnx, not both", file=sys.stderr)
@@ -98,6 +98,10 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
           group_rows = {f"{g} ({d['frames']})": d["rows"][name] for g, d in entry[key].items()}
           print()
           print(markdown_table(group_rows, title=f"{s}: {name} {what}", coverage=False))
+      if entry.get("edges"):
+        print()
+        print(edge_markdown(entry["edges"], title=f"{s}: {name} E-MAE per edge class (seen from the robot; "
+                                                  "raw: the input map on its measured cells)"))
   return 0
 
 

@@ -11,6 +11,8 @@ All maps are [..., NX, NY] heights in metres on the :mod:`omnistair.grid` grid.
 * E-MAE / F-MAE: mean absolute height error inside M_edge / M_flat (m).
 * F-Rgh: mean Sobel magnitude of the *prediction* inside M_flat (m/m).
 * coverage: fraction of valid cells.
+* ``edge_error_breakdown``: E-MAE split by where an edge cell lies (ascending / descending seen
+  from the robot, upper / lower side of the step) and whether the input measured it.
 
 For raw (unfilled) maps pass ``valid``: errors are computed on valid cells only, and F-Rgh only on
 flat cells whose whole 3x3 neighbourhood is valid (an invalid neighbour would fake a gradient).
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from omnistair.grid import RESOLUTION
+from omnistair.grid import GRID, RESOLUTION
 
 EDGE_THRESHOLD = 0.5
 FLAT_THRESHOLD = 0.1
@@ -92,6 +94,52 @@ def map_metrics(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = Non
     "f_mae": _mean(np.abs(err), valid & flat),
     "f_rgh": _mean(rgh, flat & neighbourhood_valid(valid)),
   }
+
+
+EDGE_CLASSES = tuple(f"{d}-{s}-{m}" for d in ("ascending", "descending") for s in ("upper", "lower")
+                     for m in ("measured", "unmeasured"))
+"""Classes of :func:`edge_classes`: direction seen from the robot, side of the step, input state."""
+
+
+def edge_classes(gt: np.ndarray, invalid: np.ndarray) -> dict[str, np.ndarray]:
+  """{class: mask} splitting the M_edge cells of ground-truth maps [..., NX, NY] three ways.
+
+  * ascending / descending: the ground truth rises / falls going away from the robot (the sign of
+    grad h . the cell centre's offset from the grid origin, which is under the robot);
+  * upper / lower: the cell's height is at or above / below the mean of its 3x3 neighbourhood;
+  * measured / unmeasured: the input cell is valid / invalid.
+  The eight masks partition M_edge.
+  """
+  gt = np.asarray(gt, dtype=np.float64)
+  invalid = np.asarray(invalid, dtype=bool)
+  if invalid.shape != gt.shape:
+    raise ValueError(f"invalid shape {invalid.shape} != gt shape {gt.shape}")
+  gx, gy = sobel_xy(gt)
+  c = GRID.centers_xy()
+  ascending = gx * c[..., 0] + gy * c[..., 1] > 0
+  p = _pad(gt)
+  nx, ny = gt.shape[-2], gt.shape[-1]
+  mean3 = sum(p[..., i:i + nx, j:j + ny] for i in range(3) for j in range(3)) / 9.0
+  upper = gt >= mean3
+  edge = np.hypot(gx, gy) > EDGE_THRESHOLD  # M_edge, as edge_flat_masks
+  out = {}
+  for d, dm in (("ascending", ascending), ("descending", ~ascending)):
+    for s, sm in (("upper", upper), ("lower", ~upper)):
+      for m, mm in (("measured", ~invalid), ("unmeasured", invalid)):
+        out[f"{d}-{s}-{m}"] = edge & dm & sm & mm
+  return out
+
+
+def edge_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) -> dict[str, dict[str, float]]:
+  """{class: {"cells": fraction of M_edge, "e_mae": MAE (m), "error_share": fraction of the summed
+  |error| over M_edge}} per :data:`EDGE_CLASSES`, pooled over all frames (NaN MAE for an empty class)."""
+  err = np.abs(np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64))
+  classes = edge_classes(gt, invalid)
+  n = sum(int(m.sum()) for m in classes.values())
+  total = sum(float(err[m].sum()) for m in classes.values())
+  return {k: {"cells": int(m.sum()) / n if n else float("nan"), "e_mae": _mean(err, m),
+              "error_share": float(err[m].sum()) / total if total > 0 else float("nan")}
+          for k, m in classes.items()}
 
 
 TABLE2_SCALE = {"g_mse": 1e-4, "e_mae": 1e-2, "f_mae": 1e-3, "f_rgh": 1e-2}

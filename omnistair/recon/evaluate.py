@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units, map_metrics
+from omnistair.perception.metrics import TABLE2_SCALE, edge_error_breakdown, in_table2_units, map_metrics
 from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_families
 from omnistair.recon.references import raw_metrics, telea_inpaint
 
@@ -94,12 +94,32 @@ def grouped_scores(pred: np.ndarray, fr: FrameArrays, labels: np.ndarray, name: 
   return out
 
 
+def edge_scores(pred: np.ndarray, fr: FrameArrays) -> dict[str, dict[str, float]]:
+  """Network E-MAE per edge class (:func:`~omnistair.perception.metrics.edge_error_breakdown`), with
+  the raw map's E-MAE beside it on the measured classes (NaN on the unmeasured ones)."""
+  net = edge_error_breakdown(pred, fr.gt, fr.invalid)
+  raw = edge_error_breakdown(fr.raw, fr.gt, fr.invalid)
+  return {k: {**v, "raw_e_mae": raw[k]["e_mae"] if k.endswith("-measured") else float("nan")}
+          for k, v in net.items()}
+
+
+def edge_markdown(edges: dict[str, dict[str, float]], title: str = "") -> str:
+  """:func:`edge_scores` as Markdown (E-MAE in Table II units, x1e-2 m)."""
+  lines = ([f"**{title}**", ""] if title else []) + [
+    "| edge class | share of edge cells | E-MAE (x1e-2) | share of edge error | raw E-MAE (x1e-2) |",
+    "|---|---|---|---|---|"]
+  for k, v in edges.items():
+    lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['e_mae'] / TABLE2_SCALE['e_mae'])} | "
+                 f"{_fmt(v['error_share'])} | {_fmt(v['raw_e_mae'] / TABLE2_SCALE['e_mae'])} |")
+  return "\n".join(lines)
+
+
 def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = ("test", "heldout"),
              name: str = "network", max_frames: int | None = None, references: bool = True,
              per_family: bool = True) -> dict:
   """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...,
-  "coverage": ...}}; the last two (network only) group the frames by terrain family and by input
-  coverage (:data:`COVERAGE_BINS`)."""
+  "coverage": ..., "edges": ...}}; the last three (network only) group the frames by terrain family
+  and by input coverage (:data:`COVERAGE_BINS`), and the edge cells by class (:func:`edge_scores`)."""
   meta = read_meta(data)
   out = {}
   for split in splits:
@@ -112,6 +132,7 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
     if per_family and pred is not None:
       entry["families"] = grouped_scores(pred, fr, terrain_families(meta, fr), name)
       entry["coverage"] = grouped_scores(pred, fr, coverage_groups(fr), name)
+      entry["edges"] = edge_scores(pred, fr)
     out[split] = entry
   return out
 
@@ -184,4 +205,4 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
 
 
 __all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames",
-           "coverage_groups", "grouped_scores", "checkpoint_predictor", "onnx_predictor"]
+           "coverage_groups", "grouped_scores", "edge_scores", "edge_markdown", "checkpoint_predictor", "onnx_predictor"]

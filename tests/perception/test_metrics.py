@@ -3,10 +3,11 @@
 import math
 
 import numpy as np
+import pytest
 
 from omnistair.grid import GRID
-from omnistair.perception.metrics import (EDGE_THRESHOLD, edge_flat_masks, in_table2_units, map_metrics,
-                                          sobel_magnitude)
+from omnistair.perception.metrics import (EDGE_CLASSES, EDGE_THRESHOLD, edge_classes, edge_error_breakdown,
+                                          edge_flat_masks, in_table2_units, map_metrics, sobel_magnitude)
 
 XS = GRID.centers_xy()[..., 0]
 
@@ -54,3 +55,37 @@ def test_raw_maps_are_scored_on_valid_cells_only():
   assert m["g_mse"] == 0.0 and m["f_rgh"] == 0.0
   assert np.isclose(m["coverage"], 1 - 1 / 560)
   assert math.isnan(map_metrics(pred, gt, np.zeros(GRID.shape, bool))["g_mse"])
+
+
+def test_edge_classes_one_step_ahead_by_hand():
+  # a 0.15 m riser 0.2 m ahead of the robot, between rows 17 and 18 (x centres 0.175 and 0.225)
+  gt = np.where(XS >= 0.2, 0.15, 0.0)
+  invalid = XS >= 0.2  # the upper tread unseen
+  cls = edge_classes(gt, invalid)
+  assert set(cls) == set(EDGE_CLASSES)
+  assert cls["ascending-lower-measured"][17].all() and cls["ascending-upper-unmeasured"][18].all()
+  assert sum(m.sum() for m in cls.values()) == edge_flat_masks(gt)[0].sum() == 2 * GRID.ny
+  # the same riser seen from the other side (the robot on the upper tread) is descending
+  down = np.where(XS >= 0.2, 0.0, 0.15)
+  cls = edge_classes(down, np.zeros_like(invalid))
+  assert cls["descending-upper-measured"][17].all() and cls["descending-lower-measured"][18].all()
+  # behind the robot (rows 9 and 10 at x = -0.225 and -0.175), rising towards -x, is ascending too
+  back = edge_classes(np.where(XS < -0.2, 0.15, 0.0), np.zeros_like(invalid))
+  assert back["ascending-upper-measured"][9].all() and back["ascending-lower-measured"][10].all()
+
+
+def test_edge_error_breakdown_by_hand():
+  gt = np.where(XS >= 0.2, 0.15, 0.0)
+  invalid = XS >= 0.2
+  pred = gt.copy()
+  pred[18] -= 0.05  # the unseen upper edge row is 5 cm low; the measured lower row is exact
+  b = edge_error_breakdown(pred, gt, invalid)
+  up, lo = b["ascending-upper-unmeasured"], b["ascending-lower-measured"]
+  assert np.isclose(up["cells"], 0.5) and np.isclose(up["e_mae"], 0.05) and np.isclose(up["error_share"], 1.0)
+  assert np.isclose(lo["cells"], 0.5) and lo["e_mae"] == 0.0 and lo["error_share"] == 0.0
+  assert np.isnan(b["descending-upper-measured"]["e_mae"]) and b["descending-upper-measured"]["cells"] == 0.0
+  # the cell fractions weighted by class MAE give back E-MAE
+  e_mae = map_metrics(pred, gt)["e_mae"]
+  assert np.isclose(sum(v["cells"] * v["e_mae"] for v in b.values() if v["cells"]), e_mae)
+  with pytest.raises(ValueError, match="invalid shape"):
+    edge_classes(gt, invalid[:-1])

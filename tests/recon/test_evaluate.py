@@ -1,10 +1,11 @@
-"""recon eval's groupings: by terrain family and by input coverage, scored from one prediction."""
+"""recon eval's groupings: by terrain family, by input coverage and by edge class, scored from one prediction."""
 
 import numpy as np
 
 from omnistair.grid import GRID
 from omnistair.recon.dataset import FrameArrays
-from omnistair.recon.evaluate import coverage_groups, evaluate, grouped_scores
+from omnistair.perception.metrics import EDGE_CLASSES
+from omnistair.recon.evaluate import coverage_groups, edge_markdown, edge_scores, evaluate, grouped_scores
 
 
 def _frames(valid_fractions):
@@ -45,3 +46,23 @@ def test_evaluate_groups_by_family_and_coverage_with_one_prediction(synthetic_da
   assert calls == [t["frames"]]  # the groups reuse the split's prediction
   for key in ("families", "coverage"):
     assert sum(d["frames"] for d in t[key].values()) == t["frames"]
+  assert set(t["edges"]) == set(EDGE_CLASSES)
+  held = evaluate(predictor, str(synthetic_data), splits=("heldout",), name="net", references=False)["heldout"]
+  edges = held["edges"]  # the held-out stairs have edge cells (the synthetic test split is flat)
+  np.testing.assert_allclose(sum(v["cells"] for v in edges.values()), 1.0)
+  np.testing.assert_allclose(sum(v["cells"] * v["e_mae"] for v in edges.values() if v["cells"]),
+                             held["rows"]["net"]["e_mae"])
+
+
+def test_edge_scores_give_raw_beside_the_network_on_measured_cells_only():
+  xs = GRID.centers_xy()[..., 0]
+  gt = np.where(xs >= 0.2, 0.15, 0.0).astype(np.float32)[None]
+  inv = (xs >= 0.2)[None]
+  raw = np.where(inv, 0.0, gt + 0.01).astype(np.float32)  # measured lower tread 1 cm high
+  fr = FrameArrays(raw, inv, gt, np.zeros_like(inv), np.zeros(1, np.int32), np.zeros(1, np.float32))
+  e = edge_scores(gt.copy(), fr)  # a perfect network
+  lo, up = e["ascending-lower-measured"], e["ascending-upper-unmeasured"]
+  assert lo["e_mae"] == 0.0 and np.isclose(lo["raw_e_mae"], 0.01)
+  assert up["e_mae"] == 0.0 and np.isnan(up["raw_e_mae"])
+  md = edge_markdown(e)
+  assert "| ascending-lower-measured | 0.50 | 0.00 | n/a | 1.00 |" in md

@@ -1,3 +1,5 @@
+"""Fixtures shared by the test layers."""
+
 import pytest
 
 from omnistair.recon.generate import GenerateConfig, generate_dataset
