@@ -103,12 +103,24 @@ def edge_scores(pred: np.ndarray, fr: FrameArrays) -> dict[str, dict[str, float]
           for k, v in net.items()}
 
 
+def pooled_edge_classes(edges: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+  """The :func:`edge_scores` classes pooled into "all measured" and "all unmeasured" (cell-weighted)."""
+  out = {}
+  for m in ("measured", "unmeasured"):
+    part = [v for k, v in edges.items() if k.endswith(f"-{m}") and v["cells"] > 0]
+    cells = sum(v["cells"] for v in part)
+    mean = (lambda key: sum(v["cells"] * v[key] for v in part) / cells) if cells else (lambda key: float("nan"))
+    out[f"all {m}"] = {"cells": cells, "e_mae": mean("e_mae"), "error_share": sum(v["error_share"] for v in part),
+                       "raw_e_mae": mean("raw_e_mae") if m == "measured" else float("nan")}
+  return out
+
+
 def edge_markdown(edges: dict[str, dict[str, float]], title: str = "") -> str:
   """:func:`edge_scores` as Markdown (E-MAE in Table II units, x1e-2 m)."""
   lines = ([f"**{title}**", ""] if title else []) + [
     "| edge class | share of edge cells | E-MAE (x1e-2) | share of edge error | raw E-MAE (x1e-2) |",
     "|---|---|---|---|---|"]
-  for k, v in edges.items():
+  for k, v in {**edges, **pooled_edge_classes(edges)}.items():
     lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['e_mae'] / TABLE2_SCALE['e_mae'])} | "
                  f"{_fmt(v['error_share'])} | {_fmt(v['raw_e_mae'] / TABLE2_SCALE['e_mae'])} |")
   return "\n".join(lines)
@@ -205,4 +217,4 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
 
 
 __all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames",
-           "coverage_groups", "grouped_scores", "edge_scores", "edge_markdown", "checkpoint_predictor", "onnx_predictor"]
+           "coverage_groups", "grouped_scores", "edge_scores", "edge_markdown", "pooled_edge_classes", "checkpoint_predictor", "onnx_predictor"]

@@ -5,7 +5,8 @@ import numpy as np
 from omnistair.grid import GRID
 from omnistair.recon.dataset import FrameArrays
 from omnistair.perception.metrics import EDGE_CLASSES
-from omnistair.recon.evaluate import coverage_groups, edge_markdown, edge_scores, evaluate, grouped_scores
+from omnistair.recon.evaluate import (coverage_groups, edge_markdown, edge_scores, evaluate, grouped_scores,
+                                      pooled_edge_classes)
 
 
 def _frames(valid_fractions):
@@ -66,3 +67,17 @@ def test_edge_scores_give_raw_beside_the_network_on_measured_cells_only():
   assert up["e_mae"] == 0.0 and np.isnan(up["raw_e_mae"])
   md = edge_markdown(e)
   assert "| ascending-lower-measured | 0.50 | 0.00 | n/a | 1.00 |" in md
+  assert "| all measured | 0.50 | 0.00 | n/a | 1.00 |" in md and "| all unmeasured | 0.50 | 0.00 | n/a | n/a |" in md
+
+
+def test_pooled_edge_classes_weight_by_cells():
+  edges = {"ascending-upper-measured": {"cells": 0.2, "e_mae": 0.01, "error_share": 0.1, "raw_e_mae": 0.02},
+           "descending-lower-measured": {"cells": 0.2, "e_mae": 0.03, "error_share": 0.3, "raw_e_mae": 0.04},
+           "ascending-upper-unmeasured": {"cells": 0.6, "e_mae": 0.02, "error_share": 0.6, "raw_e_mae": float("nan")},
+           "descending-lower-unmeasured": {"cells": 0.0, "e_mae": float("nan"), "error_share": 0.0,
+                                           "raw_e_mae": float("nan")}}
+  p = pooled_edge_classes(edges)
+  np.testing.assert_allclose([p["all measured"][k] for k in ("cells", "e_mae", "error_share", "raw_e_mae")],
+                             [0.4, 0.02, 0.4, 0.03])
+  np.testing.assert_allclose([p["all unmeasured"][k] for k in ("cells", "e_mae", "error_share")], [0.6, 0.02, 0.6])
+  assert np.isnan(p["all unmeasured"]["raw_e_mae"])
