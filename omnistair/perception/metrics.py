@@ -59,15 +59,16 @@ def edge_flat_masks(gt: np.ndarray, edge_threshold: float = EDGE_THRESHOLD,
   return g > edge_threshold, g < flat_threshold
 
 
+def _neighbourhood3(x: np.ndarray) -> list[np.ndarray]:
+  """The 9 maps of each cell's 3x3 neighbourhood (itself included; borders replicate)."""
+  p = _pad(x)
+  nx, ny = x.shape[-2], x.shape[-1]
+  return [p[..., i:i + nx, j:j + ny] for i in range(3) for j in range(3)]
+
+
 def neighbourhood_valid(valid: np.ndarray) -> np.ndarray:
   """True where a cell and its 8 neighbours are all valid (borders replicate)."""
-  p = _pad(valid.astype(bool))
-  out = np.ones(valid.shape, dtype=bool)
-  nx, ny = valid.shape[-2], valid.shape[-1]
-  for di in range(3):
-    for dj in range(3):
-      out &= p[..., di:di + nx, dj:dj + ny]
-  return out
+  return np.logical_and.reduce(_neighbourhood3(np.asarray(valid, dtype=bool)))
 
 
 def _mean(x: np.ndarray, mask: np.ndarray) -> float:
@@ -117,11 +118,8 @@ def edge_classes(gt: np.ndarray, invalid: np.ndarray) -> dict[str, np.ndarray]:
   gx, gy = sobel_xy(gt)
   c = GRID.centers_xy()
   ascending = gx * c[..., 0] + gy * c[..., 1] > 0
-  p = _pad(gt)
-  nx, ny = gt.shape[-2], gt.shape[-1]
-  mean3 = sum(p[..., i:i + nx, j:j + ny] for i in range(3) for j in range(3)) / 9.0
-  upper = gt >= mean3
-  edge = np.hypot(gx, gy) > EDGE_THRESHOLD  # M_edge, as edge_flat_masks
+  upper = gt >= sum(_neighbourhood3(gt)) / 9.0
+  edge = edge_flat_masks(gt)[0]
   out = {}
   for d, dm in (("ascending", ascending), ("descending", ~ascending)):
     for s, sm in (("upper", upper), ("lower", ~upper)):
@@ -135,11 +133,13 @@ def edge_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) 
   |error| over M_edge}} per :data:`EDGE_CLASSES`, pooled over all frames (NaN MAE for an empty class)."""
   err = np.abs(np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64))
   classes = edge_classes(gt, invalid)
-  n = sum(int(m.sum()) for m in classes.values())
-  total = sum(float(err[m].sum()) for m in classes.values())
-  return {k: {"cells": int(m.sum()) / n if n else float("nan"), "e_mae": _mean(err, m),
-              "error_share": float(err[m].sum()) / total if total > 0 else float("nan")}
-          for k, m in classes.items()}
+  count = {k: int(m.sum()) for k, m in classes.items()}
+  summed = {k: float(err[m].sum()) for k, m in classes.items()}
+  n, total = sum(count.values()), sum(summed.values())
+  nan = float("nan")
+  return {k: {"cells": count[k] / n if n else nan, "e_mae": summed[k] / count[k] if count[k] else nan,
+              "error_share": summed[k] / total if total > 0 else nan}
+          for k in classes}
 
 
 TABLE2_SCALE = {"g_mse": 1e-4, "e_mae": 1e-2, "f_mae": 1e-3, "f_rgh": 1e-2}
