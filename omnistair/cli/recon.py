@@ -245,17 +245,18 @@ def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...]) -> str:
   return stem
 
 
-def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seeds: str = "0",
+def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seeds: str = "0",
              rows: str = "all", max_minutes: float | None = None, threads: int = 0,
              max_eval_frames: int | None = None, resume: bool = True, json: bool = False) -> int:
-  """Train and evaluate the rows of Table II on one dataset; print the table (Markdown + JSON).
+  """Train and evaluate the rows of Table II; print the table (Markdown + JSON).
 
   With several seeds each metric is the mean +- sample std over seeds, and the full-vs-baseline
   comparison is given on the means and per seed. Seed 0 runs in OUT/<model>_<terms>, seed S in
   OUT/<model>_<terms>_seed<S>; finished runs there are evaluated, not retrained.
 
   Args:
-    data: dataset directory.
+    data: training dataset directory, or several comma-separated (train splits concatenated).
+    eval_data: dataset whose test and held-out splits are scored (default: the first of data).
     out: directory of the runs and of the report: ablation.json / .md for all rows and seed 0,
       ablation_seeds0-1[_<n>rows].json / .md otherwise.
     steps: optimiser steps per row (same for every row).
@@ -276,7 +277,7 @@ def ablation(data: str, out: str = "runs/ablation", steps: int = 2000, batch_siz
     print(f"omnistair recon ablation: --seeds must be comma-separated integers, got {seeds!r}", file=sys.stderr)
     return 2
   row_list = ROW_LABELS if rows == "all" else tuple(x.strip() for x in rows.split(","))
-  cfg = AblationConfig(data=data, out=out, steps=steps, batch_size=batch_size, seeds=seed_list, rows=row_list,
+  cfg = AblationConfig(data=data, eval_data=eval_data, out=out, steps=steps, batch_size=batch_size, seeds=seed_list, rows=row_list,
                        max_minutes=max_minutes, threads=threads, max_eval_frames=max_eval_frames, resume=resume,
                        progress=not json)
   try:

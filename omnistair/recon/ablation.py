@@ -1,4 +1,4 @@
-"""Table II ablation: the five rows trained and evaluated on one dataset, over one or more seeds.
+"""Table II ablation: the five rows trained on one dataset (or several) and evaluated on one, over seeds.
 
 Run folders: ``OUT/<model>_<terms>`` for seed 0 and ``OUT/<model>_<terms>_seed<S>`` for seed S, so
 rows trained separately with ``omnistair recon train --out`` into those folders are reused (a
@@ -28,6 +28,9 @@ BASELINE, FULL = ROW_LABELS[0], ROW_LABELS[-1]
 @dataclass(frozen=True)
 class AblationConfig:
   data: str
+  """Training data: a dataset directory, or several comma-separated (their train splits concatenated)."""
+  eval_data: str | None = None
+  """Dataset whose test and held-out splits score every row (default: the first directory of ``data``)."""
   out: str = "runs/ablation"
   steps: int = 2000
   batch_size: int = 64
@@ -55,8 +58,8 @@ def _reusable(ck: Path, cfg: AblationConfig, model: str, terms: tuple[str, ...],
     return False
   _, c = load_checkpoint(ck)
   tc = c["train_config"]
-  same = (tc.get("steps") == cfg.steps and tc.get("seed") == seed and c["net_config"]["model"] == model
-          and tuple(c["loss_config"]["terms"]) == tuple(terms))
+  same = (tc.get("data") == cfg.data and tc.get("steps") == cfg.steps and tc.get("seed") == seed
+          and c["net_config"]["model"] == model and tuple(c["loss_config"]["terms"]) == tuple(terms))
   return same and (c["step"] >= cfg.steps or cfg.max_minutes is not None)
 
 
@@ -93,7 +96,8 @@ def run_ablation(cfg: AblationConfig) -> dict:
     raise ValueError(f"unknown ablation rows {bad}; choose from {list(ROW_LABELS)}")
   if not cfg.seeds:
     raise ValueError("seeds must not be empty")
-  report = {"data": cfg.data, "steps": cfg.steps, "batch_size": cfg.batch_size, "seeds": list(cfg.seeds),
+  eval_data = cfg.eval_data or cfg.data.split(",")[0].strip()
+  report = {"data": cfg.data, "eval_data": eval_data, "steps": cfg.steps, "batch_size": cfg.batch_size, "seeds": list(cfg.seeds),
             "max_minutes": cfg.max_minutes, "rows": []}
   per_seed = {"test": {}, "heldout": {}}
   refs = None
@@ -108,7 +112,7 @@ def run_ablation(cfg: AblationConfig) -> dict:
                           batch_size=cfg.batch_size, seed=seed, threads=cfg.threads, max_minutes=cfg.max_minutes,
                           resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
       pred, info = checkpoint_predictor(ck)
-      res = evaluate(pred, cfg.data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
+      res = evaluate(pred, eval_data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
                      references=refs is None, per_family=False)
       if refs is None:
         refs = {s: {k: v for k, v in e["rows"].items() if k in ("raw", "telea")} for s, e in res.items()}

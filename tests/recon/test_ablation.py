@@ -61,3 +61,16 @@ def test_two_rows_two_seeds_train_once_then_reuse(synthetic_data, tmp_path):
   again = run_ablation(cfg)  # finished runs are evaluated, not retrained
   assert ck.stat().st_mtime_ns == before
   assert again["summary"]["test"][FULL]["mean"]["g_mse"] == summ[FULL]["mean"]["g_mse"]
+
+
+def test_two_training_sets_score_on_the_first_and_are_not_mixed_up_with_one(synthetic_data, tmp_path):
+  one = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=2, batch_size=4, rows=(BASELINE,),
+                       progress=False, threads=1, train_kwargs=SMALL)
+  rep1 = run_ablation(one)
+  ck = tmp_path / "baseline_he" / "last.pt"
+  before = ck.stat().st_mtime_ns
+  two = AblationConfig(**{**one.__dict__, "data": f"{synthetic_data},{synthetic_data}"})
+  rep2 = run_ablation(two)
+  assert ck.stat().st_mtime_ns != before  # trained on other data: retrained, not reused
+  assert rep2["eval_data"] == str(synthetic_data) and rep1["eval_data"] == str(synthetic_data)
+  assert rep2["rows"][0]["train_frames"] == 2 * rep1["rows"][0]["train_frames"]
