@@ -113,7 +113,7 @@ def run_ablation(cfg: AblationConfig) -> dict:
                           resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
       pred, info = checkpoint_predictor(ck)
       res = evaluate(pred, eval_data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
-                     references=refs is None, per_family=False)
+                     references=refs is None, breakdowns=False)
       if refs is None:
         refs = {s: {k: v for k, v in e["rows"].items() if k in ("raw", "telea")} for s, e in res.items()}
       for s, e in res.items():

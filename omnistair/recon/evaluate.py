@@ -128,10 +128,11 @@ def edge_markdown(edges: dict[str, dict[str, float]], title: str = "") -> str:
 
 def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = ("test", "heldout"),
              name: str = "network", max_frames: int | None = None, references: bool = True,
-             per_family: bool = True) -> dict:
+             breakdowns: bool = True) -> dict:
   """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...,
   "coverage": ..., "edges": ...}}; the last three (network only) group the frames by terrain family
-  and by input coverage (:data:`COVERAGE_BINS`), and the edge cells by class (:func:`edge_scores`)."""
+  and by input coverage (:data:`COVERAGE_BINS`), and the edge cells by class (:func:`edge_scores`);
+  ``breakdowns=False`` skips all three."""
   meta = read_meta(data)
   out = {}
   for split in splits:
@@ -141,7 +142,7 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
     pred = predictor(fr.raw, fr.invalid)[0] if predictor is not None else None
     rows = score_frames(pred, fr, name, references)
     entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
-    if per_family and pred is not None:
+    if breakdowns and pred is not None:
       entry["families"] = grouped_scores(pred, fr, terrain_families(meta, fr), name)
       entry["coverage"] = grouped_scores(pred, fr, coverage_groups(fr), name)
       entry["edges"] = edge_scores(pred, fr)
