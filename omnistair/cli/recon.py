@@ -75,7 +75,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
     json: print JSON instead of Markdown.
   """
   from omnistair.recon.evaluate import checkpoint_predictor, evaluate as run_eval, markdown_table, onnx_predictor
-  from omnistair.recon.evaluate import edge_markdown, save_figures
+  from omnistair.recon.evaluate import edge_markdown, region_markdown, save_figures
 
   if checkpoint and onnx:
     print("give --checkpoint or --onnx, not both", file=sys.stderr)
@@ -102,6 +102,10 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
         print()
         print(edge_markdown(entry["edges"], title=f"{s}: {name} E-MAE per edge class (seen from the robot; "
                                                   "raw: the input map on its measured cells)"))
+      if entry.get("regions"):
+        print()
+        print(region_markdown(entry["regions"], title=f"{s}: {name} G-MSE per region (parts sum to G-MSE; "
+                                                      "raw: the input map on its measured cells)"))
   return 0
 
 

@@ -13,6 +13,8 @@ All maps are [..., NX, NY] heights in metres on the :mod:`omnistair.grid` grid.
 * coverage: fraction of valid cells.
 * ``edge_error_breakdown``: E-MAE split by where an edge cell lies (ascending / descending seen
   from the robot, upper / lower side of the step) and whether the input measured it.
+* ``squared_error_breakdown``: G-MSE split by region (edge / flat / sloped) and input state; the
+  parts sum to G-MSE.
 
 For raw (unfilled) maps pass ``valid``: errors are computed on valid cells only, and F-Rgh only on
 flat cells whose whole 3x3 neighbourhood is valid (an invalid neighbour would fake a gradient).
@@ -128,18 +130,50 @@ def edge_classes(gt: np.ndarray, invalid: np.ndarray) -> dict[str, np.ndarray]:
   return out
 
 
-def edge_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) -> dict[str, dict[str, float]]:
-  """{class: {"cells": fraction of M_edge, "e_mae": MAE (m), "error_share": fraction of the summed
-  |error| over M_edge}} per :data:`EDGE_CLASSES`, pooled over all frames (NaN MAE for an empty class)."""
-  err = np.abs(np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64))
-  classes = edge_classes(gt, invalid)
+def _class_breakdown(err: np.ndarray, classes: dict[str, np.ndarray], key: str) -> dict[str, dict[str, float]]:
+  """{class: {"cells": share of the classes' cells, key: mean of err, "error_share": share of the
+  summed err}} for disjoint masks, pooled over all frames (NaN mean for an empty class)."""
   count = {k: int(m.sum()) for k, m in classes.items()}
   summed = {k: float(err[m].sum()) for k, m in classes.items()}
   n, total = sum(count.values()), sum(summed.values())
   nan = float("nan")
-  return {k: {"cells": count[k] / n if n else nan, "e_mae": summed[k] / count[k] if count[k] else nan,
+  return {k: {"cells": count[k] / n if n else nan, key: summed[k] / count[k] if count[k] else nan,
               "error_share": summed[k] / total if total > 0 else nan}
           for k in classes}
+
+
+def _error(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+  return np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64)
+
+
+def edge_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) -> dict[str, dict[str, float]]:
+  """{class: {"cells": fraction of M_edge, "e_mae": MAE (m), "error_share": fraction of the summed
+  |error| over M_edge}} per :data:`EDGE_CLASSES`, pooled over all frames (NaN MAE for an empty class)."""
+  return _class_breakdown(np.abs(_error(pred, gt)), edge_classes(gt, invalid), "e_mae")
+
+
+REGION_CLASSES = tuple(f"{r}-{m}" for r in ("edge", "flat", "sloped") for m in ("measured", "unmeasured"))
+"""Classes of :func:`region_classes`: ground-truth region, input state."""
+
+
+def region_classes(gt: np.ndarray, invalid: np.ndarray) -> dict[str, np.ndarray]:
+  """{class: mask} splitting every cell of ground-truth maps [..., NX, NY] by region (M_edge, M_flat,
+  or ``sloped``: neither) and by input state (measured: valid input cell). The six masks partition
+  the cells."""
+  gt = np.asarray(gt, dtype=np.float64)
+  invalid = np.asarray(invalid, dtype=bool)
+  if invalid.shape != gt.shape:
+    raise ValueError(f"invalid shape {invalid.shape} != gt shape {gt.shape}")
+  edge, flat = edge_flat_masks(gt)
+  regions = {"edge": edge, "flat": flat, "sloped": ~edge & ~flat}
+  return {f"{r}-{m}": rm & mm for r, rm in regions.items() for m, mm in (("measured", ~invalid),
+                                                                          ("unmeasured", invalid))}
+
+
+def squared_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) -> dict[str, dict[str, float]]:
+  """{class: {"cells": fraction of all cells, "mse": MSE (m^2), "error_share": fraction of the summed
+  squared error}} per :data:`REGION_CLASSES`; ``cells * mse`` summed over the classes is G-MSE."""
+  return _class_breakdown(_error(pred, gt) ** 2, region_classes(gt, invalid), "mse")
 
 
 TABLE2_SCALE = {"g_mse": 1e-4, "e_mae": 1e-2, "f_mae": 1e-3, "f_rgh": 1e-2}

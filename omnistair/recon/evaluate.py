@@ -13,7 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-from omnistair.perception.metrics import TABLE2_SCALE, edge_error_breakdown, in_table2_units, map_metrics
+from omnistair.perception.metrics import (TABLE2_SCALE, edge_error_breakdown, in_table2_units, map_metrics,
+                                         squared_error_breakdown)
 from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_families
 from omnistair.recon.references import raw_metrics, telea_inpaint
 
@@ -94,24 +95,37 @@ def grouped_scores(pred: np.ndarray, fr: FrameArrays, labels: np.ndarray, name: 
   return out
 
 
-def edge_scores(pred: np.ndarray, fr: FrameArrays) -> dict[str, dict[str, float]]:
-  """Network E-MAE per edge class (:func:`~omnistair.perception.metrics.edge_error_breakdown`), with
-  the raw map's E-MAE beside it on the measured classes (NaN on the unmeasured ones)."""
-  net = edge_error_breakdown(pred, fr.gt, fr.invalid)
-  raw = edge_error_breakdown(fr.raw, fr.gt, fr.invalid)
-  return {k: {**v, "raw_e_mae": raw[k]["e_mae"] if k.endswith("-measured") else float("nan")}
+def _with_raw(breakdown: Callable, pred: np.ndarray, fr: FrameArrays, key: str) -> dict[str, dict[str, float]]:
+  """A per-class breakdown of the network, with the raw map's ``raw_<key>`` beside it on the measured
+  classes (NaN on the unmeasured ones)."""
+  net = breakdown(pred, fr.gt, fr.invalid)
+  raw = breakdown(fr.raw, fr.gt, fr.invalid)
+  return {k: {**v, f"raw_{key}": raw[k][key] if k.endswith("-measured") else float("nan")}
           for k, v in net.items()}
 
 
-def pooled_edge_classes(edges: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
-  """The :func:`edge_scores` classes pooled into "all measured" and "all unmeasured" (cell-weighted)."""
+def edge_scores(pred: np.ndarray, fr: FrameArrays) -> dict[str, dict[str, float]]:
+  """Network E-MAE per edge class (:func:`~omnistair.perception.metrics.edge_error_breakdown`), with
+  the raw map's E-MAE beside it on the measured classes."""
+  return _with_raw(edge_error_breakdown, pred, fr, "e_mae")
+
+
+def region_scores(pred: np.ndarray, fr: FrameArrays) -> dict[str, dict[str, float]]:
+  """Network MSE per region class (:func:`~omnistair.perception.metrics.squared_error_breakdown`),
+  with the raw map's MSE beside it on the measured classes."""
+  return _with_raw(squared_error_breakdown, pred, fr, "mse")
+
+
+def pooled_classes(classes: dict[str, dict[str, float]], key: str) -> dict[str, dict[str, float]]:
+  """Per-class scores (:func:`edge_scores`, :func:`region_scores`) pooled into "all measured" and
+  "all unmeasured" (means weighted by cells)."""
   out = {}
   for m in ("measured", "unmeasured"):
-    part = [v for k, v in edges.items() if k.endswith(f"-{m}") and v["cells"] > 0]
+    part = [v for k, v in classes.items() if k.endswith(f"-{m}") and v["cells"] > 0]
     cells = sum(v["cells"] for v in part)
-    mean = (lambda key: sum(v["cells"] * v[key] for v in part) / cells) if cells else (lambda key: float("nan"))
-    out[f"all {m}"] = {"cells": cells, "e_mae": mean("e_mae"), "error_share": sum(v["error_share"] for v in part),
-                       "raw_e_mae": mean("raw_e_mae") if m == "measured" else float("nan")}
+    mean = (lambda k: sum(v["cells"] * v[k] for v in part) / cells) if cells else (lambda k: float("nan"))
+    out[f"all {m}"] = {"cells": cells, key: mean(key), "error_share": sum(v["error_share"] for v in part),
+                       f"raw_{key}": mean(f"raw_{key}") if m == "measured" else float("nan")}
   return out
 
 
@@ -120,9 +134,22 @@ def edge_markdown(edges: dict[str, dict[str, float]], title: str = "") -> str:
   lines = ([f"**{title}**", ""] if title else []) + [
     "| edge class | share of edge cells | E-MAE (x1e-2) | share of edge error | raw E-MAE (x1e-2) |",
     "|---|---|---|---|---|"]
-  for k, v in {**edges, **pooled_edge_classes(edges)}.items():
-    lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['e_mae'] / TABLE2_SCALE['e_mae'])} | "
-                 f"{_fmt(v['error_share'])} | {_fmt(v['raw_e_mae'] / TABLE2_SCALE['e_mae'])} |")
+  u = TABLE2_SCALE["e_mae"]
+  for k, v in {**edges, **pooled_classes(edges, "e_mae")}.items():
+    lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['e_mae'] / u)} | {_fmt(v['error_share'])} | "
+                 f"{_fmt(v['raw_e_mae'] / u)} |")
+  return "\n".join(lines)
+
+
+def region_markdown(regions: dict[str, dict[str, float]], title: str = "") -> str:
+  """:func:`region_scores` as Markdown (MSE and its part of G-MSE in Table II units, x1e-4 m^2)."""
+  lines = ([f"**{title}**", ""] if title else []) + [
+    "| region | share of cells | MSE (x1e-4) | part of G-MSE (x1e-4) | share of squared error | raw MSE (x1e-4) |",
+    "|---|---|---|---|---|---|"]
+  u = TABLE2_SCALE["g_mse"]
+  for k, v in {**regions, **pooled_classes(regions, "mse")}.items():
+    lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['mse'] / u)} | {_fmt(v['cells'] * v['mse'] / u)} | "
+                 f"{_fmt(v['error_share'])} | {_fmt(v['raw_mse'] / u)} |")
   return "\n".join(lines)
 
 
@@ -130,9 +157,10 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
              name: str = "network", max_frames: int | None = None, references: bool = True,
              breakdowns: bool = True) -> dict:
   """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...,
-  "coverage": ..., "edges": ...}}; the last three (network only) group the frames by terrain family
-  and by input coverage (:data:`COVERAGE_BINS`), and the edge cells by class (:func:`edge_scores`);
-  ``breakdowns=False`` skips all three."""
+  "coverage": ..., "edges": ..., "regions": ...}}; the last four (network only) group the frames by
+  terrain family and by input coverage (:data:`COVERAGE_BINS`), the edge cells by class
+  (:func:`edge_scores`) and all cells by region (:func:`region_scores`); ``breakdowns=False`` skips
+  them."""
   meta = read_meta(data)
   out = {}
   for split in splits:
@@ -146,6 +174,7 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
       entry["families"] = grouped_scores(pred, fr, terrain_families(meta, fr), name)
       entry["coverage"] = grouped_scores(pred, fr, coverage_groups(fr), name)
       entry["edges"] = edge_scores(pred, fr)
+      entry["regions"] = region_scores(pred, fr)
     out[split] = entry
   return out
 
@@ -218,4 +247,5 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
 
 
 __all__ = ["PAPER_TABLE2", "TABLE2_SCALE", "evaluate", "markdown_table", "save_figures", "score_frames",
-           "coverage_groups", "grouped_scores", "edge_scores", "edge_markdown", "pooled_edge_classes", "checkpoint_predictor", "onnx_predictor"]
+           "coverage_groups", "grouped_scores", "edge_scores", "edge_markdown", "region_scores", "region_markdown",
+           "pooled_classes", "checkpoint_predictor", "onnx_predictor"]

@@ -68,11 +68,12 @@ def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):
   assert not (tmp_path / "d").exists()
 
 
-def test_recon_eval_prints_the_edge_class_table(synthetic_data, capsys):
+def test_recon_eval_prints_the_edge_class_and_region_tables(synthetic_data, capsys):
   assert main(["recon", "eval", "--data", str(synthetic_data), "--split", "heldout"]) == 0
   out = capsys.readouterr().out
-  assert "heldout: egau E-MAE per edge class" in out
-  assert all(f"| {k} |" in out for k in ("ascending-upper-measured", "descending-lower-unmeasured"))
+  assert "heldout: egau E-MAE per edge class" in out and "heldout: egau G-MSE per region" in out
+  assert all(f"| {k} |" in out for k in ("ascending-upper-measured", "descending-lower-unmeasured",
+                                         "flat-unmeasured", "sloped-measured"))
 
 
 def test_bench_recon_json_keys_and_shipped_variants():

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from omnistair.grid import GRID
-from omnistair.perception.metrics import (EDGE_CLASSES, EDGE_THRESHOLD, edge_classes, edge_error_breakdown,
-                                          edge_flat_masks, in_table2_units, map_metrics, sobel_magnitude)
+from omnistair.perception.metrics import (EDGE_CLASSES, EDGE_THRESHOLD, REGION_CLASSES, edge_classes,
+                                          edge_error_breakdown, edge_flat_masks, in_table2_units, map_metrics,
+                                          region_classes, sobel_magnitude, squared_error_breakdown)
 
 XS = GRID.centers_xy()[..., 0]
 
@@ -89,3 +90,29 @@ def test_edge_error_breakdown_by_hand():
   assert np.isclose(sum(v["cells"] * v["e_mae"] for v in b.values() if v["cells"]), e_mae)
   with pytest.raises(ValueError, match="invalid shape"):
     edge_classes(gt, invalid[:-1])
+
+
+def test_region_classes_partition_all_cells_and_bad_masks_are_named():
+  xs = GRID.centers_xy()[..., 0]
+  gt = np.where(xs >= 0.2, 0.15, 0.0) + 0.2 * np.clip(xs + 0.3, 0.0, 0.2)  # a slope, then a riser
+  inv = np.zeros(GRID.shape, bool)
+  inv[::2] = True
+  cls = region_classes(gt, inv)
+  assert set(cls) == set(REGION_CLASSES)
+  total = sum(m.astype(int) for m in cls.values())
+  assert (total == 1).all()  # every cell in exactly one class
+  assert cls["sloped-measured"].any() and cls["edge-unmeasured"].any()
+  with pytest.raises(ValueError, match="invalid shape"):
+    region_classes(gt, inv[:, :3])
+
+
+def test_squared_error_parts_sum_to_g_mse():
+  rng = np.random.default_rng(0)
+  xs = GRID.centers_xy()[..., 0]
+  gt = np.broadcast_to(np.where(xs >= 0.2, 0.15, 0.0), (3,) + GRID.shape)
+  pred = gt + rng.normal(0, 0.02, gt.shape)
+  inv = rng.random(gt.shape) < 0.4
+  b = squared_error_breakdown(pred, gt, inv)
+  np.testing.assert_allclose(sum(v["cells"] * v["mse"] for v in b.values() if v["cells"]),
+                             map_metrics(pred, gt)["g_mse"])
+  np.testing.assert_allclose(sum(v["error_share"] for v in b.values()), 1.0)

@@ -4,9 +4,9 @@ import numpy as np
 
 from omnistair.grid import GRID
 from omnistair.recon.dataset import FrameArrays
-from omnistair.perception.metrics import EDGE_CLASSES
+from omnistair.perception.metrics import EDGE_CLASSES, REGION_CLASSES
 from omnistair.recon.evaluate import (coverage_groups, edge_markdown, edge_scores, evaluate, grouped_scores,
-                                      pooled_edge_classes)
+                                      pooled_classes, region_markdown, region_scores)
 
 
 def _frames(valid_fractions):
@@ -47,7 +47,9 @@ def test_evaluate_groups_by_family_and_coverage_with_one_prediction(synthetic_da
   assert calls == [t["frames"]]  # the groups reuse the split's prediction
   for key in ("families", "coverage"):
     assert sum(d["frames"] for d in t[key].values()) == t["frames"]
-  assert set(t["edges"]) == set(EDGE_CLASSES)
+  assert set(t["edges"]) == set(EDGE_CLASSES) and set(t["regions"]) == set(REGION_CLASSES)
+  np.testing.assert_allclose(sum(v["cells"] * v["mse"] for v in t["regions"].values() if v["cells"]),
+                             t["rows"]["net"]["g_mse"])  # the region parts sum to G-MSE
   held = evaluate(predictor, str(synthetic_data), splits=("heldout",), name="net", references=False)["heldout"]
   edges = held["edges"]  # the held-out stairs have edge cells (the synthetic test split is flat)
   np.testing.assert_allclose(sum(v["cells"] for v in edges.values()), 1.0)
@@ -76,8 +78,31 @@ def test_pooled_edge_classes_weight_by_cells():
            "ascending-upper-unmeasured": {"cells": 0.6, "e_mae": 0.02, "error_share": 0.6, "raw_e_mae": float("nan")},
            "descending-lower-unmeasured": {"cells": 0.0, "e_mae": float("nan"), "error_share": 0.0,
                                            "raw_e_mae": float("nan")}}
-  p = pooled_edge_classes(edges)
+  p = pooled_classes(edges, "e_mae")
   np.testing.assert_allclose([p["all measured"][k] for k in ("cells", "e_mae", "error_share", "raw_e_mae")],
                              [0.4, 0.02, 0.4, 0.03])
   np.testing.assert_allclose([p["all unmeasured"][k] for k in ("cells", "e_mae", "error_share")], [0.6, 0.02, 0.6])
   assert np.isnan(p["all unmeasured"]["raw_e_mae"])
+
+
+def test_region_scores_split_g_mse_by_hand():
+  xs = GRID.centers_xy()[..., 0]
+  gt = np.where(xs >= 0.2, 0.15, 0.0).astype(np.float32)[None]  # one riser: 2 edge columns of 28
+  inv = np.zeros_like(gt, bool)
+  inv[0, :4] = True  # the 4 rearmost rows (flat, lower tread) are unmeasured
+  raw = np.where(inv, 0.0, gt).astype(np.float32)
+  fr = FrameArrays(raw, inv, gt, np.zeros_like(inv), np.zeros(1, np.int32), np.zeros(1, np.float32))
+  pred = gt.copy()
+  pred[0, :4] += 0.02  # 2 cm wrong on the unmeasured flat cells only
+  r = region_scores(pred, fr)
+  n = GRID.nx * GRID.ny
+  fu, em = r["flat-unmeasured"], r["edge-measured"]
+  assert np.isclose(fu["cells"], 4 * GRID.ny / n) and np.isclose(fu["mse"], 0.02 ** 2) and fu["error_share"] == 1.0
+  assert np.isnan(fu["raw_mse"])
+  assert np.isclose(em["cells"], 2 * GRID.ny / n) and em["mse"] == 0.0 and em["raw_mse"] == 0.0
+  assert r["edge-unmeasured"]["cells"] == 0.0 and np.isnan(r["edge-unmeasured"]["mse"])
+  assert r["sloped-measured"]["cells"] == 0.0  # a riser has no cells between the thresholds
+  # 4 of 28 rows at 4e-4 m^2 -> G-MSE part 4 / 28 * 4 = 0.571 (x1e-4)
+  md = region_markdown(r)
+  assert "| flat-unmeasured | 0.14 | 4.00 | 0.57 | 1.00 | n/a |" in md
+  assert "| all unmeasured | 0.14 | 4.00 | 0.57 | 1.00 | n/a |" in md
