@@ -129,28 +129,38 @@ def pooled_classes(classes: dict[str, dict[str, float]], key: str) -> dict[str, 
   return out
 
 
-def edge_markdown(edges: dict[str, dict[str, float]], title: str = "") -> str:
-  """:func:`edge_scores` as Markdown (E-MAE in Table II units, x1e-2 m)."""
-  lines = ([f"**{title}**", ""] if title else []) + [
-    "| edge class | share of edge cells | E-MAE (x1e-2) | share of edge error | raw E-MAE (x1e-2) |",
-    "|---|---|---|---|---|"]
-  u = TABLE2_SCALE["e_mae"]
-  for k, v in {**edges, **pooled_classes(edges, "e_mae")}.items():
-    lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['e_mae'] / u)} | {_fmt(v['error_share'])} | "
-                 f"{_fmt(v['raw_e_mae'] / u)} |")
+_BREAKDOWN_COLUMNS = {
+  "e_mae": ("edge class", "share of edge cells", "E-MAE (x1e-2)", None, "share of edge error", "raw E-MAE (x1e-2)"),
+  "mse": ("region", "share of cells", "MSE (x1e-4)", "part of G-MSE (x1e-4)", "share of squared error",
+          "raw MSE (x1e-4)"),
+}
+"""Column heads of :func:`breakdown_markdown` per scored key (a part column only where the parts sum
+to a Table II metric)."""
+_BREAKDOWN_UNIT = {"e_mae": TABLE2_SCALE["e_mae"], "mse": TABLE2_SCALE["g_mse"]}
+
+
+def breakdown_markdown(classes: dict[str, dict[str, float]], key: str, title: str = "") -> str:
+  """Per-class scores (:func:`edge_scores` with key ``e_mae``, :func:`region_scores` with ``mse``)
+  and their pooled rows as Markdown, in Table II units."""
+  name, cells_h, mean_h, part_h, share_h, raw_h = _BREAKDOWN_COLUMNS[key]
+  u = _BREAKDOWN_UNIT[key]
+  heads = [name, cells_h, mean_h] + ([part_h] if part_h else []) + [share_h, raw_h]
+  lines = ([f"**{title}**", ""] if title else []) + ["| " + " | ".join(heads) + " |", "|---" * len(heads) + "|"]
+  for k, v in {**classes, **pooled_classes(classes, key)}.items():
+    vals = [v["cells"], v[key] / u] + ([v["cells"] * v[key] / u] if part_h else []) + \
+      [v["error_share"], v[f"raw_{key}"] / u]
+    lines.append("| " + " | ".join([k] + [_fmt(x) for x in vals]) + " |")
   return "\n".join(lines)
+
+
+def edge_markdown(edges: dict[str, dict[str, float]], title: str = "") -> str:
+  """:func:`edge_scores` as Markdown (E-MAE x1e-2 m)."""
+  return breakdown_markdown(edges, "e_mae", title)
 
 
 def region_markdown(regions: dict[str, dict[str, float]], title: str = "") -> str:
-  """:func:`region_scores` as Markdown (MSE and its part of G-MSE in Table II units, x1e-4 m^2)."""
-  lines = ([f"**{title}**", ""] if title else []) + [
-    "| region | share of cells | MSE (x1e-4) | part of G-MSE (x1e-4) | share of squared error | raw MSE (x1e-4) |",
-    "|---|---|---|---|---|---|"]
-  u = TABLE2_SCALE["g_mse"]
-  for k, v in {**regions, **pooled_classes(regions, "mse")}.items():
-    lines.append(f"| {k} | {_fmt(v['cells'])} | {_fmt(v['mse'] / u)} | {_fmt(v['cells'] * v['mse'] / u)} | "
-                 f"{_fmt(v['error_share'])} | {_fmt(v['raw_mse'] / u)} |")
-  return "\n".join(lines)
+  """:func:`region_scores` as Markdown (MSE and its part of G-MSE x1e-4 m^2)."""
+  return breakdown_markdown(regions, "mse", title)
 
 
 def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = ("test", "heldout"),
