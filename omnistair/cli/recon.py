@@ -249,9 +249,9 @@ def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...]) -> str:
   return stem
 
 
-def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation", steps: int = 2000, batch_size: int = 64, seeds: str = "0",
-             rows: str = "all", max_minutes: float | None = None, threads: int = 0,
-             max_eval_frames: int | None = None, resume: bool = True, json: bool = False) -> int:
+def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation", steps: int = 2000,
+             batch_size: int = 64, seeds: str = "0", rows: str = "all", max_minutes: float | None = None,
+             threads: int = 0, max_eval_frames: int | None = None, resume: bool = True, json: bool = False) -> int:
   """Train and evaluate the rows of Table II; print the table (Markdown + JSON).
 
   With several seeds each metric is the mean +- sample std over seeds, and the full-vs-baseline
@@ -281,9 +281,9 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
     print(f"omnistair recon ablation: --seeds must be comma-separated integers, got {seeds!r}", file=sys.stderr)
     return 2
   row_list = ROW_LABELS if rows == "all" else tuple(x.strip() for x in rows.split(","))
-  cfg = AblationConfig(data=data, eval_data=eval_data, out=out, steps=steps, batch_size=batch_size, seeds=seed_list, rows=row_list,
-                       max_minutes=max_minutes, threads=threads, max_eval_frames=max_eval_frames, resume=resume,
-                       progress=not json)
+  cfg = AblationConfig(data=data, eval_data=eval_data, out=out, steps=steps, batch_size=batch_size,
+                       seeds=seed_list, rows=row_list, max_minutes=max_minutes, threads=threads,
+                       max_eval_frames=max_eval_frames, resume=resume, progress=not json)
   try:
     report = run_ablation(cfg)
   except ValueError as e:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units
+from omnistair.recon.dataset import dataset_dirs
 from omnistair.recon.evaluate import METRIC_KEYS, PAPER_TABLE2, checkpoint_predictor, evaluate, markdown_table
 from omnistair.recon.losses import LossConfig
 from omnistair.recon.train import ABLATION_ROWS, TrainConfig, load_checkpoint, train
@@ -96,9 +97,9 @@ def run_ablation(cfg: AblationConfig) -> dict:
     raise ValueError(f"unknown ablation rows {bad}; choose from {list(ROW_LABELS)}")
   if not cfg.seeds:
     raise ValueError("seeds must not be empty")
-  eval_data = cfg.eval_data or cfg.data.split(",")[0].strip()
-  report = {"data": cfg.data, "eval_data": eval_data, "steps": cfg.steps, "batch_size": cfg.batch_size, "seeds": list(cfg.seeds),
-            "max_minutes": cfg.max_minutes, "rows": []}
+  eval_data = cfg.eval_data or (dataset_dirs(cfg.data) or [cfg.data])[0]
+  report = {"data": cfg.data, "eval_data": eval_data, "steps": cfg.steps, "batch_size": cfg.batch_size,
+            "seeds": list(cfg.seeds), "max_minutes": cfg.max_minutes, "rows": []}
   per_seed = {"test": {}, "heldout": {}}
   refs = None
   for label, model, terms in ABLATION_ROWS:

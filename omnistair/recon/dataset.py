@@ -127,11 +127,16 @@ def load_split(data_dir: str | Path, split: str, max_frames: int | None = None) 
   return out.subset(np.arange(min(len(out), max_frames))) if max_frames is not None else out
 
 
+def dataset_dirs(data: str | Path) -> list[str]:
+  """The directories of a comma-separated dataset list ("a,b" -> ["a", "b"]; blanks dropped)."""
+  return [d.strip() for d in str(data).split(",") if d.strip()]
+
+
 def load_splits(data: str | Path, split: str, max_frames: int | None = None) -> FrameArrays:
   """Frames of a split from one dataset or several, given as comma-separated directories (their
   frames concatenated in that order; ``max_frames`` is shared evenly). ``terrain`` indices then refer
   to each frame's own dataset, so use this for training, not for per-family scoring."""
-  dirs = [d.strip() for d in str(data).split(",") if d.strip()]
+  dirs = dataset_dirs(data)
   if not dirs:
     raise DatasetError("no dataset directory given")
   each = None if max_frames is None else -(-max_frames // len(dirs))  # ceil
