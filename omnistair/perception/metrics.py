@@ -99,6 +99,15 @@ def map_metrics(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = Non
   }
 
 
+def _gt_and_mask(gt: np.ndarray, invalid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """(float64 ground truth, bool invalid mask) of the same shape, or a ValueError naming both shapes."""
+  gt = np.asarray(gt, dtype=np.float64)
+  invalid = np.asarray(invalid, dtype=bool)
+  if invalid.shape != gt.shape:
+    raise ValueError(f"invalid shape {invalid.shape} != gt shape {gt.shape}")
+  return gt, invalid
+
+
 EDGE_CLASSES = tuple(f"{d}-{s}-{m}" for d in ("ascending", "descending") for s in ("upper", "lower")
                      for m in ("measured", "unmeasured"))
 """Classes of :func:`edge_classes`: direction seen from the robot, side of the step, input state."""
@@ -113,10 +122,7 @@ def edge_classes(gt: np.ndarray, invalid: np.ndarray) -> dict[str, np.ndarray]:
   * measured / unmeasured: the input cell is valid / invalid.
   The eight masks partition M_edge.
   """
-  gt = np.asarray(gt, dtype=np.float64)
-  invalid = np.asarray(invalid, dtype=bool)
-  if invalid.shape != gt.shape:
-    raise ValueError(f"invalid shape {invalid.shape} != gt shape {gt.shape}")
+  gt, invalid = _gt_and_mask(gt, invalid)
   gx, gy = sobel_xy(gt)
   c = GRID.centers_xy()
   ascending = gx * c[..., 0] + gy * c[..., 1] > 0
@@ -160,10 +166,7 @@ def region_classes(gt: np.ndarray, invalid: np.ndarray) -> dict[str, np.ndarray]
   """{class: mask} splitting every cell of ground-truth maps [..., NX, NY] by region (M_edge, M_flat,
   or ``sloped``: neither) and by input state (measured: valid input cell). The six masks partition
   the cells."""
-  gt = np.asarray(gt, dtype=np.float64)
-  invalid = np.asarray(invalid, dtype=bool)
-  if invalid.shape != gt.shape:
-    raise ValueError(f"invalid shape {invalid.shape} != gt shape {gt.shape}")
+  gt, invalid = _gt_and_mask(gt, invalid)
   edge, flat = edge_flat_masks(gt)
   regions = {"edge": edge, "flat": flat, "sloped": ~edge & ~flat}
   return {f"{r}-{m}": rm & mm for r, rm in regions.items() for m, mm in (("measured", ~invalid),

@@ -93,8 +93,7 @@ def test_edge_error_breakdown_by_hand():
 
 
 def test_region_classes_partition_all_cells_and_bad_masks_are_named():
-  xs = GRID.centers_xy()[..., 0]
-  gt = np.where(xs >= 0.2, 0.15, 0.0) + 0.2 * np.clip(xs + 0.3, 0.0, 0.2)  # a slope, then a riser
+  gt = np.where(XS >= 0.2, 0.15, 0.0) + 0.2 * np.clip(XS + 0.3, 0.0, 0.2)  # a slope, then a riser
   inv = np.zeros(GRID.shape, bool)
   inv[::2] = True
   cls = region_classes(gt, inv)
@@ -108,8 +107,7 @@ def test_region_classes_partition_all_cells_and_bad_masks_are_named():
 
 def test_squared_error_parts_sum_to_g_mse():
   rng = np.random.default_rng(0)
-  xs = GRID.centers_xy()[..., 0]
-  gt = np.broadcast_to(np.where(xs >= 0.2, 0.15, 0.0), (3,) + GRID.shape)
+  gt = np.broadcast_to(np.where(XS >= 0.2, 0.15, 0.0), (3,) + GRID.shape)
   pred = gt + rng.normal(0, 0.02, gt.shape)
   inv = rng.random(gt.shape) < 0.4
   b = squared_error_breakdown(pred, gt, inv)

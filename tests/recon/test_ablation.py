@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import pytest
@@ -69,7 +70,7 @@ def test_two_training_sets_score_on_the_first_and_are_not_mixed_up_with_one(synt
   rep1 = run_ablation(one)
   ck = tmp_path / "baseline_he" / "last.pt"
   before = ck.stat().st_mtime_ns
-  two = AblationConfig(**{**one.__dict__, "data": f"{synthetic_data},{synthetic_data}"})
+  two = dataclasses.replace(one, data=f"{synthetic_data},{synthetic_data}")
   rep2 = run_ablation(two)
   assert ck.stat().st_mtime_ns != before  # trained on other data: retrained, not reused
   assert rep2["eval_data"] == str(synthetic_data) and rep1["eval_data"] == str(synthetic_data)

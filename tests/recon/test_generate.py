@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from omnistair.perception.metrics import edge_flat_masks
-from omnistair.recon.dataset import DatasetError, dataset_dirs, load_split, load_splits, read_meta, read_shard
+from omnistair.recon.dataset import DatasetError, dataset_dirs, load_split, read_meta, read_shard
 from omnistair.recon.generate import GenerateConfig, generate_dataset, plan_terrains, split_of
 
 
@@ -117,12 +117,11 @@ def test_several_datasets_concatenate_for_training(synthetic_data):
   np.testing.assert_array_equal(two.raw[len(one):], one.raw)
   half = load_splits(f"{synthetic_data},{synthetic_data}", "train", max_frames=10)
   assert len(half) == 10 and np.array_equal(half.raw[5:], one.raw[:5])  # 5 frames from each
-  with pytest.raises(DatasetError, match="no dataset"):
-    load_splits(" , ", "train")
-
-
-def test_a_dataset_list_is_split_on_commas_and_an_empty_one_is_an_error():
-  assert dataset_dirs(" data/a, ,data/b ") == ["data/a", "data/b"]
-  assert dataset_dirs("data/a") == ["data/a"]
   with pytest.raises(DatasetError, match="no dataset directory"):
     load_splits(" , ", "train")
+
+
+def test_a_dataset_list_is_split_on_commas_and_blanks_dropped():
+  assert dataset_dirs(" data/a, ,data/b ") == ["data/a", "data/b"]
+  assert dataset_dirs("data/a") == ["data/a"]
+  assert dataset_dirs(" , ") == []  # load_splits turns this into a DatasetError (tested above)
