@@ -11,18 +11,20 @@ TARGET_LATENCY_MS = 2.0
 """The paper's onboard figure (2 ms on an Orin NX GPU), asked of one CPU core here."""
 
 
-def _loss_config(losses: str, lambda_e: float, lambda_r: float, lambda_s: float, lambda_g: float, alpha: float):
+def _loss_config(losses: str, lambda_e: float, lambda_r: float, lambda_s: float, lambda_g: float, alpha: float,
+                 support_radius: int | None = None):
   from omnistair.recon.losses import LossConfig, parse_terms
 
   return LossConfig(terms=parse_terms(losses), lambda_e=lambda_e, lambda_r=lambda_r, lambda_s=lambda_s,
-                    lambda_g=lambda_g, alpha=alpha)
+                    lambda_g=lambda_g, alpha=alpha, support_radius=support_radius)
 
 
 def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | None = None, steps: int = 2000,
           batch_size: int = 64, lr: float = 2e-3, seed: int = 0, width: int | None = None, device: str = "auto",
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
-          alpha: float = 1.0, eval_every: int = 250, resume: bool = False, progress: bool = True) -> int:
+          alpha: float = 1.0, support_radius: int | None = None, eval_every: int = 250, resume: bool = False,
+          progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -44,13 +46,19 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     lambda_s: weight of L_s.
     lambda_g: weight of L_g.
     alpha: adaptive amplification of L_g (Eq. 13).
+    support_radius: apply L_r, L_s, L_g only within this many cells of a measured input cell
+      (default: everywhere, as in the paper).
     eval_every: validation metrics every N steps.
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
   from omnistair.recon.train import TrainConfig, train as run_train
 
-  loss = _loss_config(losses, lambda_e, lambda_r, lambda_s, lambda_g, alpha)
+  try:
+    loss = _loss_config(losses, lambda_e, lambda_r, lambda_s, lambda_g, alpha, support_radius)
+  except ValueError as e:
+    print(f"omnistair recon train: {e}", file=sys.stderr)
+    return 2
   out = out or f"runs/recon/{model}_{''.join(loss.terms)}"
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
@@ -237,7 +245,7 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
   return 0
 
 
-def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...]) -> str:
+def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...], support_radius: int | None = None) -> str:
   """File name (without suffix) of an ablation report, so partial runs never overwrite the full one."""
   from omnistair.recon.ablation import ROW_LABELS
 
@@ -246,12 +254,15 @@ def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...]) -> str:
     stem += "_seeds" + "-".join(map(str, seeds))
   if tuple(rows) != ROW_LABELS:
     stem += f"_{len(rows)}rows"
+  if support_radius is not None:
+    stem += f"_sup{support_radius}"
   return stem
 
 
 def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation", steps: int = 2000,
              batch_size: int = 64, seeds: str = "0", rows: str = "all", max_minutes: float | None = None,
-             threads: int = 0, max_eval_frames: int | None = None, resume: bool = True, json: bool = False) -> int:
+             threads: int = 0, max_eval_frames: int | None = None, support_radius: int | None = None,
+             resume: bool = True, json: bool = False) -> int:
   """Train and evaluate the rows of Table II; print the table (Markdown + JSON).
 
   With several seeds each metric is the mean +- sample std over seeds, and the full-vs-baseline
@@ -270,6 +281,8 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
     max_minutes: wall-time cap per run (runs stopped early report the steps reached).
     threads: torch CPU threads (0: default).
     max_eval_frames: evaluate only the first N frames of each split.
+    support_radius: restrict L_r, L_s, L_g of the rows that use them to cells within this many
+      cells of a measured input cell (run folders get _sup<R>; default: everywhere, as in the paper).
     resume: reuse a finished checkpoint (same steps, model, losses, seed) instead of retraining it.
     json: print only the JSON.
   """
@@ -283,7 +296,8 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
   row_list = ROW_LABELS if rows == "all" else tuple(x.strip() for x in rows.split(","))
   cfg = AblationConfig(data=data, eval_data=eval_data, out=out, steps=steps, batch_size=batch_size,
                        seeds=seed_list, rows=row_list, max_minutes=max_minutes, threads=threads,
-                       max_eval_frames=max_eval_frames, resume=resume, progress=not json)
+                       max_eval_frames=max_eval_frames, support_radius=support_radius, resume=resume,
+                       progress=not json)
   try:
     report = run_ablation(cfg)
   except ValueError as e:
@@ -291,7 +305,7 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
     return 2
   text = ablation_markdown(report)
   Path(out).mkdir(parents=True, exist_ok=True)
-  stem = report_stem(seed_list, row_list)
+  stem = report_stem(seed_list, row_list, support_radius)
   (Path(out) / f"{stem}.json").write_text(_json.dumps(report, indent=1))
   (Path(out) / f"{stem}.md").write_text(text + "\n")
   if not json:

@@ -41,6 +41,8 @@ class AblationConfig:
   max_minutes: float | None = None
   threads: int = 0
   max_eval_frames: int | None = None
+  support_radius: int | None = None
+  """``LossConfig.support_radius`` of the rows with L_r, L_s or L_g (their folders get ``_sup<R>``)."""
   resume: bool = True
   progress: bool = True
   train_kwargs: dict = field(default_factory=dict)
@@ -48,9 +50,16 @@ class AblationConfig:
   small ``width`` in tests)."""
 
 
-def run_dir(out: str | Path, model: str, terms: tuple[str, ...], seed: int) -> Path:
+def row_loss(terms: tuple[str, ...], support_radius: int | None = None) -> LossConfig:
+  """Loss of one row: the support restriction only where a structure term (r, s, g) is on."""
+  structural = any(t in terms for t in ("r", "s", "g"))
+  return LossConfig(terms=terms, support_radius=support_radius if structural else None)
+
+
+def run_dir(out: str | Path, model: str, terms: tuple[str, ...], seed: int, support_radius: int | None = None) -> Path:
   """Folder of one row and seed (seed 0 keeps the single-seed layout)."""
-  name = f"{model}_{''.join(terms)}"
+  radius = row_loss(terms, support_radius).support_radius
+  name = f"{model}_{''.join(terms)}" + ("" if radius is None else f"_sup{radius}")
   return Path(out) / (name if seed == 0 else f"{name}_seed{seed}")
 
 
@@ -58,9 +67,10 @@ def _reusable(ck: Path, cfg: AblationConfig, model: str, terms: tuple[str, ...],
   if not (cfg.resume and ck.exists()):
     return False
   _, c = load_checkpoint(ck)
-  tc = c["train_config"]
+  tc, lc = c["train_config"], c["loss_config"]
   same = (tc.get("data") == cfg.data and tc.get("steps") == cfg.steps and tc.get("seed") == seed
-          and c["net_config"]["model"] == model and tuple(c["loss_config"]["terms"]) == tuple(terms))
+          and c["net_config"]["model"] == model and tuple(lc["terms"]) == tuple(terms)
+          and lc.get("support_radius") == row_loss(terms, cfg.support_radius).support_radius)
   return same and (c["step"] >= cfg.steps or cfg.max_minutes is not None)
 
 
@@ -99,18 +109,19 @@ def run_ablation(cfg: AblationConfig) -> dict:
     raise ValueError("seeds must not be empty")
   eval_data = cfg.eval_data or (dataset_dirs(cfg.data) or [cfg.data])[0]
   report = {"data": cfg.data, "eval_data": eval_data, "steps": cfg.steps, "batch_size": cfg.batch_size,
-            "seeds": list(cfg.seeds), "max_minutes": cfg.max_minutes, "rows": []}
+            "seeds": list(cfg.seeds), "support_radius": cfg.support_radius, "max_minutes": cfg.max_minutes,
+            "rows": []}
   per_seed = {"test": {}, "heldout": {}}
   refs = None
   for label, model, terms in ABLATION_ROWS:
     if label not in cfg.rows:
       continue
     for seed in cfg.seeds:
-      run = run_dir(cfg.out, model, terms, seed)
+      run = run_dir(cfg.out, model, terms, seed, cfg.support_radius)
       ck = run / "last.pt"
       if not _reusable(ck, cfg, model, terms, seed):
-        train(TrainConfig(data=cfg.data, out=str(run), model=model, loss=LossConfig(terms=terms), steps=cfg.steps,
-                          batch_size=cfg.batch_size, seed=seed, threads=cfg.threads, max_minutes=cfg.max_minutes,
+        train(TrainConfig(data=cfg.data, out=str(run), model=model, loss=row_loss(terms, cfg.support_radius),
+                          steps=cfg.steps, batch_size=cfg.batch_size, seed=seed, threads=cfg.threads, max_minutes=cfg.max_minutes,
                           resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
       pred, info = checkpoint_predictor(ck)
       res = evaluate(pred, eval_data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
@@ -146,6 +157,8 @@ def ablation_markdown(report: dict) -> str:
   marks = {label: tuple(terms) for label, _, terms in ABLATION_ROWS}
   seeds = report["seeds"]
   seed_txt = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean +- std over seeds {', '.join(map(str, seeds))}"
+  if report.get("support_radius") is not None:
+    seed_txt += f"; L_r, L_s, L_g within {report['support_radius']} cells of a measurement"
   md = []
   for split, title in (("test", "Table II (test split"),
                        ("heldout", "held-out families (narrow 0.20 m treads, 0.18-0.23 m risers")):

@@ -17,6 +17,12 @@ magnitudes; Sobel magnitudes are in m/m.
   ground truth this is the plain L1 + L2 penalty on the prediction's differences.
 * ``L_g``: adaptive gradient loss, Eq. (13):
   ``(1/N) sum (1 + alpha * M_gt) * |M_pred - M_gt|`` over all N cells.
+
+Support-restricted structure terms (``support_radius``, an omnistair option; the paper has none):
+``L_r``, ``L_s`` and ``L_g`` count only cells within ``support_radius`` cells (Chebyshev distance) of
+a cell the input measured, and ``L_g`` averages over those cells instead of all N. Far from any
+measurement the network is left to ``L_h``, whose optimum is the conditional mean, instead of being
+pushed to commit to a sharp edge or a flat tread it has no evidence for.
 """
 
 from __future__ import annotations
@@ -46,11 +52,16 @@ class LossConfig:
   """Metres per unit of height error in L_h, L_r, L_s."""
   edge_pos_weight: float = 1.0
   """BCE weight of the (rare) edge cells."""
+  support_radius: int | None = None
+  """Restrict L_r, L_s, L_g to cells within this many cells of a measured input cell (None: all cells,
+  as in the paper)."""
 
   def __post_init__(self):
     bad = [t for t in self.terms if t not in LOSS_TERMS]
     if bad or not self.terms:
       raise ValueError(f"loss terms must be a non-empty subset of {','.join(LOSS_TERMS)}; got {self.terms!r}")
+    if self.support_radius is not None and self.support_radius < 0:
+      raise ValueError(f"support_radius must be >= 0 or None; got {self.support_radius}")
 
 
 def parse_terms(text: str) -> tuple[str, ...]:
@@ -116,22 +127,40 @@ def loss_s(pred: torch.Tensor, gt: torch.Tensor, flat: torch.Tensor, unit: float
   return torch.where(n > 0, (l1 + l2) / n.clamp(min=1), torch.zeros((), dtype=pred.dtype, device=pred.device))
 
 
-def loss_g(pred: torch.Tensor, m_gt: torch.Tensor, alpha: float) -> torch.Tensor:
-  return ((1.0 + alpha * m_gt) * (sobel_magnitude(pred) - m_gt).abs()).mean()
+def loss_g(pred: torch.Tensor, m_gt: torch.Tensor, alpha: float, support: torch.Tensor | None = None) -> torch.Tensor:
+  per_cell = (1.0 + alpha * m_gt) * (sobel_magnitude(pred) - m_gt).abs()  # [B, NX, NY]
+  return per_cell.mean() if support is None else _masked_mean(per_cell, support.to(pred.dtype))
+
+
+def support_mask(invalid: torch.Tensor, radius: int) -> torch.Tensor:
+  """Cells within ``radius`` cells (Chebyshev) of a measured cell, bool [B, NX, NY] from the invalid
+  mask [B, NX, NY] (nonzero = not measured)."""
+  valid = (invalid == 0).to(torch.float32)[:, None]  # [B, 1, NX, NY]
+  if radius == 0:
+    return valid[:, 0] > 0
+  return F.max_pool2d(valid, 2 * radius + 1, stride=1, padding=radius)[:, 0] > 0
 
 
 def region_loss(pred: torch.Tensor, edge_logit: torch.Tensor, gt: torch.Tensor,
-                cfg: LossConfig = LossConfig()) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                cfg: LossConfig = LossConfig(),
+                invalid: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
   """(L_total, {term: value}) for predictions and ground truth [B, NX, NY]; only enabled terms are
-  computed and summed."""
+  computed and summed. ``invalid`` (the input mask [B, NX, NY]) is needed with ``support_radius``."""
   m_gt, edge, flat = edge_flat_masks(gt)
+  support, edge_r, flat_s = None, edge, flat
+  if cfg.support_radius is not None:
+    if invalid is None or invalid.shape != gt.shape:
+      raise ValueError(f"support_radius needs the input invalid mask of shape {tuple(gt.shape)}; "
+                       f"got {None if invalid is None else tuple(invalid.shape)}")
+    support = support_mask(invalid, cfg.support_radius)
+    edge_r, flat_s = edge & support, flat & support
   u = cfg.height_unit
   compute = {
     "h": lambda: loss_h(pred, gt, u),
     "e": lambda: loss_e(edge_logit, edge, cfg.edge_pos_weight),
-    "r": lambda: loss_r(pred, gt, edge, u),
-    "s": lambda: loss_s(pred, gt, flat, u),
-    "g": lambda: loss_g(pred, m_gt, cfg.alpha),
+    "r": lambda: loss_r(pred, gt, edge_r, u),
+    "s": lambda: loss_s(pred, gt, flat_s, u),
+    "g": lambda: loss_g(pred, m_gt, cfg.alpha, support),
   }
   weight = {"h": 1.0, "e": cfg.lambda_e, "r": cfg.lambda_r, "s": cfg.lambda_s, "g": cfg.lambda_g}
   terms = {t: compute[t]() for t in cfg.terms}

@@ -218,7 +218,7 @@ def train(cfg: TrainConfig) -> dict:
       m = torch.where(flip[:, None, None], m.flip(-1), m)
       g = torch.where(flip[:, None, None], g.flip(-1), g)
     pred, logit = model(h, m)
-    loss, terms = region_loss(pred, logit, g, cfg.loss)
+    loss, terms = region_loss(pred, logit, g, cfg.loss, invalid=m)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()

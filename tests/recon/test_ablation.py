@@ -1,10 +1,12 @@
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 
 from omnistair.recon.ablation import (BASELINE, FULL, AblationConfig, ablation_markdown, full_vs_baseline, mean_std,
-                                      run_ablation, run_dir, summarize)
+                                      row_loss, run_ablation, run_dir, summarize)
+from omnistair.recon.train import load_checkpoint
 
 SMALL = dict(width=4, eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8)
 
@@ -75,3 +77,24 @@ def test_two_training_sets_score_on_the_first_and_are_not_mixed_up_with_one(synt
   assert ck.stat().st_mtime_ns != before  # trained on other data: retrained, not reused
   assert rep2["eval_data"] == str(synthetic_data) and rep1["eval_data"] == str(synthetic_data)
   assert rep2["rows"][0]["train_frames"] == 2 * rep1["rows"][0]["train_frames"]
+
+
+def test_support_radius_only_changes_rows_with_structure_terms():
+  assert row_loss(("h", "e"), 1).support_radius is None
+  assert row_loss(("h", "e", "r"), 1).support_radius == 1
+  assert run_dir("o", "baseline", ("h", "e"), 0, 1) == Path("o") / "baseline_he"
+  assert run_dir("o", "egau", ("h", "e", "r", "s", "g"), 1, 2) == Path("o") / "egau_hersg_sup2_seed1"
+
+
+def test_support_restricted_full_row_trains_apart_and_baseline_is_reused(synthetic_data, tmp_path):
+  plain = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=2, batch_size=4, rows=(BASELINE, FULL),
+                         progress=False, threads=1, train_kwargs=SMALL)
+  run_ablation(plain)
+  base_ck, full_ck = tmp_path / "baseline_he" / "last.pt", tmp_path / "egau_hersg" / "last.pt"
+  before = base_ck.stat().st_mtime_ns, full_ck.stat().st_mtime_ns
+  rep = run_ablation(dataclasses.replace(plain, support_radius=1))
+  assert (base_ck.stat().st_mtime_ns, full_ck.stat().st_mtime_ns) == before
+  assert [r["run"] for r in rep["rows"]] == [str(tmp_path / "baseline_he"), str(tmp_path / "egau_hersg_sup1")]
+  _, ck = load_checkpoint(tmp_path / "egau_hersg_sup1" / "last.pt")
+  assert ck["loss_config"]["support_radius"] == 1
+  assert "within 1 cells of a measurement" in ablation_markdown(rep)

@@ -11,6 +11,7 @@ from omnistair.perception import metrics
 from omnistair.recon import losses as L
 
 STEP_ROW = 14  # rows >= 14 are 0.1 m high; Sobel reads 4 * 0.1 / (8 * 0.05) = 1 m/m on rows 13, 14
+LOSS_ALL = ("h", "e", "r", "s", "g")
 
 
 def step_map(h: float = 0.1) -> torch.Tensor:
@@ -139,3 +140,54 @@ def test_bad_loss_terms_are_rejected():
   with pytest.raises(ValueError, match="non-empty"):
     L.parse_terms("")
   assert L.parse_terms("h, e,g") == ("h", "e", "g")
+
+
+def measured_rows(rows: slice) -> torch.Tensor:
+  """Invalid mask [1, NX, NY] with only the given rows measured."""
+  inv = torch.ones(1, NX, NY, dtype=torch.float64)
+  inv[0, rows] = 0.0
+  return inv
+
+
+def test_support_mask_dilates_the_measured_cells_by_the_radius():
+  inv = torch.ones(1, NX, NY)
+  inv[0, 5, 5] = 0.0
+  assert int(L.support_mask(inv, 0).sum()) == 1
+  assert int(L.support_mask(inv, 1).sum()) == 9 and bool(L.support_mask(inv, 1)[0, 4:7, 4:7].all())
+  inv[0, 0, 0] = 0.0  # a corner cell: its 5 x 5 block is clipped to 3 x 3
+  assert int(L.support_mask(inv, 2).sum()) == 25 + 9
+  assert not bool(L.support_mask(torch.ones(1, NX, NY), 3).any())
+
+
+def test_support_radius_drops_structure_errors_far_from_measurements():
+  gt = step_map()
+  logit = torch.zeros_like(gt)
+  pred = gt.clone()
+  pred[0, 13:15] = 0.05  # the step melted to a ramp: an error on both edge rows
+  pred[0, 2, 3] += 0.02  # a bump on a flat row
+  cfg = L.LossConfig(terms=LOSS_ALL)
+  sup = L.LossConfig(terms=LOSS_ALL, support_radius=1)
+  _, plain = L.region_loss(pred, logit, gt, cfg)
+  # rows 20-27 measured: rows 19-27 are supported, neither the step nor the bump
+  _, far = L.region_loss(pred, logit, gt, sup, invalid=measured_rows(slice(20, NX)))
+  assert all(float(plain[t]) > 0 for t in "rsg")
+  assert float(far["r"]) == 0.0 and float(far["s"]) == 0.0 and float(far["g"]) == 0.0
+  assert float(far["h"]) == float(plain["h"]) and float(far["e"]) == float(plain["e"])  # h, e are global
+  # rows 12-15 measured: rows 11-16 are supported, the whole step is; the bump is not
+  _, near = L.region_loss(pred, logit, gt, sup, invalid=measured_rows(slice(12, 16)))
+  assert float(near["r"]) == pytest.approx(float(plain["r"]))  # every edge cell is supported
+  assert float(near["r"]) == pytest.approx(5.0)  # |0.05 - 0| and |0.05 - 0.1|: 5 units on all 40 edge cells
+  # everything measured: identical to the unrestricted loss
+  _, every = L.region_loss(pred, logit, gt, sup, invalid=torch.zeros_like(gt))
+  for t in LOSS_ALL:
+    assert float(every[t]) == pytest.approx(float(plain[t]))
+
+
+def test_support_radius_needs_the_mask_and_a_non_negative_radius():
+  gt = step_map()
+  with pytest.raises(ValueError, match="invalid mask"):
+    L.region_loss(gt, gt, gt, L.LossConfig(support_radius=1))
+  with pytest.raises(ValueError, match="invalid mask"):
+    L.region_loss(gt, gt, gt, L.LossConfig(support_radius=1), invalid=torch.zeros(1, NX, NY - 1))
+  with pytest.raises(ValueError, match="support_radius"):
+    L.LossConfig(support_radius=-1)
