@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "recon export": ("omnistair.cli.recon:export", "single-file ONNX export"),
   "recon quantize": ("omnistair.cli.recon:quantize", "int8 copy of an ONNX model, calibrated on training frames"),
   "recon ablation": ("omnistair.cli.recon:ablation", "the five rows of Table II"),
+  "recon compare": ("omnistair.cli.recon:compare", "paired terrain bootstrap of models' Table II metrics"),
   "loco train": ("omnistair.cli.loco:train", "PPO training of a stair task"),
   "loco eval": ("omnistair.cli.loco:evaluate", "safe stepping rate and velocity tracking"),
   "loco export": ("omnistair.cli.loco:export", "ONNX export of a policy"),

@@ -117,6 +117,49 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
   return 0
 
 
+def compare(data: str, models: str, labels: str | None = None, split: str = "test", max_frames: int | None = None,
+            resamples: int = 2000, seed: int = 0, json: bool = False) -> int:
+  """Score several models on the same frames; relative change of each against the first with a paired
+  terrain-bootstrap interval (are the differences larger than the luck of the terrain draw?).
+
+  Args:
+    data: dataset directory, or several comma-separated (their splits are pooled; terrains stay apart).
+    models: comma-separated checkpoints (last.pt) or ONNX files; the first is the reference.
+    labels: comma-separated names of the models (default: the file paths).
+    split: the split to score (test, heldout, val, train).
+    max_frames: only the first N frames of the split of each dataset.
+    resamples: bootstrap resamples.
+    seed: seed of the resampling.
+    json: print JSON instead of Markdown.
+  """
+  from omnistair.perception.metrics import TABLE2_SCALE
+  from omnistair.recon.compare import comparison_markdown, group_sums, load_scored_frames, paired_bootstrap
+  from omnistair.recon.evaluate import checkpoint_predictor, onnx_predictor
+
+  paths = [m.strip() for m in models.split(",") if m.strip()]
+  names = paths if labels is None else [x.strip() for x in labels.split(",")]
+  if len(paths) < 2 or len(names) != len(paths) or len(set(names)) != len(names):
+    print(f"omnistair recon compare: need two or more models and as many distinct labels; got {len(paths)} "
+          f"models, labels {names}", file=sys.stderr)
+    return 2
+  try:
+    fr, groups = load_scored_frames(data, split, max_frames)
+    sums = {}
+    for name, path in zip(names, paths):
+      pred, _ = onnx_predictor(path) if path.endswith(".onnx") else checkpoint_predictor(path)
+      sums[name] = group_sums(pred(fr.raw, fr.invalid)[0], fr.gt, groups)
+    result = paired_bootstrap(sums, resamples=resamples, seed=seed)
+  except ValueError as e:
+    print(f"omnistair recon compare: {e}", file=sys.stderr)
+    return 2
+  result.update(data=data, split=split, frames=len(fr))
+  if json:
+    print(_json.dumps(result, indent=1))
+  else:
+    print(comparison_markdown(result, TABLE2_SCALE, title=f"{data} {split}: {len(fr)} frames, Table II units"))
+  return 0
+
+
 def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int = 18, check_data: str | None = None) -> int:
   """Export a checkpoint to a single-file ONNX with metadata; optionally check parity on real frames.
 

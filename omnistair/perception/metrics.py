@@ -73,13 +73,12 @@ def neighbourhood_valid(valid: np.ndarray) -> np.ndarray:
   return np.logical_and.reduce(_neighbourhood3(np.asarray(valid, dtype=bool)))
 
 
-def _mean(x: np.ndarray, mask: np.ndarray) -> float:
-  n = int(mask.sum())
-  return float(x[mask].sum() / n) if n else float("nan")
+METRIC_PARTS = {"g_mse": ("sq_err", "cells"), "e_mae": ("edge_abs_err", "edge_cells"),
+                "f_mae": ("flat_abs_err", "flat_cells"), "f_rgh": ("flat_grad", "rgh_cells")}
+"""Each metric as a ratio of two per-map sums of :func:`metric_sums`: metric = sum(numerator) / sum(denominator)."""
 
 
-def map_metrics(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None) -> dict[str, float]:
-  """coverage, G-MSE, E-MAE, F-MAE, F-Rgh (SI units) of predictions against ground truth."""
+def _checked(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
   pred = np.asarray(pred, dtype=np.float64)
   gt = np.asarray(gt, dtype=np.float64)
   if pred.shape != gt.shape:
@@ -87,16 +86,45 @@ def map_metrics(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = Non
   valid = np.ones(gt.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
   if valid.shape != gt.shape:
     raise ValueError(f"valid shape {valid.shape} != gt shape {gt.shape}")
+  return pred, gt, valid
+
+
+def metric_sums(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None) -> dict[str, np.ndarray]:
+  """Per-map sums and cell counts [...] of maps [..., NX, NY] whose ratios (:data:`METRIC_PARTS`) are
+  the metrics: pooling maps (or groups of maps, as a terrain bootstrap does) adds these up."""
+  pred, gt, valid = _checked(pred, gt, valid)
   edge, flat = edge_flat_masks(gt)
   err = pred - gt
+  rgh_mask = flat & neighbourhood_valid(valid)
   rgh = sobel_magnitude(np.where(valid, pred, 0.0))
-  return {
-    "coverage": float(valid.mean()),
-    "g_mse": _mean(err ** 2, valid),
-    "e_mae": _mean(np.abs(err), valid & edge),
-    "f_mae": _mean(np.abs(err), valid & flat),
-    "f_rgh": _mean(rgh, flat & neighbourhood_valid(valid)),
-  }
+
+  def total(x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    return np.where(mask, x, 0.0).sum(axis=(-2, -1))
+
+  def count(mask: np.ndarray) -> np.ndarray:
+    return mask.sum(axis=(-2, -1)).astype(np.float64)
+
+  return {"sq_err": total(err ** 2, valid), "cells": count(valid),
+          "edge_abs_err": total(np.abs(err), valid & edge), "edge_cells": count(valid & edge),
+          "flat_abs_err": total(np.abs(err), valid & flat), "flat_cells": count(valid & flat),
+          "flat_grad": total(rgh, rgh_mask), "rgh_cells": count(rgh_mask)}
+
+
+def metrics_from_sums(sums: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+  """The four metrics (SI units) from sums of :func:`metric_sums` (already pooled to any shape); NaN
+  where a region is empty."""
+  out = {}
+  for k, (num, den) in METRIC_PARTS.items():
+    d = np.asarray(sums[den], dtype=np.float64)
+    out[k] = np.where(d > 0, np.asarray(sums[num]) / np.where(d > 0, d, 1.0), np.nan)
+  return out
+
+
+def map_metrics(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None) -> dict[str, float]:
+  """coverage, G-MSE, E-MAE, F-MAE, F-Rgh (SI units) of predictions against ground truth."""
+  pred, gt, valid = _checked(pred, gt, valid)
+  pooled = {k: v.sum() for k, v in metric_sums(pred, gt, valid).items()}
+  return {"coverage": float(valid.mean()), **{k: float(v) for k, v in metrics_from_sums(pooled).items()}}
 
 
 def _gt_and_mask(gt: np.ndarray, invalid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

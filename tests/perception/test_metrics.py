@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from omnistair.grid import GRID
+from omnistair.grid import GRID, NX, NY
+from omnistair.perception import metrics
 from omnistair.perception.metrics import (EDGE_CLASSES, EDGE_THRESHOLD, REGION_CLASSES, edge_classes,
                                           edge_error_breakdown, edge_flat_masks, in_table2_units, map_metrics,
                                           region_classes, sobel_magnitude, squared_error_breakdown)
@@ -114,3 +115,21 @@ def test_squared_error_parts_sum_to_g_mse():
   np.testing.assert_allclose(sum(v["cells"] * v["mse"] for v in b.values() if v["cells"]),
                              map_metrics(pred, gt)["g_mse"])
   np.testing.assert_allclose(sum(v["error_share"] for v in b.values()), 1.0)
+
+
+def test_metric_sums_pool_to_map_metrics_per_map_and_over_maps():
+  rng = np.random.default_rng(3)
+  gt = np.zeros((4, NX, NY))
+  gt[:, 14:] = 0.15  # one 0.15 m step
+  pred = gt + rng.normal(scale=0.02, size=gt.shape)
+  valid = rng.random(gt.shape) > 0.3
+  sums = metrics.metric_sums(pred, gt, valid)
+  assert all(v.shape == (4,) for v in sums.values())
+  pooled = metrics.metrics_from_sums({k: v.sum() for k, v in sums.items()})
+  whole = metrics.map_metrics(pred, gt, valid)
+  for k in metrics.METRIC_PARTS:
+    assert float(pooled[k]) == pytest.approx(whole[k], rel=1e-12)
+  one = metrics.metrics_from_sums({k: v[1] for k, v in sums.items()})
+  assert float(one["e_mae"]) == pytest.approx(metrics.map_metrics(pred[1], gt[1], valid[1])["e_mae"], rel=1e-12)
+  flat = metrics.metrics_from_sums(metrics.metric_sums(np.zeros((NX, NY)), np.zeros((NX, NY))))
+  assert np.isnan(flat["e_mae"]) and flat["g_mse"] == 0.0  # no edge cells: NaN, not 0

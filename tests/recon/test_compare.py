@@ -1,0 +1,101 @@
+"""Paired terrain bootstrap on hand-made predictions and through the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from omnistair.cli.main import main
+from omnistair.grid import NX, NY
+from omnistair.perception.metrics import map_metrics
+from omnistair.recon.compare import (bootstrap_counts, comparison_markdown, group_sums, load_scored_frames,
+                                     paired_bootstrap)
+from omnistair.recon.train import TrainConfig, train
+
+
+def _step_frames(n_terrains: int = 6, per: int = 3):
+  gt = np.zeros((n_terrains * per, NX, NY))
+  gt[:, 14:] = 0.1
+  return gt, np.repeat(np.arange(n_terrains), per)
+
+
+def test_group_sums_pool_back_to_the_whole_split():
+  gt, groups = _step_frames()
+  pred = gt + np.random.default_rng(0).normal(scale=0.01, size=gt.shape)
+  sums = group_sums(pred, gt, groups)
+  assert all(v.shape == (6,) for v in sums.values())
+  res = paired_bootstrap({"a": sums, "b": sums}, resamples=50)
+  whole = map_metrics(pred, gt)
+  for k, v in res["metrics"]["a"].items():
+    assert v == pytest.approx(whole[k], rel=1e-12)
+  with pytest.raises(ValueError, match="group ids"):
+    group_sums(pred, gt, groups[:-1])
+
+
+def test_bootstrap_draws_every_group_count_times_in_all():
+  c = bootstrap_counts(7, 100, seed=1)
+  assert c.shape == (100, 7) and np.all(c.sum(axis=1) == 7)
+  assert np.array_equal(c, bootstrap_counts(7, 100, seed=1))
+
+
+def test_a_uniformly_better_model_is_lower_in_every_resample():
+  gt, groups = _step_frames()
+  ref = group_sums(gt + 0.02, gt, groups)  # 2 cm everywhere
+  better = group_sums(gt + 0.01, gt, groups)  # 1 cm everywhere: G-MSE -75 %, MAEs -50 %
+  same = group_sums(gt + 0.02, gt, groups)
+  res = paired_bootstrap({"ref": ref, "better": better, "same": same}, resamples=200)
+  b = res["against_reference"]["better"]
+  assert b["g_mse"]["relative"] == pytest.approx(-0.75)
+  assert b["g_mse"]["interval"] == pytest.approx([-0.75, -0.75])  # a constant ratio in every resample
+  assert b["e_mae"]["relative"] == pytest.approx(-0.5) and b["e_mae"]["share_lower"] == 1.0
+  s = res["against_reference"]["same"]
+  assert s["f_mae"]["relative"] == 0.0 and s["f_mae"]["share_lower"] == 0.0
+  md = comparison_markdown(res, {k: 1e-4 for k in res["metrics"]["ref"]})
+  assert "-75.0 % [-75.0, -75.0], lower in 100 %" in md and "6 terrains" in md
+
+
+def test_a_model_better_on_one_terrain_only_gets_a_wide_interval():
+  gt, groups = _step_frames(n_terrains=10)
+  worse_one = gt + 0.01
+  worse_one[groups == 0] += 0.05  # terrain 0 only: 6 cm off
+  res = paired_bootstrap({"ref": group_sums(worse_one, gt, groups), "new": group_sums(gt + 0.01, gt, groups)},
+                         resamples=500)
+  g = res["against_reference"]["new"]["g_mse"]
+  assert g["relative"] < -0.5 and g["interval"][0] < g["relative"] < g["interval"][1]
+  assert g["interval"][1] == 0.0 and 0.5 < g["share_lower"] < 1.0  # resamples without terrain 0 tie
+
+
+def test_bad_comparisons_are_named():
+  gt, groups = _step_frames()
+  s = group_sums(gt, gt, groups)
+  with pytest.raises(ValueError, match="at least two"):
+    paired_bootstrap({"a": s})
+  with pytest.raises(ValueError, match="different groups"):
+    paired_bootstrap({"a": s, "b": group_sums(gt[:3], gt[:3], groups[:3])})
+  with pytest.raises(ValueError, match="level"):
+    paired_bootstrap({"a": s, "b": s}, level=1.5)
+
+
+def test_two_datasets_keep_their_terrains_apart(synthetic_data):
+  one, g1 = load_scored_frames(str(synthetic_data), "test")
+  two, g2 = load_scored_frames(f"{synthetic_data},{synthetic_data}", "test")
+  assert len(two) == 2 * len(one) and len(np.unique(g2)) == 2 * len(np.unique(g1))
+
+
+def test_recon_compare_cli_on_two_checkpoints(synthetic_data, tmp_path, capsys):
+  runs = []
+  for seed in (0, 1):
+    train(TrainConfig(data=str(synthetic_data), out=str(tmp_path / f"r{seed}"), width=4, steps=2, batch_size=4,
+                      eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8, seed=seed, progress=False, threads=1))
+    runs.append(str(tmp_path / f"r{seed}" / "last.pt"))
+  assert main(["recon", "compare", "--data", str(synthetic_data), "--models", ",".join(runs), "--labels", "a,b",
+               "--resamples", "20", "--split", "heldout", "--json"]) == 0
+  out = json.loads(capsys.readouterr().out)
+  assert out["reference"] == "a" and set(out["against_reference"]) == {"b"} and out["resamples"] == 20
+  assert main(["recon", "compare", "--data", str(synthetic_data), "--models", runs[0]]) == 2
+  assert "two or more models" in capsys.readouterr().err
+  assert main(["recon", "compare", "--data", str(synthetic_data), "--models", ",".join(runs), "--labels", "a,a"]) == 2
+  bad = tmp_path / "bad.pt"
+  bad.write_bytes(b"not a checkpoint")
+  assert main(["recon", "compare", "--data", str(synthetic_data), "--models", f"{runs[0]},{bad}"]) == 2
+  assert "bad.pt" in capsys.readouterr().err
