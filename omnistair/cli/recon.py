@@ -125,6 +125,7 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
   Args:
     data: dataset directory, or several comma-separated (their splits are pooled; terrains stay apart).
     models: comma-separated checkpoints (last.pt) or ONNX files; the first is the reference.
+      ``a.pt+b.pt`` is an ensemble (mean of the members' outputs).
     labels: comma-separated names of the models (default: the file paths).
     split: the split to score (test, heldout, val, train).
     max_frames: only the first N frames of the split of each dataset.
@@ -133,8 +134,8 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
     json: print JSON instead of Markdown.
   """
   from omnistair.perception.metrics import TABLE2_SCALE
-  from omnistair.recon.compare import comparison_markdown, group_sums, load_scored_frames, paired_bootstrap
-  from omnistair.recon.evaluate import checkpoint_predictor, onnx_predictor
+  from omnistair.recon.compare import (comparison_markdown, group_sums, load_scored_frames, model_predictor,
+                                       paired_bootstrap)
 
   paths = [m.strip() for m in models.split(",") if m.strip()]
   names = paths if labels is None else [x.strip() for x in labels.split(",")]
@@ -146,7 +147,7 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
     fr, groups = load_scored_frames(data, split, max_frames)
     sums = {}
     for name, path in zip(names, paths):
-      pred, _ = onnx_predictor(path) if path.endswith(".onnx") else checkpoint_predictor(path)
+      pred = model_predictor(path)
       sums[name] = group_sums(pred(fr.raw, fr.invalid)[0], fr.gt, groups)
     result = paired_bootstrap(sums, resamples=resamples, seed=seed)
   except ValueError as e:

@@ -9,7 +9,7 @@ from omnistair.cli.main import main
 from omnistair.grid import NX, NY
 from omnistair.perception.metrics import map_metrics
 from omnistair.recon.compare import (bootstrap_counts, comparison_markdown, group_sums, load_scored_frames,
-                                     paired_bootstrap)
+                                     model_predictor, paired_bootstrap)
 from omnistair.recon.train import TrainConfig, train
 
 
@@ -99,3 +99,18 @@ def test_recon_compare_cli_on_two_checkpoints(synthetic_data, tmp_path, capsys):
   bad.write_bytes(b"not a checkpoint")
   assert main(["recon", "compare", "--data", str(synthetic_data), "--models", f"{runs[0]},{bad}"]) == 2
   assert "bad.pt" in capsys.readouterr().err
+
+
+def test_an_ensemble_averages_its_members(synthetic_data, tmp_path):
+  paths = []
+  for seed in (0, 1):
+    train(TrainConfig(data=str(synthetic_data), out=str(tmp_path / f"r{seed}"), width=4, steps=2, batch_size=4,
+                      eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8, seed=seed, progress=False, threads=1))
+    paths.append(str(tmp_path / f"r{seed}" / "last.pt"))
+  fr, _ = load_scored_frames(str(synthetic_data), "test", max_frames=16)
+  a, b = (model_predictor(p)(fr.raw, fr.invalid) for p in paths)
+  h, e = model_predictor("+".join(paths))(fr.raw, fr.invalid)
+  np.testing.assert_allclose(h, (a[0] + b[0]) / 2, atol=1e-6)
+  np.testing.assert_allclose(e, (a[1] + b[1]) / 2, atol=1e-6)
+  with pytest.raises(ValueError, match="empty member"):
+    model_predictor(paths[0] + "+")
