@@ -121,8 +121,8 @@ def run_ablation(cfg: AblationConfig) -> dict:
       ck = run / "last.pt"
       if not _reusable(ck, cfg, model, terms, seed):
         train(TrainConfig(data=cfg.data, out=str(run), model=model, loss=row_loss(terms, cfg.support_radius),
-                          steps=cfg.steps, batch_size=cfg.batch_size, seed=seed, threads=cfg.threads, max_minutes=cfg.max_minutes,
-                          resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
+                          steps=cfg.steps, batch_size=cfg.batch_size, seed=seed, threads=cfg.threads,
+                          max_minutes=cfg.max_minutes, resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
       pred, info = checkpoint_predictor(ck)
       res = evaluate(pred, eval_data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
                      references=refs is None, breakdowns=False)

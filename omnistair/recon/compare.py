@@ -122,7 +122,8 @@ def comparison_markdown(result: dict, scale: dict[str, float], title: str = "") 
       if n in result["against_reference"]:
         a = result["against_reference"][n][k]
         lo, hi = a["interval"]
-        v += f" ({100 * a['relative']:+.1f} % [{100 * lo:+.1f}, {100 * hi:+.1f}], lower in {100 * a['share_lower']:.0f} %)"
+        v += (f" ({100 * a['relative']:+.1f} % [{100 * lo:+.1f}, {100 * hi:+.1f}], "
+              f"lower in {100 * a['share_lower']:.0f} %)")
       cells.append(v)
     lines.append(f"| {n} | " + " | ".join(cells) + " |")
   lines += ["", f"Relative to {result['reference']}; [..]: {pct} % interval over {result['resamples']} paired "
