@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units
+from omnistair.recon.compare import group_sums, load_scored_frames, paired_bootstrap
 from omnistair.recon.dataset import dataset_dirs
 from omnistair.recon.evaluate import METRIC_KEYS, PAPER_TABLE2, checkpoint_predictor, evaluate, markdown_table
 from omnistair.recon.losses import LossConfig
@@ -112,7 +113,7 @@ def run_ablation(cfg: AblationConfig) -> dict:
             "seeds": list(cfg.seeds), "support_radius": cfg.support_radius, "max_minutes": cfg.max_minutes,
             "rows": []}
   per_seed = {"test": {}, "heldout": {}}
-  refs = None
+  refs, scored, sums = None, None, {}
   for label, model, terms in ABLATION_ROWS:
     if label not in cfg.rows:
       continue
@@ -130,6 +131,9 @@ def run_ablation(cfg: AblationConfig) -> dict:
         refs = {s: {k: v for k, v in e["rows"].items() if k in ("raw", "telea")} for s, e in res.items()}
       for s, e in res.items():
         per_seed[s].setdefault(label, {})[seed] = e["table2"][label]
+      if label in (BASELINE, FULL):
+        scored = scored or load_scored_frames(eval_data, "test", cfg.max_eval_frames)
+        sums[label, seed] = group_sums(pred(scored[0].raw, scored[0].invalid)[0], scored[0].gt, scored[1])
       report["rows"].append({"label": label, "model": model, "loss_terms": list(terms), "seed": seed,
                              "params": info["params"], "steps_done": info["steps"], "wall_s": info["wall_s"],
                              "train_frames": info["train_frames"], "run": str(run),
@@ -142,7 +146,9 @@ def run_ablation(cfg: AblationConfig) -> dict:
     means = report["summary"]["test"]
     report["full_vs_baseline"] = {
       "on_means": full_vs_baseline(means[BASELINE]["mean"], means[FULL]["mean"]),
-      "per_seed": {str(s): full_vs_baseline(test[BASELINE][s], test[FULL][s]) for s in seeds},
+      "per_seed": {str(s): {**full_vs_baseline(test[BASELINE][s], test[FULL][s]),
+                            "terrain_bootstrap": paired_bootstrap({BASELINE: sums[BASELINE, s], FULL: sums[FULL, s]})}
+                   for s in seeds},
     }
   return report
 
@@ -180,9 +186,12 @@ def ablation_markdown(report: dict) -> str:
     md += ["", f"{FULL} vs {BASELINE} ({'means' if len(seeds) > 1 else seed_txt}): beats on all four = "
                f"{m['beats_on_all_four']} (better on {', '.join(m['beats_on']) or 'none'}), "
                f"E-MAE reduction = {100 * m['e_mae_reduction']:.1f} %"]
-    if len(seeds) > 1:
-      for s, r in fvb["per_seed"].items():
-        md += [f"- seed {s}: better on {', '.join(r['beats_on']) or 'none'}, "
-               f"E-MAE reduction = {100 * r['e_mae_reduction']:.1f} %"]
+    for s, r in fvb["per_seed"].items():
+      boot = r["terrain_bootstrap"]["against_reference"][FULL]
+      ranges = ", ".join(f"{k} {100 * boot[k]['relative']:+.1f} % [{100 * boot[k]['interval'][0]:+.1f}, "
+                         f"{100 * boot[k]['interval'][1]:+.1f}]" for k in METRIC_KEYS)
+      md += [f"- seed {s}: better on {', '.join(r['beats_on']) or 'none'}, "
+             f"E-MAE reduction = {100 * r['e_mae_reduction']:.1f} %; change against {BASELINE} with 95 % "
+             f"terrain-bootstrap intervals ({r['terrain_bootstrap']['groups']} test terrains): {ranges}"]
   return "\n".join(md)
 

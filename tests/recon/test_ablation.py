@@ -56,8 +56,13 @@ def test_two_rows_two_seeds_train_once_then_reuse(synthetic_data, tmp_path):
   e = [r["heldout"]["e_mae"] for r in rep["rows"] if r["label"] == FULL]
   assert math.isfinite(e[0]) and math.isclose(rep["summary"]["heldout"][FULL]["mean"]["e_mae"], sum(e) / 2)
   assert set(rep["full_vs_baseline"]["per_seed"]) == {"0", "1"}
+  boot = rep["full_vs_baseline"]["per_seed"]["1"]["terrain_bootstrap"]
+  g = [r["test"]["g_mse"] for r in rep["rows"] if r["seed"] == 1]  # Baseline, full (Table II units)
+  assert boot["reference"] == BASELINE and boot["groups"] >= 1
+  assert math.isclose(boot["metrics"][BASELINE]["g_mse"] / 1e-4, g[0], rel_tol=1e-9)  # same frames, same pooling
+  assert math.isclose(boot["against_reference"][FULL]["g_mse"]["relative"], g[1] / g[0] - 1.0, rel_tol=1e-9)
   md = ablation_markdown(rep)
-  assert "+-" in md and "seeds 0, 1" in md and "seed 1:" in md
+  assert "+-" in md and "seeds 0, 1" in md and "seed 1:" in md and "terrain-bootstrap intervals" in md
   assert "| EGAU +Lr | x |  |  | 1.54 |" in md  # the paper's rows keep their loss marks
   ck = tmp_path / "egau_hersg_seed1" / "last.pt"
   before = ck.stat().st_mtime_ns
