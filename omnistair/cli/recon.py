@@ -134,8 +134,8 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
     json: print JSON instead of Markdown.
   """
   from omnistair.perception.metrics import TABLE2_SCALE
-  from omnistair.recon.compare import (comparison_markdown, group_sums, load_scored_frames, model_predictor,
-                                       paired_bootstrap)
+  from omnistair.recon.compare import comparison_markdown, group_sums, load_scored_frames, paired_bootstrap
+  from omnistair.recon.evaluate import model_predictor
 
   paths = [m.strip() for m in models.split(",") if m.strip()]
   names = paths if labels is None else [x.strip() for x in labels.split(",")]

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units
-from omnistair.recon.compare import group_sums, load_scored_frames, paired_bootstrap
+from omnistair.recon.compare import paired_bootstrap
 from omnistair.recon.dataset import dataset_dirs
 from omnistair.recon.evaluate import METRIC_KEYS, PAPER_TABLE2, checkpoint_predictor, evaluate, markdown_table
 from omnistair.recon.losses import LossConfig
@@ -113,7 +113,7 @@ def run_ablation(cfg: AblationConfig) -> dict:
             "seeds": list(cfg.seeds), "support_radius": cfg.support_radius, "max_minutes": cfg.max_minutes,
             "rows": []}
   per_seed = {"test": {}, "heldout": {}}
-  refs, scored, sums = None, None, {}
+  refs, sums = None, {}
   for label, model, terms in ABLATION_ROWS:
     if label not in cfg.rows:
       continue
@@ -126,14 +126,13 @@ def run_ablation(cfg: AblationConfig) -> dict:
                           max_minutes=cfg.max_minutes, resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
       pred, info = checkpoint_predictor(ck)
       res = evaluate(pred, eval_data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
-                     references=refs is None, breakdowns=False)
+                     references=refs is None, breakdowns=False, terrain_sums=label in (BASELINE, FULL))
       if refs is None:
         refs = {s: {k: v for k, v in e["rows"].items() if k in ("raw", "telea")} for s, e in res.items()}
       for s, e in res.items():
         per_seed[s].setdefault(label, {})[seed] = e["table2"][label]
-      if label in (BASELINE, FULL):
-        scored = scored or load_scored_frames(eval_data, "test", cfg.max_eval_frames)
-        sums[label, seed] = group_sums(pred(scored[0].raw, scored[0].invalid)[0], scored[0].gt, scored[1])
+      if "terrain_sums" in res.get("test", {}):
+        sums[label, seed] = res["test"]["terrain_sums"]
       report["rows"].append({"label": label, "model": model, "loss_terms": list(terms), "seed": seed,
                              "params": info["params"], "steps_done": info["steps"], "wall_s": info["wall_s"],
                              "train_frames": info["train_frames"], "run": str(run),

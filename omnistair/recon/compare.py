@@ -16,26 +16,8 @@ import numpy as np
 
 from omnistair.perception.metrics import METRIC_PARTS, metric_sums, metrics_from_sums
 from omnistair.recon.dataset import FrameArrays, dataset_dirs, load_split
-from omnistair.recon.evaluate import Predictor, checkpoint_predictor, onnx_predictor
 
 METRICS = tuple(METRIC_PARTS)
-
-
-def model_predictor(spec: str) -> Predictor:
-  """Predictor of a checkpoint (``.pt``) or ONNX file (``.onnx``), or of an ensemble ``a.pt+b.pt``
-  whose heights and edge probabilities are the means of its members'."""
-  members = [m.strip() for m in spec.split("+")]
-  if not all(members):
-    raise ValueError(f"empty member in model {spec!r}")
-  preds = [(onnx_predictor(m) if m.endswith(".onnx") else checkpoint_predictor(m))[0] for m in members]
-  if len(preds) == 1:
-    return preds[0]
-
-  def run(raw: np.ndarray, inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    outs = [p(raw, inv) for p in preds]
-    return np.mean([o[0] for o in outs], axis=0), np.mean([o[1] for o in outs], axis=0)
-
-  return run
 
 
 def load_scored_frames(data: str, split: str, max_frames: int | None = None) -> tuple[FrameArrays, np.ndarray]:

@@ -15,6 +15,7 @@ import numpy as np
 
 from omnistair.perception.metrics import (TABLE2_SCALE, edge_error_breakdown, in_table2_units, map_metrics,
                                          squared_error_breakdown)
+from omnistair.recon.compare import group_sums
 from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_families
 from omnistair.recon.references import raw_metrics, telea_inpaint
 
@@ -57,6 +58,23 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
 
   net = json.loads(runner.metadata.get("omnistair.net_config", "{}"))
   return run, {"kind": "onnx", "path": str(runner.path), "model": net.get("model"), "params": runner.params}
+
+
+def model_predictor(spec: str) -> Predictor:
+  """Predictor of a checkpoint (``.pt``) or ONNX file (``.onnx``), or of an ensemble ``a.pt+b.pt``
+  whose heights and edge probabilities are the means of its members'."""
+  members = [m.strip() for m in spec.split("+")]
+  if not all(members):
+    raise ValueError(f"empty member in model {spec!r}")
+  preds = [(onnx_predictor(m) if m.endswith(".onnx") else checkpoint_predictor(m))[0] for m in members]
+  if len(preds) == 1:
+    return preds[0]
+
+  def run(raw: np.ndarray, inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    outs = [p(raw, inv) for p in preds]
+    return np.mean([o[0] for o in outs], axis=0), np.mean([o[1] for o in outs], axis=0)
+
+  return run
 
 
 def score_frames(pred: np.ndarray | None, fr: FrameArrays, name: str = "network",
@@ -165,12 +183,13 @@ def region_markdown(regions: dict[str, dict[str, float]], title: str = "") -> st
 
 def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = ("test", "heldout"),
              name: str = "network", max_frames: int | None = None, references: bool = True,
-             breakdowns: bool = True) -> dict:
+             breakdowns: bool = True, terrain_sums: bool = False) -> dict:
   """{split: {"frames", "rows": {row: SI metrics}, "table2": {row: Table II units}, "families": ...,
   "coverage": ..., "edges": ..., "regions": ...}}; the last four (network only) group the frames by
   terrain family and by input coverage (:data:`COVERAGE_BINS`), the edge cells by class
   (:func:`edge_scores`) and all cells by region (:func:`region_scores`); ``breakdowns=False`` skips
-  them."""
+  them. ``terrain_sums=True`` adds the network's per-terrain metric sums
+  (:func:`~omnistair.recon.compare.group_sums`, numpy arrays) for a terrain bootstrap."""
   meta = read_meta(data)
   out = {}
   for split in splits:
@@ -185,6 +204,8 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
       entry["coverage"] = grouped_scores(pred, fr, coverage_groups(fr), name)
       entry["edges"] = edge_scores(pred, fr)
       entry["regions"] = region_scores(pred, fr)
+    if terrain_sums and pred is not None:
+      entry["terrain_sums"] = group_sums(pred, fr.gt, fr.terrain)
     out[split] = entry
   return out
 

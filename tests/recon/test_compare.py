@@ -9,7 +9,8 @@ from omnistair.cli.main import main
 from omnistair.grid import NX, NY
 from omnistair.perception.metrics import map_metrics
 from omnistair.recon.compare import (bootstrap_counts, comparison_markdown, group_sums, load_scored_frames,
-                                     model_predictor, paired_bootstrap)
+                                     paired_bootstrap)
+from omnistair.recon.evaluate import model_predictor
 from omnistair.recon.train import TrainConfig, train
 
 
