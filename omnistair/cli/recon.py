@@ -23,8 +23,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           batch_size: int = 64, lr: float = 2e-3, seed: int = 0, width: int | None = None, device: str = "auto",
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
-          alpha: float = 1.0, support_radius: int | None = None, eval_every: int = 250, resume: bool = False,
-          progress: bool = True) -> int:
+          alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
+          eval_every: int = 250, resume: bool = False, progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -48,6 +48,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     alpha: adaptive amplification of L_g (Eq. 13).
     support_radius: apply L_r, L_s, L_g only within this many cells of a measured input cell
       (default: everywhere, as in the paper).
+    ema_decay: also keep an exponential moving average of the weights (e.g. 0.999); load it as
+      <out>/last.pt#ema in eval, compare and export.
     eval_every: validation metrics every N steps.
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
@@ -56,14 +58,16 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
 
   try:
     loss = _loss_config(losses, lambda_e, lambda_r, lambda_s, lambda_g, alpha, support_radius)
+    if ema_decay is not None and not 0.0 < ema_decay < 1.0:
+      raise ValueError(f"--ema-decay must lie in (0, 1), got {ema_decay}")
   except ValueError as e:
     print(f"omnistair recon train: {e}", file=sys.stderr)
     return 2
   out = out or f"runs/recon/{model}_{''.join(loss.terms)}"
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
-                    train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, resume=resume,
-                    progress=progress)
+                    train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
+                    resume=resume, progress=progress)
   summary = run_train(cfg)
   print(_json.dumps(summary, indent=1))
   return 0
@@ -289,7 +293,8 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
   return 0
 
 
-def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...], support_radius: int | None = None) -> str:
+def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...], support_radius: int | None = None,
+                weights: str = "model") -> str:
   """File name (without suffix) of an ablation report, so partial runs never overwrite the full one."""
   from omnistair.recon.ablation import ROW_LABELS
 
@@ -300,13 +305,15 @@ def report_stem(seeds: tuple[int, ...], rows: tuple[str, ...], support_radius: i
     stem += f"_{len(rows)}rows"
   if support_radius is not None:
     stem += f"_sup{support_radius}"
+  if weights == "ema":
+    stem += "_ema"
   return stem
 
 
 def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation", steps: int = 2000,
              batch_size: int = 64, seeds: str = "0", rows: str = "all", max_minutes: float | None = None,
              threads: int = 0, max_eval_frames: int | None = None, support_radius: int | None = None,
-             resume: bool = True, json: bool = False) -> int:
+             ema_decay: float | None = None, weights: str = "model", resume: bool = True, json: bool = False) -> int:
   """Train and evaluate the rows of Table II; print the table (Markdown + JSON).
 
   With several seeds each metric is the mean +- sample std over seeds, and the full-vs-baseline
@@ -327,6 +334,8 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
     max_eval_frames: evaluate only the first N frames of each split.
     support_radius: restrict L_r, L_s, L_g of the rows that use them to cells within this many
       cells of a measured input cell (run folders get _sup<R>; default: everywhere, as in the paper).
+    ema_decay: keep a weight average (e.g. 0.999) in the runs trained; it does not change the trained weights.
+    weights: score the trained weights (model) or the weight average of each run (ema; report file gets _ema).
     resume: reuse a finished checkpoint (same steps, model, losses, seed) instead of retraining it.
     json: print only the JSON.
   """
@@ -340,8 +349,8 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
   row_list = ROW_LABELS if rows == "all" else tuple(x.strip() for x in rows.split(","))
   cfg = AblationConfig(data=data, eval_data=eval_data, out=out, steps=steps, batch_size=batch_size,
                        seeds=seed_list, rows=row_list, max_minutes=max_minutes, threads=threads,
-                       max_eval_frames=max_eval_frames, support_radius=support_radius, resume=resume,
-                       progress=not json)
+                       max_eval_frames=max_eval_frames, support_radius=support_radius, ema_decay=ema_decay,
+                       weights=weights, resume=resume, progress=not json)
   try:
     report = run_ablation(cfg)
   except ValueError as e:
@@ -349,7 +358,7 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
     return 2
   text = ablation_markdown(report)
   Path(out).mkdir(parents=True, exist_ok=True)
-  stem = report_stem(seed_list, row_list, support_radius)
+  stem = report_stem(seed_list, row_list, support_radius, weights)
   (Path(out) / f"{stem}.json").write_text(_json.dumps(report, indent=1))
   (Path(out) / f"{stem}.md").write_text(text + "\n")
   if not json:

@@ -44,6 +44,10 @@ class AblationConfig:
   max_eval_frames: int | None = None
   support_radius: int | None = None
   """``LossConfig.support_radius`` of the rows with L_r, L_s or L_g (their folders get ``_sup<R>``)."""
+  ema_decay: float | None = None
+  """Keep a weight average (``TrainConfig.ema_decay``) in the runs this ablation trains."""
+  weights: str = "model"
+  """Score the trained weights ("model") or each run's weight average ("ema", needs ``ema_decay``)."""
   resume: bool = True
   progress: bool = True
   train_kwargs: dict = field(default_factory=dict)
@@ -72,6 +76,7 @@ def _reusable(ck: Path, cfg: AblationConfig, model: str, terms: tuple[str, ...],
   same = (tc.get("data") == cfg.data and tc.get("steps") == cfg.steps and tc.get("seed") == seed
           and c["net_config"]["model"] == model and tuple(lc["terms"]) == tuple(terms)
           and lc.get("support_radius") == row_loss(terms, cfg.support_radius).support_radius)
+  same = same and (cfg.weights != "ema" or "ema" in c)
   return same and (c["step"] >= cfg.steps or cfg.max_minutes is not None)
 
 
@@ -108,9 +113,14 @@ def run_ablation(cfg: AblationConfig) -> dict:
     raise ValueError(f"unknown ablation rows {bad}; choose from {list(ROW_LABELS)}")
   if not cfg.seeds:
     raise ValueError("seeds must not be empty")
+  if cfg.weights not in ("model", "ema"):
+    raise ValueError(f"weights must be 'model' or 'ema', got {cfg.weights!r}")
+  if cfg.weights == "ema" and cfg.ema_decay is None:
+    raise ValueError("weights='ema' needs ema_decay (--ema-decay), so that runs keep a weight average")
   eval_data = cfg.eval_data or (dataset_dirs(cfg.data) or [cfg.data])[0]
   report = {"data": cfg.data, "eval_data": eval_data, "steps": cfg.steps, "batch_size": cfg.batch_size,
             "seeds": list(cfg.seeds), "support_radius": cfg.support_radius, "max_minutes": cfg.max_minutes,
+            "ema_decay": cfg.ema_decay, "weights": cfg.weights,
             "rows": []}
   per_seed = {"test": {}, "heldout": {}}
   refs, sums = None, {}
@@ -123,8 +133,9 @@ def run_ablation(cfg: AblationConfig) -> dict:
       if not _reusable(ck, cfg, model, terms, seed):
         train(TrainConfig(data=cfg.data, out=str(run), model=model, loss=row_loss(terms, cfg.support_radius),
                           steps=cfg.steps, batch_size=cfg.batch_size, seed=seed, threads=cfg.threads,
-                          max_minutes=cfg.max_minutes, resume=cfg.resume, progress=cfg.progress, **cfg.train_kwargs))
-      pred, info = checkpoint_predictor(ck)
+                          max_minutes=cfg.max_minutes, ema_decay=cfg.ema_decay, resume=cfg.resume,
+                          progress=cfg.progress, **cfg.train_kwargs))
+      pred, info = checkpoint_predictor(f"{ck}#ema" if cfg.weights == "ema" else ck)
       res = evaluate(pred, eval_data, ("test", "heldout"), name=label, max_frames=cfg.max_eval_frames,
                      references=refs is None, breakdowns=False, terrain_sums=label in (BASELINE, FULL))
       if refs is None:
@@ -164,6 +175,8 @@ def ablation_markdown(report: dict) -> str:
   seed_txt = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean +- std over seeds {', '.join(map(str, seeds))}"
   if report.get("support_radius") is not None:
     seed_txt += f"; L_r, L_s, L_g within {report['support_radius']} cells of a measurement"
+  if report.get("weights") == "ema":
+    seed_txt += f"; weight average, decay {report['ema_decay']}"
   md = []
   for split, title in (("test", "Table II (test split"),
                        ("heldout", "held-out families (narrow 0.20 m treads, 0.18-0.23 m risers")):

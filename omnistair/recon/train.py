@@ -1,7 +1,10 @@
 """Training loop of the reconstruction networks: fixed seeds, progress bar, TensorBoard, checkpoints, resume.
 
 A run directory holds ``last.pt`` (saved every ``ckpt_every`` steps and at the end, resumable)
-and TensorBoard event files (``tensorboard --logdir RUN``). The learning rate follows a linear
+and TensorBoard event files (``tensorboard --logdir RUN``). With ``ema_decay`` the checkpoint also
+holds an exponential moving average of the weights (BatchNorm statistics included); load it as
+``RUN/last.pt#ema`` wherever a checkpoint is accepted. Keeping the average does not change the
+trained weights: the same seed gives the same ``model`` with or without it. The learning rate follows a linear
 warm-up and a cosine decay over ``steps``; ``max_minutes`` stops early (the checkpoint records
 the step reached) so a run fits a wall-clock budget.
 """
@@ -57,6 +60,8 @@ class TrainConfig:
   eval_every: int = 250
   ckpt_every: int = 250
   max_minutes: float | None = None
+  ema_decay: float | None = None
+  """Keep an exponential moving average of the weights with this decay (e.g. 0.999), or none."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -120,9 +125,51 @@ def _net_config_from(d: dict) -> NetConfig:
   return NetConfig(**d)
 
 
+class WeightAverage:
+  """Exponential moving average of a model's state (parameters and BatchNorm statistics).
+
+  The decay ramps up as ``min(decay, (1 + n) / (10 + n))`` after n updates, so early weights,
+  far from the optimum, fade quickly; integer buffers (BatchNorm's batch counter) are copied.
+  """
+
+  def __init__(self, model: torch.nn.Module, decay: float):
+    if not 0.0 < decay < 1.0:
+      raise ValueError(f"ema_decay must lie in (0, 1), got {decay}")
+    self.decay, self.updates = decay, 0
+    self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+  @torch.no_grad()
+  def update(self, model: torch.nn.Module) -> None:
+    self.updates += 1
+    d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+    for k, v in model.state_dict().items():
+      avg = self.state[k]
+      if avg.dtype.is_floating_point:
+        avg.mul_(d).add_(v.detach(), alpha=1.0 - d)
+      else:
+        avg.copy_(v)
+
+  def as_dict(self) -> dict:
+    return {"decay": self.decay, "updates": self.updates, "state": self.state}
+
+  @classmethod
+  def from_dict(cls, model: torch.nn.Module, d: dict) -> "WeightAverage":
+    avg = cls(model, float(d["decay"]))
+    avg.updates = int(d["updates"])
+    avg.state = {k: v.detach().clone() for k, v in d["state"].items()}
+    return avg
+
+
+EMA_SUFFIX = "#ema"
+"""Checkpoint path suffix that selects the weight average instead of the trained weights."""
+
+
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, dict]:
-  """(model in eval mode, checkpoint dict); CheckpointError names what is wrong."""
-  path = Path(path)
+  """(model in eval mode, checkpoint dict); ``RUN/last.pt#ema`` loads the weight average.
+
+  CheckpointError names what is wrong."""
+  use_ema = str(path).endswith(EMA_SUFFIX)
+  path = Path(str(path)[:-len(EMA_SUFFIX)] if use_ema else path)
   if not path.exists():
     raise CheckpointError(f"checkpoint not found: {path}")
   try:
@@ -134,7 +181,12 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
   try:
     net = _net_config_from(ck["net_config"])
     model = build_model(net)
-    model.load_state_dict(ck["model"])
+  except (KeyError, TypeError, RuntimeError, ValueError) as e:
+    raise CheckpointError(f"{path}: checkpoint does not match its network config ({str(e)[:300]})") from e
+  if use_ema and not isinstance(ck.get("ema"), dict):
+    raise CheckpointError(f"{path}: has no weight average (#ema); train with ema_decay (--ema-decay) to keep one")
+  try:
+    model.load_state_dict(ck["ema"]["state"] if use_ema else ck["model"])
   except (KeyError, TypeError, RuntimeError, ValueError) as e:
     raise CheckpointError(f"{path}: checkpoint does not match its network config ({str(e)[:300]})") from e
   model.to(device).eval()
@@ -172,6 +224,7 @@ def train(cfg: TrainConfig) -> dict:
   opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
   sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
   gen = torch.Generator().manual_seed(cfg.seed)
+  avg = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay is not None else None
   step, history, elapsed_before = 0, [], 0.0
   if cfg.resume and ckpt_path.exists():
     _, ck = load_checkpoint(ckpt_path, device)
@@ -183,6 +236,10 @@ def train(cfg: TrainConfig) -> dict:
     gen.set_state(ck["sampler_rng"])
     torch.set_rng_state(ck["torch_rng"])
     step, history, elapsed_before = int(ck["step"]), list(ck["history"]), float(ck.get("wall_s", 0.0))
+    if avg is not None:
+      if not isinstance(ck.get("ema"), dict):
+        raise CheckpointError(f"{ckpt_path}: resume with ema_decay, but the run kept no weight average")
+      avg = WeightAverage.from_dict(model, ck["ema"])
 
   train_fr = load_splits(cfg.data, "train", cfg.train_frames)
   val_fr = load_splits(cfg.data, "val", cfg.val_frames)
@@ -202,9 +259,11 @@ def train(cfg: TrainConfig) -> dict:
       "sampler_rng": gen.get_state(), "torch_rng": torch.get_rng_state(), "step": step,
       "history": history, "params": count_parameters(model), "train_frames": n,
       "wall_s": elapsed_before + (time.perf_counter() - t0),
+      **({"ema": avg.as_dict()} if avg is not None else {}),
     }, ckpt_path.with_suffix(".tmp"))
     ckpt_path.with_suffix(".tmp").replace(ckpt_path)
 
+  ema_model = build_model(net).to(device) if avg is not None else None
   t0 = time.perf_counter()
   bar = tqdm(total=cfg.steps, initial=step, desc=f"train {net.model}", unit="step", disable=not cfg.progress)
   stopped_by_budget = False
@@ -223,6 +282,8 @@ def train(cfg: TrainConfig) -> dict:
     loss.backward()
     opt.step()
     sched.step()
+    if avg is not None:
+      avg.update(model)
     step += 1
     bar.update(1)
     if step % 10 == 0 or step == 1:
@@ -237,6 +298,11 @@ def train(cfg: TrainConfig) -> dict:
         model.train()
         for k, v in vm.items():
           writer.add_scalar(f"val/{k}", v, step)
+        if avg is not None:
+          ema_model.load_state_dict(avg.state)
+          vm["ema"] = evaluate_arrays(ema_model, val_fr, device)
+          for k, v in vm["ema"].items():
+            writer.add_scalar(f"val_ema/{k}", v, step)
         history.append({"step": step, **vm})
     budget_hit = cfg.max_minutes is not None and (time.perf_counter() - t0) / 60 >= cfg.max_minutes
     if step % cfg.ckpt_every == 0 or step == cfg.steps or budget_hit:

@@ -61,11 +61,14 @@ def test_partial_ablation_reports_do_not_overwrite_the_full_one():
   assert report_stem((0, 1), every) == "ablation_seeds0-1"
   assert report_stem((0, 1), (every[0], every[-1])) == "ablation_seeds0-1_2rows"
   assert report_stem((0,), (every[-1],), support_radius=1) == "ablation_1rows_sup1"
+  assert report_stem((0,), (every[-1],), support_radius=1, weights="ema") == "ablation_1rows_sup1_ema"
 
 
 def test_recon_train_rejects_a_negative_support_radius(tmp_path, capsys):
   assert main(["recon", "train", "--data", str(tmp_path), "--support-radius", "-1"]) == 2
   assert "support_radius must be >= 0" in capsys.readouterr().err
+  assert main(["recon", "train", "--data", str(tmp_path), "--ema-decay", "1.5"]) == 2
+  assert "--ema-decay must lie in (0, 1)" in capsys.readouterr().err
 
 
 def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):

@@ -103,3 +103,23 @@ def test_support_restricted_full_row_trains_apart_and_baseline_is_reused(synthet
   _, ck = load_checkpoint(tmp_path / "egau_hersg_sup1" / "last.pt")
   assert ck["loss_config"]["support_radius"] == 1
   assert "within 1 cells of a measurement" in ablation_markdown(rep)
+
+
+def test_ema_weights_are_scored_when_asked(synthetic_data, tmp_path):
+  from omnistair.recon.evaluate import checkpoint_predictor, evaluate
+
+  with pytest.raises(ValueError, match="needs ema_decay"):
+    run_ablation(AblationConfig(data=str(synthetic_data), weights="ema"))
+  with pytest.raises(ValueError, match="weights must be"):
+    run_ablation(AblationConfig(data=str(synthetic_data), weights="swa"))
+  cfg = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=3, batch_size=4, rows=(BASELINE,),
+                       progress=False, threads=1, ema_decay=0.5, weights="ema", train_kwargs=SMALL)
+  rep = run_ablation(cfg)
+  ck = tmp_path / "baseline_he" / "last.pt"
+  pred, _ = checkpoint_predictor(f"{ck}#ema")
+  want = evaluate(pred, str(synthetic_data), ("test",), name="x", references=False, breakdowns=False)
+  assert math.isclose(rep["rows"][0]["test"]["g_mse"], want["test"]["table2"]["x"]["g_mse"])
+  raw, _ = checkpoint_predictor(ck)
+  plain = evaluate(raw, str(synthetic_data), ("test",), name="x", references=False, breakdowns=False)
+  assert rep["rows"][0]["test"]["g_mse"] != plain["test"]["table2"]["x"]["g_mse"]
+  assert "weight average, decay 0.5" in ablation_markdown(rep)

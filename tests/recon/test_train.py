@@ -58,3 +58,50 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
   torch.save({"state_dict": {}}, other)
   with pytest.raises(CheckpointError, match="not an omnistair"):
     load_checkpoint(other)
+
+
+def test_weight_average_by_hand():
+  from omnistair.recon.train import WeightAverage
+
+  lin = torch.nn.Linear(1, 1, bias=False)
+  bn = torch.nn.BatchNorm1d(1)
+  model = torch.nn.Sequential(lin, bn)
+  with torch.no_grad():
+    lin.weight.fill_(0.0)
+  avg = WeightAverage(model, decay=0.5)
+  with torch.no_grad():
+    lin.weight.fill_(1.0)
+    bn.num_batches_tracked.fill_(7)
+  avg.update(model)  # decay min(0.5, 2/11) = 2/11: 0 * 2/11 + 1 * 9/11
+  assert avg.state["0.weight"].item() == pytest.approx(9 / 11)
+  assert avg.state["1.num_batches_tracked"].item() == 7
+  with torch.no_grad():
+    lin.weight.fill_(2.0)
+  for _ in range(20):
+    avg.update(model)
+  # after 21 updates the decay is 0.5: the gap to 2 halves each step
+  assert avg.state["0.weight"].item() == pytest.approx(2.0, abs=1e-4)
+  with pytest.raises(ValueError, match="ema_decay"):
+    WeightAverage(model, decay=1.0)
+
+
+def test_weight_average_leaves_the_trained_weights_alone_and_loads_with_ema_suffix(synthetic_data, tmp_path):
+  plain = train(_cfg(synthetic_data, tmp_path / "plain"))
+  with_avg = train(_cfg(synthetic_data, tmp_path / "avg", ema_decay=0.9))
+  wa, wb = _weights(plain["checkpoint"]), _weights(with_avg["checkpoint"])
+  assert all(torch.equal(wa[k], wb[k]) for k in wa)
+  model, ck = load_checkpoint(f"{with_avg['checkpoint']}#ema")
+  assert ck["ema"]["updates"] == 6 and "ema" in ck["history"][-1]
+  ema = model.state_dict()
+  assert all(torch.equal(ema[k].cpu(), ck["ema"]["state"][k].cpu()) for k in ema)
+  assert not all(torch.equal(ema[k], wb[k]) for k in wb if wb[k].dtype.is_floating_point)
+  with pytest.raises(CheckpointError, match="no weight average"):
+    load_checkpoint(f"{plain['checkpoint']}#ema")
+  # stop after one step, resume: the same average as an uninterrupted run
+  train(_cfg(synthetic_data, tmp_path / "r", ema_decay=0.9, max_minutes=0.0))
+  r = train(_cfg(synthetic_data, tmp_path / "r", ema_decay=0.9, resume=True))
+  _, ckr = load_checkpoint(r["checkpoint"])
+  assert all(torch.allclose(ckr["ema"]["state"][k].float(), ck["ema"]["state"][k].float(), atol=1e-6)
+             for k in ema)
+  with pytest.raises(CheckpointError, match="kept no weight average"):
+    train(_cfg(synthetic_data, tmp_path / "plain", ema_decay=0.9, resume=True, steps=8))
