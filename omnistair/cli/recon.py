@@ -79,7 +79,8 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
 
   Args:
     data: dataset directory.
-    checkpoint: a torch checkpoint (last.pt); default: the shipped ONNX model.
+    checkpoint: a torch checkpoint (last.pt, or last.pt#ema for its weight average); default: the
+      shipped ONNX model.
     onnx: an ONNX file instead of a checkpoint.
     split: comma-separated splits to evaluate (test, heldout, val, train).
     max_frames: evaluate only the first N frames of each split.
@@ -129,7 +130,7 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
   Args:
     data: dataset directory, or several comma-separated (their splits are pooled; terrains stay apart).
     models: comma-separated checkpoints (last.pt) or ONNX files; the first is the reference.
-      ``a.pt+b.pt`` is an ensemble (mean of the members' outputs).
+      ``a.pt+b.pt`` is an ensemble (mean of the members' outputs); ``a.pt#ema`` is a run's weight average.
     labels: comma-separated names of the models (default: the file paths).
     split: the split to score (test, heldout, val, train).
     max_frames: only the first N frames of the split of each dataset.
@@ -165,11 +166,12 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
   return 0
 
 
-def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int = 18, check_data: str | None = None) -> int:
+def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int = 18,
+           check_data: str | None = None) -> int:
   """Export a checkpoint to a single-file ONNX with metadata; optionally check parity on real frames.
 
   Args:
-    checkpoint: torch checkpoint (last.pt).
+    checkpoint: torch checkpoint (last.pt, or last.pt#ema for its weight average).
     out: ONNX file to write.
     opset: ONNX opset.
     check_data: dataset directory: compare torch and onnxruntime on its test split (max |dh| in m).

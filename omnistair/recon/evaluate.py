@@ -61,8 +61,8 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
 
 
 def model_predictor(spec: str) -> Predictor:
-  """Predictor of a checkpoint (``.pt``) or ONNX file (``.onnx``), or of an ensemble ``a.pt+b.pt``
-  whose heights and edge probabilities are the means of its members'."""
+  """Predictor of a checkpoint (``.pt``; ``.pt#ema`` its weight average) or ONNX file (``.onnx``), or of
+  an ensemble ``a.pt+b.pt`` whose heights and edge probabilities are the means of its members'."""
   members = [m.strip() for m in spec.split("+")]
   if not all(members):
     raise ValueError(f"empty member in model {spec!r}")
