@@ -178,14 +178,10 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
     raise CheckpointError(f"{path}: corrupt or not a torch checkpoint ({type(e).__name__}: {str(e)[:200]})") from e
   if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
     raise CheckpointError(f"{path}: not an omnistair reconstruction checkpoint (format field missing)")
-  try:
-    net = _net_config_from(ck["net_config"])
-    model = build_model(net)
-  except (KeyError, TypeError, RuntimeError, ValueError) as e:
-    raise CheckpointError(f"{path}: checkpoint does not match its network config ({str(e)[:300]})") from e
   if use_ema and not isinstance(ck.get("ema"), dict):
     raise CheckpointError(f"{path}: has no weight average (#ema); train with ema_decay (--ema-decay) to keep one")
   try:
+    model = build_model(_net_config_from(ck["net_config"]))
     model.load_state_dict(ck["ema"]["state"] if use_ema else ck["model"])
   except (KeyError, TypeError, RuntimeError, ValueError) as e:
     raise CheckpointError(f"{path}: checkpoint does not match its network config ({str(e)[:300]})") from e
