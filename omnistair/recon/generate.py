@@ -67,6 +67,11 @@ class GenerateConfig:
   """Pipeline source: the 2.5 s warm-up is a walk into the spawn pose, so frames show a map in
   steady state (``sim.pipeline.generate_frames``); False gives cold starts (the robot appears at
   the spawn pose with an empty map; datasets whose meta.json lacks this key were made so)."""
+  warmup: float = 2.5
+  """Pipeline source: seconds simulated before the first recorded frame; with ``walk_in`` the
+  length of the walk. 2.5 s leaves about a third of the map unseen (the part behind the walk's
+  start, which the head-mounted Mid-360 never saw); 8 s gives the steady state of a robot that has
+  been walking (coverage 0.71 -> 0.99, docs/recon.md). Datasets whose meta.json lacks it used 2.5."""
 
   def resolved_cell_statistic(self) -> str | None:
     """The statistic the pipeline source uses (None for the synthetic source, which has no map)."""
@@ -116,6 +121,8 @@ def plan_terrains(cfg: GenerateConfig) -> list[TerrainJob]:
   """Every terrain of the dataset, in order; deterministic in ``cfg.seed``."""
   if cfg.frames < 1 or cfg.frames_per_terrain < 1:
     raise ValueError("frames and frames_per_terrain must be >= 1")
+  if not (math.isfinite(cfg.warmup) and cfg.warmup > 0):
+    raise ValueError(f"warmup must be a positive number of seconds, got {cfg.warmup}")
   custom = load_terrain(cfg.terrain_spec) if cfg.terrain_spec else None
   held = cfg.heldout_frames if cfg.heldout_frames is not None else cfg.frames // 10
   n_main = math.ceil(cfg.frames / cfg.frames_per_terrain)
@@ -186,12 +193,14 @@ def _source(name: str) -> Callable:
 
 
 def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
-            walk_in: bool = False) -> FrameArrays:
+            walk_in: bool = False, warmup: float = 2.5) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
   spec = parse_terrain(job.spec, name=job.spec.get("name", "terrain"))
   kw = {"walk_in_warmup": True} if walk_in and source == "pipeline" else {}
+  if source == "pipeline":
+    kw["warmup"] = warmup
   if cell_statistic is not None:
     from omnistair.perception.rolling_map import RollingMapCfg
     from omnistair.sim.pipeline import PipelineCfg
@@ -258,7 +267,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
   stat = cfg.resolved_cell_statistic()
-  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in) for j in jobs]
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, cfg.warmup) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None
