@@ -77,6 +77,12 @@ def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):
   assert not (tmp_path / "d").exists()
 
 
+def test_data_generate_rejects_a_non_positive_warmup(tmp_path, capsys):
+  assert main(["data", "generate", "--out", str(tmp_path / "d"), "--frames", "10", "--warmup", "0"]) == 2
+  assert "warmup must be a positive number of seconds" in capsys.readouterr().err
+  assert not (tmp_path / "d").exists()
+
+
 def test_recon_eval_prints_the_edge_class_and_region_tables(synthetic_data, capsys):
   assert main(["recon", "eval", "--data", str(synthetic_data), "--split", "heldout"]) == 0
   out = capsys.readouterr().out

@@ -108,6 +108,22 @@ def test_walk_in_is_the_default_and_recorded(tmp_path):
   assert (~cold.invalid).mean() < 0.05 and (~warm.invalid).mean() > 0.5
 
 
+def test_a_longer_walk_in_fills_the_map_and_is_recorded(tmp_path):
+  from omnistair.recon.generate import TerrainJob, run_job
+  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+
+  # flat floor, motion seed 1: after a 2.5 s walk the part of the map behind the walk's start was
+  # never in the Mid-360's view (its blind disc covers the whole map); after 8 s all of it was
+  job = TerrainJob(0, "train", "flat", 0, 1, 1, terrain_to_dict(TerrainSpec((), name="flat")))
+  short, long = (run_job(job, "pipeline", True, "level", True, w) for w in (2.5, 8.0))
+  assert (~short.invalid).mean() < 0.5 and (~long.invalid).mean() == 1.0
+  assert np.allclose(long.raw, long.gt, atol=0.03)  # a floor is read as a floor
+  assert generate_dataset(_cfg(tmp_path / "d", frames=10, warmup=8.0), progress=False)["config"]["warmup"] == 8.0
+  for bad in (0.0, -1.0, float("nan")):
+    with pytest.raises(ValueError, match="warmup must be a positive"):
+      plan_terrains(_cfg(tmp_path, warmup=bad))
+
+
 def test_several_datasets_concatenate_for_training(synthetic_data):
   from omnistair.recon.dataset import load_split, load_splits
 
