@@ -9,7 +9,7 @@ import sys
 def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
              frames_per_terrain: int = 40, heldout_frames: int | None = None, shard_frames: int = 2000,
              workers: int = 2, cell_statistic: str | None = None, walk_in: bool = True,
-             warmup: float = 2.5, progress: bool = True) -> int:
+             warmup: float | None = None, progress: bool = True) -> int:
   """Curriculum terrains x random omnidirectional motion -> Mid-360 simulation -> rolling map.
 
   Args:
@@ -24,8 +24,9 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     cell_statistic: rolling-map cell statistic, median | max | level (default: the runtime's default).
     walk_in: warm up with a walk into each spawn pose (steady-state maps); --no-walk-in gives cold
       starts, the robot appearing on the terrain with an empty map.
-    warmup: seconds simulated before the first recorded frame (with --walk-in, the walk's length);
-      8 gives the steady-state map of a robot that has been walking (2.5 leaves a third unseen).
+    warmup: seconds simulated before the first recorded frame, with --walk-in the walk's length
+      (default: 8 with --walk-in, the steady-state map of a robot that has been walking; 2.5 for
+      cold starts). A 2.5 s walk-in leaves about a third of the map unseen.
     progress: show a progress bar.
   """
   from omnistair.recon.generate import GenerateConfig, generate_dataset, plan_terrains

@@ -67,11 +67,19 @@ class GenerateConfig:
   """Pipeline source: the 2.5 s warm-up is a walk into the spawn pose, so frames show a map in
   steady state (``sim.pipeline.generate_frames``); False gives cold starts (the robot appears at
   the spawn pose with an empty map; datasets whose meta.json lacks this key were made so)."""
-  warmup: float = 2.5
+  warmup: float | None = None
   """Pipeline source: seconds simulated before the first recorded frame; with ``walk_in`` the
-  length of the walk. 2.5 s leaves about a third of the map unseen (the part behind the walk's
-  start, which the head-mounted Mid-360 never saw); 8 s gives the steady state of a robot that has
-  been walking (coverage 0.71 -> 0.99, docs/recon.md). Datasets whose meta.json lacks it used 2.5."""
+  length of the walk. None: 8 s with a walk-in, the steady state of a robot that has been walking
+  (on ``recon_w8``'s test split 0.99 of the cells are measured), and 2.5 s for a cold start. A 2.5 s
+  walk-in, as in ``recon_w1``/``recon_w2`` (meta.json without this key), leaves about a third of the map
+  unseen: the part behind the walk's start, which the head-mounted Mid-360 never had in view."""
+
+  def resolved_warmup(self) -> float:
+    """The warm-up in seconds (validated)."""
+    w = self.warmup if self.warmup is not None else (8.0 if self.walk_in else 2.5)
+    if not (math.isfinite(w) and w > 0):
+      raise ValueError(f"warmup must be a positive number of seconds, got {w}")
+    return float(w)
 
   def resolved_cell_statistic(self) -> str | None:
     """The statistic the pipeline source uses (None for the synthetic source, which has no map)."""
@@ -121,8 +129,7 @@ def plan_terrains(cfg: GenerateConfig) -> list[TerrainJob]:
   """Every terrain of the dataset, in order; deterministic in ``cfg.seed``."""
   if cfg.frames < 1 or cfg.frames_per_terrain < 1:
     raise ValueError("frames and frames_per_terrain must be >= 1")
-  if not (math.isfinite(cfg.warmup) and cfg.warmup > 0):
-    raise ValueError(f"warmup must be a positive number of seconds, got {cfg.warmup}")
+  cfg.resolved_warmup()
   custom = load_terrain(cfg.terrain_spec) if cfg.terrain_spec else None
   held = cfg.heldout_frames if cfg.heldout_frames is not None else cfg.frames // 10
   n_main = math.ceil(cfg.frames / cfg.frames_per_terrain)
@@ -267,7 +274,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
   stat = cfg.resolved_cell_statistic()
-  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, cfg.warmup) for j in jobs]
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, cfg.resolved_warmup()) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None
@@ -291,7 +298,8 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
     "format_version": FORMAT_VERSION,
     "source": SOURCES[cfg.source],
     "code_version": version,
-    "config": {**{k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")}, "cell_statistic": stat},
+    "config": {**{k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")}, "cell_statistic": stat,
+               "warmup": cfg.resolved_warmup()},
     "grid": {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min},
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}
                for s in counts},

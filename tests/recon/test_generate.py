@@ -119,6 +119,8 @@ def test_a_longer_walk_in_fills_the_map_and_is_recorded(tmp_path):
   assert (~short.invalid).mean() < 0.5 and (~long.invalid).mean() == 1.0
   assert np.allclose(long.raw, long.gt, atol=0.03)  # a floor is read as a floor
   assert generate_dataset(_cfg(tmp_path / "d", frames=10, warmup=8.0), progress=False)["config"]["warmup"] == 8.0
+  assert GenerateConfig(out="x").resolved_warmup() == 8.0  # walk-ins reach the steady state by default
+  assert GenerateConfig(out="x", walk_in=False).resolved_warmup() == 2.5  # cold starts as before
   for bad in (0.0, -1.0, float("nan")):
     with pytest.raises(ValueError, match="warmup must be a positive"):
       plan_terrains(_cfg(tmp_path, warmup=bad))
