@@ -64,7 +64,7 @@ class GenerateConfig:
   """Rolling-map cell statistic of the pipeline source (None: the ``RollingMapCfg`` default); the
   resolved name is recorded in meta.json."""
   walk_in: bool = True
-  """Pipeline source: the 2.5 s warm-up is a walk into the spawn pose, so frames show a map in
+  """Pipeline source: the warm-up (``warmup``) is a walk into the spawn pose, so frames show a map in
   steady state (``sim.pipeline.generate_frames``); False gives cold starts (the robot appears at
   the spawn pose with an empty map; datasets whose meta.json lacks this key were made so)."""
   warmup: float | None = None
