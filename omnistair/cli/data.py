@@ -29,15 +29,14 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
       cold starts). A 2.5 s walk-in leaves about a third of the map unseen.
     progress: show a progress bar.
   """
-  from omnistair.recon.generate import GenerateConfig, generate_dataset, plan_terrains
+  from omnistair.recon.generate import GenerateConfig, generate_dataset
 
-  cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
-                       heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
-                       workers=workers, source="pipeline", cell_statistic=cell_statistic,
-                       walk_in=walk_in, warmup=warmup)
   try:
+    cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
+                         heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
+                         workers=workers, source="pipeline", cell_statistic=cell_statistic,
+                         walk_in=walk_in, warmup=warmup)
     cfg.resolved_cell_statistic()
-    plan_terrains(cfg)
   except ValueError as e:
     print(f"omnistair data generate: {e}", file=sys.stderr)
     return 2

@@ -45,6 +45,10 @@ SOURCES = {
 }
 
 
+STEADY_STATE_WARMUP = 8.0
+"""Default walk-in length (s): long enough that the map is in the steady state of a walking robot."""
+
+
 @dataclass(frozen=True)
 class GenerateConfig:
   out: str
@@ -74,9 +78,15 @@ class GenerateConfig:
   walk-in, as in ``recon_w1``/``recon_w2`` (meta.json without this key), leaves about a third of the map
   unseen: the part behind the walk's start, which the head-mounted Mid-360 never had in view."""
 
+  def __post_init__(self):
+    self.resolved_warmup()  # validates
+
   def resolved_warmup(self) -> float:
-    """The warm-up in seconds (validated)."""
-    w = self.warmup if self.warmup is not None else (8.0 if self.walk_in else 2.5)
+    """The warm-up in seconds: ``warmup``, else :data:`STEADY_STATE_WARMUP` with a walk-in and the
+    pipeline's default (2.5 s) for a cold start."""
+    from omnistair.sim.pipeline import DEFAULT_WARMUP
+
+    w = self.warmup if self.warmup is not None else (STEADY_STATE_WARMUP if self.walk_in else DEFAULT_WARMUP)
     if not (math.isfinite(w) and w > 0):
       raise ValueError(f"warmup must be a positive number of seconds, got {w}")
     return float(w)
@@ -129,7 +139,6 @@ def plan_terrains(cfg: GenerateConfig) -> list[TerrainJob]:
   """Every terrain of the dataset, in order; deterministic in ``cfg.seed``."""
   if cfg.frames < 1 or cfg.frames_per_terrain < 1:
     raise ValueError("frames and frames_per_terrain must be >= 1")
-  cfg.resolved_warmup()
   custom = load_terrain(cfg.terrain_spec) if cfg.terrain_spec else None
   held = cfg.heldout_frames if cfg.heldout_frames is not None else cfg.frames // 10
   n_main = math.ceil(cfg.frames / cfg.frames_per_terrain)
@@ -200,13 +209,13 @@ def _source(name: str) -> Callable:
 
 
 def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
-            walk_in: bool = False, warmup: float = 2.5) -> FrameArrays:
+            walk_in: bool = False, warmup: float | None = None) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
   spec = parse_terrain(job.spec, name=job.spec.get("name", "terrain"))
   kw = {"walk_in_warmup": True} if walk_in and source == "pipeline" else {}
-  if source == "pipeline":
+  if source == "pipeline" and warmup is not None:
     kw["warmup"] = warmup
   if cell_statistic is not None:
     from omnistair.perception.rolling_map import RollingMapCfg
@@ -273,8 +282,8 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
 
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
-  stat = cfg.resolved_cell_statistic()
-  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, cfg.resolved_warmup()) for j in jobs]
+  stat, warmup = cfg.resolved_cell_statistic(), cfg.resolved_warmup()
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None
@@ -299,7 +308,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
     "source": SOURCES[cfg.source],
     "code_version": version,
     "config": {**{k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")}, "cell_statistic": stat,
-               "warmup": cfg.resolved_warmup()},
+               "warmup": warmup},
     "grid": {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min},
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}
                for s in counts},

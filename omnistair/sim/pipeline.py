@@ -232,6 +232,8 @@ def route_stays_on_terrain(spec: TerrainSpec, route: Route, max_drop: float = MA
 
 
 WALK_IN_SPEED = (0.3, 0.6)
+DEFAULT_WARMUP = 2.5
+"""Seconds simulated before the first recorded frame of :func:`generate_frames` by default (s)."""
 """Speed range of the warm-up walk into the spawn pose (m/s)."""
 
 
@@ -248,7 +250,7 @@ def walk_in(rng: np.random.Generator, spawn_xy: tuple[float, float], yaw: float,
 
 
 def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motion: bool = True,
-                    warmup: float = 2.5, every: int = 5, cfg: PipelineCfg | None = None,
+                    warmup: float = DEFAULT_WARMUP, every: int = 5, cfg: PipelineCfg | None = None,
                     lidar_cfg=None, odom_cfg=None, max_tries: int = 20,
                     walk_in_warmup: bool = False) -> Iterator[FrameSample]:
   """``n_frames`` samples (every ``every``-th control step after ``warmup`` s) from random motion.
