@@ -12,7 +12,8 @@ All maps are [..., NX, NY] heights in metres on the :mod:`omnistair.grid` grid.
 * F-Rgh: mean Sobel magnitude of the *prediction* inside M_flat (m/m).
 * coverage: fraction of valid cells.
 * ``edge_error_breakdown``: E-MAE split by where an edge cell lies (ascending / descending seen
-  from the robot, upper / lower side of the step) and whether the input measured it.
+  from the robot, upper / lower side of the step) and whether the input measured it, with the mean
+  signed error and the share of gross errors (> 5 cm: the cell put on the wrong side of its step).
 * ``squared_error_breakdown``: G-MSE split by region (edge / flat / sloped) and input state; the
   parts sum to G-MSE.
 
@@ -180,10 +181,24 @@ def _error(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
   return np.asarray(pred, dtype=np.float64) - np.asarray(gt, dtype=np.float64)
 
 
+GROSS_EDGE_ERROR = 0.05
+"""|error| (m) above which :func:`edge_error_breakdown` counts an edge cell as gross: a third to a half
+of the 0.10-0.20 m risers, i.e. the cell was put on the other side of its step or half-way up it."""
+
+
 def edge_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) -> dict[str, dict[str, float]]:
   """{class: {"cells": fraction of M_edge, "e_mae": MAE (m), "error_share": fraction of the summed
-  |error| over M_edge}} per :data:`EDGE_CLASSES`, pooled over all frames (NaN MAE for an empty class)."""
-  return _class_breakdown(np.abs(_error(pred, gt)), edge_classes(gt, invalid), "e_mae")
+  |error| over M_edge, "signed": mean error (m, positive above the truth), "gross": fraction of the
+  class's cells with |error| > GROSS_EDGE_ERROR}} per :data:`EDGE_CLASSES`, pooled over all frames
+  (NaN for an empty class)."""
+  err = _error(pred, gt)
+  classes = edge_classes(gt, invalid)
+  out = _class_breakdown(np.abs(err), classes, "e_mae")
+  for k, m in classes.items():
+    e = err[m]
+    out[k]["signed"] = float(e.mean()) if e.size else float("nan")
+    out[k]["gross"] = float((np.abs(e) > GROSS_EDGE_ERROR).mean()) if e.size else float("nan")
+  return out
 
 
 REGION_CLASSES = tuple(f"{r}-{m}" for r in ("edge", "flat", "sloped") for m in ("measured", "unmeasured"))

@@ -113,18 +113,24 @@ def grouped_scores(pred: np.ndarray, fr: FrameArrays, labels: np.ndarray, name: 
   return out
 
 
+_SCORED = {"e_mae": ("e_mae", "signed", "gross"), "mse": ("mse",)}
+"""Per-class means of each breakdown (:func:`edge_scores` keyed ``e_mae``, :func:`region_scores` ``mse``)."""
+
+
 def _with_raw(breakdown: Callable, pred: np.ndarray, fr: FrameArrays, key: str) -> dict[str, dict[str, float]]:
-  """A per-class breakdown of the network, with the raw map's ``raw_<key>`` beside it on the measured
-  classes (NaN on the unmeasured ones)."""
+  """A per-class breakdown of the network, with the raw map's ``raw_<field>`` of every scored field
+  beside it on the measured classes (NaN on the unmeasured ones)."""
   net = breakdown(pred, fr.gt, fr.invalid)
   raw = breakdown(fr.raw, fr.gt, fr.invalid)
-  return {k: {**v, f"raw_{key}": raw[k][key] if k.endswith("-measured") else float("nan")}
+  nan = float("nan")
+  return {k: {**v, **{f"raw_{f}": raw[k][f] if k.endswith("-measured") else nan for f in _SCORED[key]}}
           for k, v in net.items()}
 
 
 def edge_scores(pred: np.ndarray, fr: FrameArrays) -> dict[str, dict[str, float]]:
-  """Network E-MAE per edge class (:func:`~omnistair.perception.metrics.edge_error_breakdown`), with
-  the raw map's E-MAE beside it on the measured classes."""
+  """Network E-MAE, mean signed error and share of gross errors per edge class
+  (:func:`~omnistair.perception.metrics.edge_error_breakdown`), with the raw map's beside them on the
+  measured classes."""
   return _with_raw(edge_error_breakdown, pred, fr, "e_mae")
 
 
@@ -142,31 +148,36 @@ def pooled_classes(classes: dict[str, dict[str, float]], key: str) -> dict[str, 
     part = [v for k, v in classes.items() if k.endswith(f"-{m}") and v["cells"] > 0]
     cells = sum(v["cells"] for v in part)
     mean = (lambda k: sum(v["cells"] * v[k] for v in part) / cells) if cells else (lambda k: float("nan"))
-    out[f"all {m}"] = {"cells": cells, key: mean(key), "error_share": sum(v["error_share"] for v in part),
-                       f"raw_{key}": mean(f"raw_{key}") if m == "measured" else float("nan")}
+    row = {"cells": cells, "error_share": sum(v["error_share"] for v in part)}
+    for f in _SCORED[key]:
+      if all(f in v for v in part):  # hand-made class dicts may lack the extra fields
+        row[f] = mean(f)
+        row[f"raw_{f}"] = mean(f"raw_{f}") if m == "measured" else float("nan")
+    out[f"all {m}"] = row
   return out
 
 
 _BREAKDOWN_COLUMNS = {
-  "e_mae": ("edge class", "share of edge cells", "E-MAE (x1e-2)", None, "share of edge error", "raw E-MAE (x1e-2)"),
-  "mse": ("region", "share of cells", "MSE (x1e-4)", "part of G-MSE (x1e-4)", "share of squared error",
-          "raw MSE (x1e-4)"),
+  "e_mae": ("edge class", (("share of edge cells", "cells", 1.0), ("E-MAE (x1e-2)", "e_mae", 1e-2),
+                           ("signed (x1e-2)", "signed", 1e-2), ("share > 5 cm", "gross", 1.0),
+                           ("share of edge error", "error_share", 1.0), ("raw E-MAE (x1e-2)", "raw_e_mae", 1e-2),
+                           ("raw signed (x1e-2)", "raw_signed", 1e-2), ("raw share > 5 cm", "raw_gross", 1.0))),
+  "mse": ("region", (("share of cells", "cells", 1.0), ("MSE (x1e-4)", "mse", 1e-4),
+                     ("part of G-MSE (x1e-4)", "part", 1e-4), ("share of squared error", "error_share", 1.0),
+                     ("raw MSE (x1e-4)", "raw_mse", 1e-4))),
 }
-"""Column heads of :func:`breakdown_markdown` per scored key (a part column only where the parts sum
-to a Table II metric)."""
-_BREAKDOWN_UNIT = {"e_mae": TABLE2_SCALE["e_mae"], "mse": TABLE2_SCALE["g_mse"]}
+"""First column and (head, field, unit) of the other columns of :func:`breakdown_markdown` per scored key;
+``part`` (cells x MSE) is the class's part of G-MSE, so the parts sum to it."""
 
 
 def breakdown_markdown(classes: dict[str, dict[str, float]], key: str, title: str = "") -> str:
   """Per-class scores (:func:`edge_scores` with key ``e_mae``, :func:`region_scores` with ``mse``)
   and their pooled rows as Markdown, in Table II units."""
-  name, cells_h, mean_h, part_h, share_h, raw_h = _BREAKDOWN_COLUMNS[key]
-  u = _BREAKDOWN_UNIT[key]
-  heads = [name, cells_h, mean_h] + ([part_h] if part_h else []) + [share_h, raw_h]
+  name, columns = _BREAKDOWN_COLUMNS[key]
+  heads = [name] + [c[0] for c in columns]
   lines = ([f"**{title}**", ""] if title else []) + ["| " + " | ".join(heads) + " |", "|---" * len(heads) + "|"]
   for k, v in {**classes, **pooled_classes(classes, key)}.items():
-    vals = [v["cells"], v[key] / u] + ([v["cells"] * v[key] / u] if part_h else []) + \
-      [v["error_share"], v[f"raw_{key}"] / u]
+    vals = [(v["cells"] * v["mse"] if f == "part" else v.get(f, float("nan"))) / u for _, f, u in columns]
     lines.append("| " + " | ".join([k] + [_fmt(x) for x in vals]) + " |")
   return "\n".join(lines)
 

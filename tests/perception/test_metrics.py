@@ -93,6 +93,19 @@ def test_edge_error_breakdown_by_hand():
     edge_classes(gt, invalid[:-1])
 
 
+def test_edge_breakdown_signed_error_and_gross_share_by_hand():
+  gt = np.where(XS >= 0.2, 0.15, 0.0)  # rows 17 (lower) and 18 (upper) are the edge rows, 20 cells each
+  pred = gt.copy()
+  pred[18, :5] = 0.0  # a quarter of the upper edge row put on the lower tread: 15 cm low
+  pred[18, 5:] -= 0.01  # the rest 1 cm low
+  pred[17] += 0.04  # the lower row 4 cm high: not gross (> 5 cm only)
+  b = edge_error_breakdown(pred, gt, np.zeros(GRID.shape, bool))
+  up, lo = b["ascending-upper-measured"], b["ascending-lower-measured"]
+  assert np.isclose(up["signed"], -(5 * 0.15 + 15 * 0.01) / 20) and np.isclose(up["gross"], 0.25)
+  assert np.isclose(lo["signed"], 0.04) and lo["gross"] == 0.0
+  assert np.isnan(b["descending-upper-measured"]["signed"]) and np.isnan(b["descending-upper-measured"]["gross"])
+
+
 def test_region_classes_partition_all_cells_and_bad_masks_are_named():
   gt = np.where(XS >= 0.2, 0.15, 0.0) + 0.2 * np.clip(XS + 0.3, 0.0, 0.2)  # a slope, then a riser
   inv = np.zeros(GRID.shape, bool)

@@ -68,8 +68,11 @@ def test_edge_scores_give_raw_beside_the_network_on_measured_cells_only():
   assert lo["e_mae"] == 0.0 and np.isclose(lo["raw_e_mae"], 0.01)
   assert up["e_mae"] == 0.0 and np.isnan(up["raw_e_mae"])
   md = edge_markdown(e)
-  assert "| ascending-lower-measured | 0.50 | 0.00 | n/a | 1.00 |" in md
-  assert "| all measured | 0.50 | 0.00 | n/a | 1.00 |" in md and "| all unmeasured | 0.50 | 0.00 | n/a | n/a |" in md
+  # cells, E-MAE, signed, share > 5 cm, share of error, then the raw map's E-MAE, signed, share > 5 cm
+  assert np.isclose(lo["raw_signed"], 0.01) and lo["raw_gross"] == 0.0 and np.isnan(up["raw_signed"])
+  assert "| ascending-lower-measured | 0.50 | 0.00 | 0.00 | 0.00 | n/a | 1.00 | 1.00 | 0.00 |" in md
+  assert "| all measured | 0.50 | 0.00 | 0.00 | 0.00 | n/a | 1.00 | 1.00 | 0.00 |" in md
+  assert "| all unmeasured | 0.50 | 0.00 | 0.00 | 0.00 | n/a | n/a | n/a | n/a |" in md
 
 
 def test_pooled_edge_classes_weight_by_cells():
