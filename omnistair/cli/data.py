@@ -9,7 +9,8 @@ import sys
 def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
              frames_per_terrain: int = 40, heldout_frames: int | None = None, shard_frames: int = 2000,
              workers: int = 2, cell_statistic: str | None = None, walk_in: bool = True,
-             warmup: float | None = None, progress: bool = True) -> int:
+             warmup: float | None = None, noiseless: bool = False, splits: str | None = None,
+             progress: bool = True) -> int:
   """Curriculum terrains x random omnidirectional motion -> Mid-360 simulation -> rolling map.
 
   Args:
@@ -27,6 +28,10 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     warmup: seconds simulated before the first recorded frame, with --walk-in the walk's length
       (default: 8 with --walk-in, the steady-state map of a robot that has been walking; 2.5 for
       cold starts). A 2.5 s walk-in leaves about a third of the map unseen.
+    noiseless: no range noise and a perfect pose (ray drop and occlusion kept), to measure what the
+      rasterization and the sensor's view alone leave.
+    splits: generate only these splits, e.g. test,heldout (default: all); the terrains, routes and
+      frames are those of the same splits of the full dataset.
     progress: show a progress bar.
   """
   from omnistair.recon.generate import GenerateConfig, generate_dataset
@@ -35,7 +40,8 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
                          heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
                          workers=workers, source="pipeline", cell_statistic=cell_statistic,
-                         walk_in=walk_in, warmup=warmup)
+                         walk_in=walk_in, warmup=warmup, noiseless=noiseless,
+                         splits=None if splits is None else tuple(x.strip() for x in splits.split(",") if x.strip()))
     cfg.resolved_cell_statistic()
   except ValueError as e:
     print(f"omnistair data generate: {e}", file=sys.stderr)

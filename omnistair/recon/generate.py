@@ -27,7 +27,7 @@ import numpy as np
 
 from omnistair.grid import GRID
 from omnistair.perception.metrics import edge_flat_masks
-from omnistair.recon.dataset import FORMAT_VERSION, FrameArrays, write_shard
+from omnistair.recon.dataset import FORMAT_VERSION, SPLITS, FrameArrays, write_shard
 from omnistair.terrain.curriculum import (FAMILIES, NUM_LEVELS, CurriculumTerrainCfg, make_stairs,
                                           riser_for_level, sample_terrain)
 from omnistair.terrain.heights import height_at
@@ -77,9 +77,20 @@ class GenerateConfig:
   (on ``recon_w8``'s test split 0.99 of the cells are measured), and 2.5 s for a cold start. A 2.5 s
   walk-in, as in ``recon_w1``/``recon_w2`` (meta.json without this key), leaves about a third of the map
   unseen: the part behind the walk's start, which the head-mounted Mid-360 never had in view."""
+  noiseless: bool = False
+  """Pipeline source: no range noise and a perfect pose (``sim.pipeline.noiseless_sensing``; ray drop
+  and occlusion kept), to measure what the rasterization and the sensor's view alone leave."""
+
+  splits: tuple[str, ...] | None = None
+  """Generate only the terrains of these splits (None: all). The plan is unchanged, so e.g. the test
+  split alone holds the same terrains, routes and frames as the test split of the full dataset."""
 
   def __post_init__(self):
     self.resolved_warmup()  # validates
+    if self.splits is not None and (not self.splits or set(self.splits) - set(SPLITS)):
+      raise ValueError(f"splits must be a non-empty subset of {','.join(SPLITS)}; got {self.splits!r}")
+    if self.noiseless and self.source != "pipeline":
+      raise ValueError(f"noiseless needs the pipeline source (the {self.source} source has no sensor)")
 
   def resolved_warmup(self) -> float:
     """The warm-up in seconds: ``warmup``, else :data:`STEADY_STATE_WARMUP` with a walk-in and the
@@ -209,7 +220,7 @@ def _source(name: str) -> Callable:
 
 
 def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
-            walk_in: bool = False, warmup: float | None = None) -> FrameArrays:
+            walk_in: bool = False, warmup: float | None = None, noiseless: bool = False) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
@@ -217,6 +228,10 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
   kw = {"walk_in_warmup": True} if walk_in and source == "pipeline" else {}
   if source == "pipeline" and warmup is not None:
     kw["warmup"] = warmup
+  if source == "pipeline" and noiseless:
+    from omnistair.sim.pipeline import noiseless_sensing
+
+    kw["lidar_cfg"], kw["odom_cfg"] = noiseless_sensing()
   if cell_statistic is not None:
     from omnistair.perception.rolling_map import RollingMapCfg
     from omnistair.sim.pipeline import PipelineCfg
@@ -261,11 +276,12 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   """Write a dataset directory; returns its meta (also written to ``out/meta.json``)."""
   from tqdm import tqdm
 
-  jobs = plan_terrains(cfg)
+  plan = plan_terrains(cfg)
+  jobs = [j for j in plan if cfg.splits is None or j.split in cfg.splits]
   version = code_version()  # at the start: the code the workers run, whatever changes meanwhile
   out = Path(cfg.out)
   out.mkdir(parents=True, exist_ok=True)
-  pending: dict[str, list[FrameArrays]] = {s: [] for s in ("train", "val", "test", "heldout")}
+  pending: dict[str, list[FrameArrays]] = {s: [] for s in SPLITS}
   shards: dict[str, list[str]] = {s: [] for s in pending}
   counts = {s: 0 for s in pending}
 
@@ -283,7 +299,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
   stat, warmup = cfg.resolved_cell_statistic(), cfg.resolved_warmup()
-  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup) for j in jobs]
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup, cfg.noiseless) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None
@@ -313,7 +329,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}
                for s in counts},
     "terrains": [{"index": j.index, "split": j.split, "family": j.family, "level": j.level,
-                  "motion_seed": j.motion_seed, "frames": j.n_frames, "spec": j.spec} for j in jobs],
+                  "motion_seed": j.motion_seed, "frames": j.n_frames, "spec": j.spec} for j in plan],
   }
   (out / "meta.json").write_text(json.dumps(meta, indent=1, sort_keys=True))
   meta["wall_s"] = wall

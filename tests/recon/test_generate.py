@@ -143,3 +143,33 @@ def test_a_dataset_list_is_split_on_commas_and_blanks_dropped():
   assert dataset_dirs(" data/a, ,data/b ") == ["data/a", "data/b"]
   assert dataset_dirs("data/a") == ["data/a"]
   assert dataset_dirs(" , ") == []  # load_splits turns this into a DatasetError (tested above)
+
+
+def test_chosen_splits_alone_are_the_same_frames_as_in_the_full_dataset(tmp_path):
+  full = generate_dataset(_cfg(tmp_path / "full"), progress=False)
+  part = generate_dataset(_cfg(tmp_path / "part", splits=("test", "heldout")), progress=False)
+  assert part["splits"]["train"]["frames"] == 0 and part["splits"]["val"]["frames"] == 0
+  assert part["terrains"] == full["terrains"]  # the plan is unchanged, so families map as before
+  for split in ("test", "heldout"):
+    a, b = load_split(tmp_path / "full", split), load_split(tmp_path / "part", split)
+    assert len(a) == full["splits"][split]["frames"] > 0
+    for x, y in zip((a.raw, a.invalid, a.gt, a.terrain), (b.raw, b.invalid, b.gt, b.terrain)):
+      assert np.array_equal(x, y)
+  for bad in ((), ("test", "tset")):
+    with pytest.raises(ValueError, match="splits must be a non-empty subset"):
+      _cfg(tmp_path, splits=bad)
+
+
+@pytest.mark.slow
+def test_noiseless_sensing_reads_a_floor_exactly(tmp_path):
+  from omnistair.recon.generate import TerrainJob, run_job
+  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+
+  # flat floor, motion seed 1, 8 s walk-in (the whole map measured): with range noise and drift the
+  # floor reads within a few cm; with a perfect sensor and pose it reads exactly
+  job = TerrainJob(0, "train", "flat", 0, 1, 1, terrain_to_dict(TerrainSpec((), name="flat")))
+  noisy, exact = (run_job(job, "pipeline", True, "level", True, 8.0, q) for q in (False, True))
+  assert (~exact.invalid).mean() == 1.0 and (exact.gt == noisy.gt).all()
+  assert np.abs(exact.raw - exact.gt).max() < 1e-4 < np.abs(noisy.raw - noisy.gt).max()
+  with pytest.raises(ValueError, match="noiseless needs the pipeline source"):
+    _cfg(tmp_path, noiseless=True)
