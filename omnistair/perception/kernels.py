@@ -208,7 +208,9 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   of the cell's *supported* points (slots merged from >= 2 returns); a cell with single returns
   only takes the same statistic of those, so one stray return never sets a cell that has support.
   Beyond ``max_per_cell`` points a cell keeps the first ones (the running maximum for 'max').
-  Returns (height, invalid, confidence).
+  Returns (height, invalid, confidence, height_range): ``height_range`` is the range (max - min) of
+  the heights the statistic was taken over, 0 in invalid cells; a cell that a riser crosses holds
+  returns of both treads and reads about the riser height, a tread cell reads its noise.
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
@@ -258,6 +260,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
       nsing[i, j] += 1
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
+  height_range = np.zeros((nx, ny), np.float32)
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
@@ -270,6 +273,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         n = nsing[i, j]
       else:
         continue
+      height_range[i, j] = v[0, :n].max() - v[0, :n].min()
       height[i, j] = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
       invalid[i, j] = False
-  return height, invalid, conf_cell
+  return height, invalid, conf_cell, height_range

@@ -8,7 +8,10 @@ Layout of a dataset directory::
 * ``raw`` float32 [N, NX, NY]: sparse rolling-map heights in the foot frame, 0 in invalid cells;
 * ``invalid`` bool [N, NX, NY]; ``gt`` float32 [N, NX, NY]: ground truth in the same frame;
 * ``edge`` bool [N, NX, NY]: ``M_edge`` of ``gt`` (metrics.EDGE_THRESHOLD);
-* ``terrain`` int32 [N]: index into ``meta["terrains"]``; ``t`` float32 [N]: frame time (s).
+* ``terrain`` int32 [N]: index into ``meta["terrains"]``; ``t`` float32 [N]: frame time (s);
+* ``height_range`` float32 [N, NX, NY], optional (datasets made since it existed): the height range
+  of the returns each cell's statistic was taken over (``LocalMap.info["height_range"]``), 0 in
+  invalid cells. A split has it only if every shard has it.
 
 Splits are by terrain: every terrain (one terrain seed, one motion seed) belongs to exactly one
 of ``train``, ``val``, ``test``; ``heldout`` holds terrain families never used in training (narrow
@@ -30,6 +33,7 @@ from omnistair.grid import GRID
 
 SPLITS = ("train", "val", "test", "heldout")
 ARRAY_FIELDS = ("raw", "invalid", "gt", "edge", "terrain", "t")
+OPTIONAL_FIELDS = ("height_range",)
 FORMAT_VERSION = 1
 
 
@@ -47,18 +51,25 @@ class FrameArrays:
   edge: np.ndarray
   terrain: np.ndarray
   t: np.ndarray
+  height_range: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.raw.shape[0])
 
+  def _optional(self, fn) -> dict:
+    return {f: fn(getattr(self, f)) for f in OPTIONAL_FIELDS if getattr(self, f) is not None}
+
   def subset(self, idx: np.ndarray) -> "FrameArrays":
-    return FrameArrays(*(getattr(self, f)[idx] for f in ARRAY_FIELDS))
+    return FrameArrays(*(getattr(self, f)[idx] for f in ARRAY_FIELDS), **self._optional(lambda a: a[idx]))
 
   @staticmethod
   def concat(parts: list["FrameArrays"]) -> "FrameArrays":
+    """Frames of all parts in order; an optional field is kept only if every part has it."""
     if not parts:
       return FrameArrays.empty()
-    return FrameArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in ARRAY_FIELDS))
+    opt = {f: np.concatenate([getattr(p, f) for p in parts]) for f in OPTIONAL_FIELDS
+           if all(getattr(p, f) is not None for p in parts)}
+    return FrameArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in ARRAY_FIELDS), **opt)
 
   @staticmethod
   def empty() -> "FrameArrays":
@@ -82,7 +93,7 @@ def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def write_shard(path: Path, frames: FrameArrays) -> None:
-  write_npz_deterministic(path, {f: getattr(frames, f) for f in ARRAY_FIELDS})
+  write_npz_deterministic(path, {**{f: getattr(frames, f) for f in ARRAY_FIELDS}, **frames._optional(lambda a: a)})
 
 
 def read_shard(path: Path) -> FrameArrays:
@@ -91,13 +102,15 @@ def read_shard(path: Path) -> FrameArrays:
       missing = [f for f in ARRAY_FIELDS if f not in z.files]
       if missing:
         raise DatasetError(f"{path}: shard lacks arrays {missing}")
-      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS))
+      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS), **{f: z[f] for f in OPTIONAL_FIELDS if f in z.files})
   except (OSError, zipfile.BadZipFile, ValueError) as e:
     if isinstance(e, DatasetError):
       raise
     raise DatasetError(f"{path}: not a readable shard ({e})") from e
   if fr.raw.shape[1:] != GRID.shape or fr.gt.shape != fr.raw.shape or fr.invalid.shape != fr.raw.shape:
     raise DatasetError(f"{path}: arrays must be [N, {GRID.nx}, {GRID.ny}], got raw {fr.raw.shape}")
+  if fr.height_range is not None and fr.height_range.shape != fr.raw.shape:
+    raise DatasetError(f"{path}: height_range must have the shape of raw {fr.raw.shape}, got {fr.height_range.shape}")
   return fr
 
 

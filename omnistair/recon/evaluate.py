@@ -19,7 +19,8 @@ from omnistair.recon.compare import group_sums
 from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_families
 from omnistair.recon.references import raw_metrics, telea_inpaint
 
-Predictor = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+Predictor = Callable[..., tuple[np.ndarray, np.ndarray]]
+"""``predictor(raw, invalid, height_range=None) -> (height, edge probability)``, all [N, NX, NY]."""
 METRIC_KEYS = ("g_mse", "e_mae", "f_mae", "f_rgh")
 PAPER_TABLE2 = {
   "Baseline": {"g_mse": 2.05, "e_mae": 1.32, "f_mae": 5.57, "f_rgh": 2.57},
@@ -35,10 +36,13 @@ def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
   from omnistair.recon.train import load_checkpoint, predict
 
   model, ck = load_checkpoint(path)
-  return (lambda raw, inv: predict(model, raw, inv)), {"kind": "checkpoint", "path": str(path),
-                                                      "model": ck["net_config"]["model"], "params": ck.get("params"),
-                                                      "steps": ck.get("step"), "loss_terms": ck["loss_config"]["terms"],
-                                                      "wall_s": ck.get("wall_s"), "train_frames": ck.get("train_frames")}
+
+  def run(raw: np.ndarray, inv: np.ndarray, height_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    return predict(model, raw, inv, height_range)
+
+  return run, {"kind": "checkpoint", "path": str(path), "model": ck["net_config"]["model"], "params": ck.get("params"),
+               "steps": ck.get("step"), "loss_terms": ck["loss_config"]["terms"], "wall_s": ck.get("wall_s"),
+               "train_frames": ck.get("train_frames")}
 
 
 def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predictor, dict]:
@@ -48,8 +52,8 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
 
   runner = ReconRunner(path, num_threads=num_threads)
 
-  def run(raw: np.ndarray, inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    hs, es = [], []
+  def run(raw: np.ndarray, inv: np.ndarray, height_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    hs, es = [], []  # the exported models take no height range
     for s in range(0, len(raw), 256):
       r = runner.run(raw[s:s + 256], inv[s:s + 256])
       hs.append(r.height)
@@ -70,8 +74,8 @@ def model_predictor(spec: str) -> Predictor:
   if len(preds) == 1:
     return preds[0]
 
-  def run(raw: np.ndarray, inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    outs = [p(raw, inv) for p in preds]
+  def run(raw: np.ndarray, inv: np.ndarray, height_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    outs = [p(raw, inv, height_range) for p in preds]
     return np.mean([o[0] for o in outs], axis=0), np.mean([o[1] for o in outs], axis=0)
 
   return run
@@ -207,7 +211,7 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
     fr = load_split(data, split, max_frames)
     if len(fr) == 0:
       continue
-    pred = predictor(fr.raw, fr.invalid)[0] if predictor is not None else None
+    pred = predictor(fr.raw, fr.invalid, fr.height_range)[0] if predictor is not None else None
     rows = score_frames(pred, fr, name, references)
     entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
     if breakdowns and pred is not None:
@@ -265,7 +269,7 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
     idx = np.flatnonzero(fam == f)
     pick = np.sort(rng.choice(idx, size=min(per_family, len(idx)), replace=False))
     sub = fr.subset(pick)
-    pred, edge = predictor(sub.raw, sub.invalid)
+    pred, edge = predictor(sub.raw, sub.invalid, sub.height_range)
     fig, axes = plt.subplots(len(pick), 5, figsize=(13, 3.2 * len(pick)), squeeze=False)
     for r in range(len(pick)):
       lo, hi = float(sub.gt[r].min()) - 0.02, float(sub.gt[r].max()) + 0.02

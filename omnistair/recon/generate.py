@@ -237,12 +237,13 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
     from omnistair.sim.pipeline import PipelineCfg
 
     kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic))
-  raws, invs, gts, ts = [], [], [], []
+  raws, invs, gts, ts, ranges = [], [], [], [], []
   for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion, **kw):
     raws.append(np.asarray(fr.raw, np.float32))
     invs.append(np.asarray(fr.invalid, bool))
     gts.append(np.asarray(fr.gt, np.float32))
     ts.append(float(fr.t))
+    ranges.append(getattr(fr, "height_range", None))
   if len(raws) != job.n_frames:
     raise RuntimeError(f"terrain {job.index}: source {source} gave {len(raws)} of {job.n_frames} frames")
   raw, inv, gt = np.stack(raws), np.stack(invs), np.stack(gts)
@@ -250,7 +251,11 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
   if not (np.isfinite(raw).all() and np.isfinite(gt).all()):
     raise RuntimeError(f"terrain {job.index}: source {source} produced NaN/inf heights")
   edge, _ = edge_flat_masks(gt)
-  return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32))
+  height_range = None
+  if all(r is not None for r in ranges):
+    height_range = np.where(inv, 0.0, np.stack(ranges)).astype(np.float32)
+  return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32),
+                     height_range)
 
 
 def code_version() -> str:

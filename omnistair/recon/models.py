@@ -1,7 +1,8 @@
 """Reconstruction networks on the 28 x 20 grid: EGAU (Eq. (11)) and the late-branching baseline.
 
 Both take ``height`` [B, NX, NY] (metres, 0 in invalid cells) and ``invalid`` [B, NX, NY] (bool or
-0/1) and return ``(height_pred [B, NX, NY] metres, edge_logit [B, NX, NY])``.
+0/1), with ``input_height_range`` also ``height_range`` [B, NX, NY] (m), and return
+``(height_pred [B, NX, NY] metres, edge_logit [B, NX, NY])``.
 
 Input normalisation (shared, recorded in the ONNX metadata): the network sees two channels,
 ``valid * height / height_scale`` and ``invalid``. With ``residual_input`` the height output is
@@ -53,6 +54,9 @@ class NetConfig:
   residual_input: bool = True
   head_channels: int = 32
   """Baseline only: width of the 3 x 3 conv block of each late head."""
+  input_height_range: bool = False
+  """A third input channel: each cell's height range (``LocalMap.info["height_range"]``) / height_scale,
+  which marks the cells a riser crosses; the network then needs it at every call."""
 
 
 def egau_config(width: int = 26, **kw) -> NetConfig:
@@ -133,13 +137,19 @@ class _ReconNet(nn.Module):
     if len(cfg.encoder_channels) != len(cfg.decoder_channels):
       raise ValueError("encoder_channels and decoder_channels must have one width per level")
     self.cfg = cfg
-    self.encoder = Encoder(2, cfg.encoder_channels)
+    self.encoder = Encoder(3 if cfg.input_height_range else 2, cfg.encoder_channels)
 
-  def _inputs(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+  def _inputs(self, height: torch.Tensor, invalid: torch.Tensor,
+              height_range: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
     inv = invalid.to(height.dtype)
     measured = height * (1.0 - inv)
-    x = torch.stack([measured / self.cfg.height_scale, inv], dim=1)
-    return x, measured
+    ch = [measured / self.cfg.height_scale, inv]
+    if self.cfg.input_height_range:
+      if height_range is None:
+        raise ValueError("this network takes the cell height range as a third input (input_height_range); "
+                         "none was given (datasets made before it existed lack it)")
+      ch.append(height_range.to(height.dtype) * (1.0 - inv) / self.cfg.height_scale)
+    return torch.stack(ch, dim=1), measured
 
   def _height_out(self, head: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
     out = self.cfg.height_scale * head[:, 0]
@@ -166,8 +176,9 @@ class EGAU(_ReconNet):
     self.height_head = nn.Conv2d(dec[-1], 1, 1)
     self.edge_head = nn.Conv2d(edge[-1], 1, 1)
 
-  def forward(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    x, measured = self._inputs(height, invalid)
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor,
+              height_range: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    x, measured = self._inputs(height, invalid, height_range)
     skips = list(reversed(self.encoder(x)))  # F_enc^(1) .. F_enc^(4)
     f_e = f_h = None
     for lvl, skip in enumerate(skips):
@@ -200,8 +211,9 @@ class LateBranchUNet(_ReconNet):
     self.height_head = head()
     self.edge_head = head()
 
-  def forward(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    x, measured = self._inputs(height, invalid)
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor,
+              height_range: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    x, measured = self._inputs(height, invalid, height_range)
     skips = list(reversed(self.encoder(x)))
     f = None
     for lvl, skip in enumerate(skips):
@@ -234,7 +246,7 @@ def count_macs(model: nn.Module) -> int:
   was_training = model.training
   model.eval()
   with torch.no_grad():
-    model(torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape))
+    model(torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape))
   model.train(was_training)
   for h in hs:
     h.remove()

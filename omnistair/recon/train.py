@@ -62,6 +62,9 @@ class TrainConfig:
   max_minutes: float | None = None
   ema_decay: float | None = None
   """Keep an exponential moving average of the weights with this decay (e.g. 0.999), or none."""
+  height_range: bool = False
+  """Feed the cell height range to the network as a third input (``NetConfig.input_height_range``);
+  the data must have it."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -69,7 +72,7 @@ class TrainConfig:
 
 
 def net_config_for(cfg: TrainConfig) -> NetConfig:
-  net = default_config(cfg.model)
+  net = dataclasses.replace(default_config(cfg.model), input_height_range=cfg.height_range)
   if cfg.width is not None:
     w = cfg.width
     ch = (w, 2 * w, 4 * w, 8 * w)
@@ -92,19 +95,25 @@ def seed_everything(seed: int) -> None:
   torch.manual_seed(seed)
 
 
-def _tensors(fr: FrameArrays, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _tensors(fr: FrameArrays, device: torch.device) -> tuple[torch.Tensor, ...]:
+  """(raw, invalid, gt, height range or None) on the device."""
+  hr = None if fr.height_range is None else torch.from_numpy(fr.height_range).to(device)
   return (torch.from_numpy(fr.raw).to(device), torch.from_numpy(fr.invalid).to(device),
-          torch.from_numpy(fr.gt).to(device))
+          torch.from_numpy(fr.gt).to(device), hr)
 
 
 @torch.no_grad()
-def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray, batch: int = 512,
-            device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
-  """(height, edge probability) float32 [N, NX, NY] of a model in eval mode."""
+def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray, height_range: np.ndarray | None = None,
+            batch: int = 512, device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+  """(height, edge probability) float32 [N, NX, NY] of a model in eval mode; ``height_range`` [N, NX, NY]
+  is passed on only to a network that takes it."""
   model.eval()
   hs, es = [], []
+  takes_range = getattr(getattr(model, "cfg", None), "input_height_range", False)
   for s in range(0, len(raw), batch):
-    h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device))
+    hr = torch.from_numpy(height_range[s:s + batch]).to(device) if takes_range and height_range is not None else None
+    h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device),
+                 hr)
     hs.append(h.float().cpu().numpy())
     es.append(torch.sigmoid(e).float().cpu().numpy())
   if not hs:
@@ -190,7 +199,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
 
 
 def evaluate_arrays(model: torch.nn.Module, fr: FrameArrays, device: torch.device | str = "cpu") -> dict[str, float]:
-  pred, _ = predict(model, fr.raw, fr.invalid, device=device)
+  pred, _ = predict(model, fr.raw, fr.invalid, fr.height_range, device=device)
   return map_metrics(pred, fr.gt)
 
 
@@ -241,7 +250,10 @@ def train(cfg: TrainConfig) -> dict:
   val_fr = load_splits(cfg.data, "val", cfg.val_frames)
   if len(train_fr) == 0:
     raise ValueError(f"{cfg.data}: the train split is empty")
-  raw, inv, gt = _tensors(train_fr, device)
+  if net.input_height_range and (train_fr.height_range is None or (len(val_fr) and val_fr.height_range is None)):
+    raise ValueError(f"{cfg.data}: the data has no cell height range (made before it existed); "
+                     "generate it again to train with height_range")
+  raw, inv, gt, hrange = _tensors(train_fr, device)
   n = len(train_fr)
   writer = SummaryWriter(log_dir=str(out))
   writer.add_text("config", f"```\n{cfg}\n{net}\nparams={count_parameters(model)}\n```", step)
@@ -267,12 +279,14 @@ def train(cfg: TrainConfig) -> dict:
   while step < cfg.steps:
     idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
     h, m, g = raw[idx], inv[idx], gt[idx]
+    r = hrange[idx] if net.input_height_range else None
     if cfg.flip_augment:
       flip = torch.rand(cfg.batch_size, generator=gen) < 0.5
       h = torch.where(flip[:, None, None], h.flip(-1), h)
       m = torch.where(flip[:, None, None], m.flip(-1), m)
       g = torch.where(flip[:, None, None], g.flip(-1), g)
-    pred, logit = model(h, m)
+      r = torch.where(flip[:, None, None], r.flip(-1), r) if r is not None else None
+    pred, logit = model(h, m, r)
     loss, terms = region_loss(pred, logit, g, cfg.loss, invalid=m)
     opt.zero_grad(set_to_none=True)
     loss.backward()

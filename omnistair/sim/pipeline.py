@@ -199,6 +199,7 @@ class FrameSample:
   gt: np.ndarray  # [NX, NY] float32
   t: float
   info: dict
+  height_range: np.ndarray | None = None  # [NX, NY] float32, height range of each cell's returns (0 where invalid)
 
 
 def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float, float], float]:
@@ -295,7 +296,8 @@ def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motio
     lm = step.local
     yield FrameSample(lm.height.copy(), lm.invalid.copy(), step.gt, step.t,
                       {"seed": seed, "segment": step.segment, "terrain": spec.name, "route_ok": ok,
-                       "base_pos": step.base_pos.tolist(), "yaw": step.frame_true.yaw})
+                       "base_pos": step.base_pos.tolist(), "yaw": step.frame_true.yaw},
+                      lm.info.get("height_range"))
     produced += 1
     if produced >= n_frames:
       return

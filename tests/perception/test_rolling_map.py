@@ -49,6 +49,21 @@ def test_one_step_of_known_height_in_foot_frame():
   assert np.all(np.abs(lm2.height[xs > -0.2 + 0.025]) < 1e-6)
 
 
+def test_height_range_flags_the_cells_a_riser_crosses():
+  m = RollingMap()
+  step = lambda x, y: np.where(x >= 0.215, 0.15, 0.0)  # inside the cell [0.20, 0.25)
+  for k in range(3):
+    m.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  lm = m.extract(frame_at(), 0.3)
+  xs = GRID.x_centers()
+  crossed = np.isclose(xs, 0.225)
+  np.testing.assert_allclose(lm.info["height_range"][crossed], 0.15, atol=1e-5)  # both treads' returns
+  np.testing.assert_allclose(lm.info["height_range"][~crossed], 0.0, atol=1e-5)  # one tread each
+  assert lm.info["height_range"].dtype == np.float32 and lm.info["height_range"].shape == GRID.shape
+  far = m.extract(frame_at(x=5.0), 0.3)  # nothing mapped there: invalid cells height_range 0
+  assert far.invalid.all() and (far.info["height_range"] == 0).all()
+
+
 def test_single_outlier_does_not_change_a_cell():
   m = RollingMap()
   for k in range(3):

@@ -88,6 +88,9 @@ def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
   med = run_job(job, "pipeline", True, "median")
   lev = run_job(job, "pipeline", True, "level")
   assert (med.invalid == lev.invalid).all() and (med.gt == lev.gt).all()  # same route, same cells
+  # the rolling map's cell height range comes along: 0 in invalid cells, about a riser where one crosses
+  assert lev.height_range.shape == lev.raw.shape and (lev.height_range[lev.invalid] == 0).all()
+  assert 0.1 < lev.height_range.max() < 0.2 and np.median(lev.height_range[~lev.invalid]) < 0.02
   assert not np.array_equal(med.raw, lev.raw)  # cells crossed by a riser read differently
   assert _cfg(tmp_path, source="pipeline", cell_statistic="level").resolved_cell_statistic() == "level"
   assert _cfg(tmp_path, source="pipeline").resolved_cell_statistic() in ("median", "level")
@@ -173,3 +176,21 @@ def test_noiseless_sensing_reads_a_floor_exactly(tmp_path):
   assert np.abs(exact.raw - exact.gt).max() < 1e-4 < np.abs(noisy.raw - noisy.gt).max()
   with pytest.raises(ValueError, match="noiseless needs the pipeline source"):
     _cfg(tmp_path, noiseless=True)
+
+
+def test_shards_keep_the_height_range_when_every_part_has_it(tmp_path):
+  from omnistair.recon.dataset import FrameArrays, write_shard
+
+  generate_dataset(_cfg(tmp_path / "d", frames=20), progress=False)
+  fr = load_split(tmp_path / "d", "train")
+  assert fr.height_range is None  # the synthetic source has no map
+  hr = np.where(fr.invalid, 0.0, 0.01).astype(np.float32)
+  with_range = FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr)
+  write_shard(tmp_path / "s.npz", with_range)
+  back = read_shard(tmp_path / "s.npz")
+  assert np.array_equal(back.height_range, hr) and np.array_equal(back.subset(np.arange(3)).height_range, hr[:3])
+  assert np.array_equal(FrameArrays.concat([with_range, with_range]).height_range, np.concatenate([hr, hr]))
+  assert FrameArrays.concat([with_range, fr]).height_range is None  # not every part has it
+  write_shard(tmp_path / "bad.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr[:, :3]))
+  with pytest.raises(DatasetError, match="height_range must have the shape"):
+    read_shard(tmp_path / "bad.npz")

@@ -66,3 +66,21 @@ def test_residual_input_passes_measured_cells_through_a_zero_head():
 def test_unknown_model_is_rejected():
   with pytest.raises(ValueError, match="must be one of"):
     build_model(NetConfig(model="unet3d"))
+
+
+@pytest.mark.parametrize("cfg", [egau_config(8, input_height_range=True), baseline_config(8, input_height_range=True)])
+def test_a_network_with_the_height_range_input_uses_it_and_requires_it(cfg):
+  model = build_model(cfg).eval()
+  assert model.encoder.blocks[0][0].in_channels == 3
+  h = torch.randn(2, NX, NY) * 0.1
+  inv = torch.rand(2, NX, NY) < 0.3
+  flat, riser = torch.zeros(2, NX, NY), torch.zeros(2, NX, NY)
+  riser[:, 14] = 0.15  # one row of cells crossed by a riser
+  with torch.no_grad():
+    a, b = model(h, inv, flat)[0], model(h, inv, riser)[0]
+    c = model(h, inv, torch.where(inv, torch.full_like(riser, 9.0), flat))[0]  # garbage in invalid cells
+  assert not torch.allclose(a, b) and torch.equal(a, c)
+  with pytest.raises(ValueError, match="height range as a third input"):
+    model(h, inv)
+  plain = build_model(egau_config(8) if cfg.model == "egau" else baseline_config(8))
+  assert plain.encoder.blocks[0][0].in_channels == 2

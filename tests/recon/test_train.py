@@ -105,3 +105,45 @@ def test_weight_average_leaves_the_trained_weights_alone_and_loads_with_ema_suff
              for k in ema)
   with pytest.raises(CheckpointError, match="kept no weight average"):
     train(_cfg(synthetic_data, tmp_path / "plain", ema_decay=0.9, resume=True, steps=8))
+
+
+def _with_height_range(src, dst):
+  """A copy of a dataset whose shards also hold a height range (here |raw - gt| on measured cells)."""
+  import shutil
+
+  import numpy as np
+
+  from omnistair.recon.dataset import read_shard, write_shard
+
+  shutil.copytree(src, dst)
+  for p in sorted(dst.rglob("*.npz")):
+    fr = read_shard(p)
+    fr.height_range = np.where(fr.invalid, 0.0, np.abs(fr.raw - fr.gt)).astype(np.float32)
+    write_shard(p, fr)
+  return dst
+
+
+def test_training_with_the_height_range_input(synthetic_data, tmp_path):
+  from omnistair.recon.dataset import load_split
+  from omnistair.recon.evaluate import checkpoint_predictor
+  from omnistair.recon.export import export_onnx
+
+  with pytest.raises(ValueError, match="no cell height range"):
+    train(_cfg(synthetic_data, tmp_path / "a", height_range=True))
+  data = _with_height_range(synthetic_data, tmp_path / "hr")
+  fr = load_split(data, "test")
+  assert fr.height_range is not None and fr.height_range.shape == fr.raw.shape
+  s = train(_cfg(data, tmp_path / "b", height_range=True))
+  model, ck = load_checkpoint(s["checkpoint"])
+  assert ck["net_config"]["input_height_range"] and model.encoder.blocks[0][0].in_channels == 3
+  pred, _ = checkpoint_predictor(s["checkpoint"])
+  h1, h2 = pred(fr.raw, fr.invalid, fr.height_range)[0], pred(fr.raw, fr.invalid, 0 * fr.height_range)[0]
+  assert h1.shape == fr.raw.shape and not (h1 == h2).all()
+  with pytest.raises(ValueError, match="height range as a third input"):
+    pred(fr.raw, fr.invalid)
+  with pytest.raises(ValueError, match="cannot be exported yet"):
+    export_onnx(s["checkpoint"], tmp_path / "m.onnx")
+  # a plain network trained on the same data ignores the range
+  p = train(_cfg(data, tmp_path / "c"))
+  plain, _ = checkpoint_predictor(p["checkpoint"])
+  assert (plain(fr.raw, fr.invalid, fr.height_range)[0] == plain(fr.raw, fr.invalid)[0]).all()
