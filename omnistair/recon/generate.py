@@ -83,7 +83,8 @@ class GenerateConfig:
 
   splits: tuple[str, ...] | None = None
   """Generate only the terrains of these splits (None: all). The plan is unchanged, so e.g. the test
-  split alone holds the same terrains, routes and frames as the test split of the full dataset."""
+  split alone holds the same terrains, routes and frames as the test split of the full dataset;
+  meta.json lists every planned terrain, and its split counts say which were generated."""
 
   def __post_init__(self):
     self.resolved_warmup()  # validates
