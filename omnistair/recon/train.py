@@ -95,9 +95,9 @@ def seed_everything(seed: int) -> None:
   torch.manual_seed(seed)
 
 
-def _tensors(fr: FrameArrays, device: torch.device) -> tuple[torch.Tensor, ...]:
-  """(raw, invalid, gt, height range or None) on the device."""
-  hr = None if fr.height_range is None else torch.from_numpy(fr.height_range).to(device)
+def _tensors(fr: FrameArrays, device: torch.device, height_range: bool = False) -> tuple[torch.Tensor, ...]:
+  """(raw, invalid, gt, height range if asked for and present, else None) on the device."""
+  hr = torch.from_numpy(fr.height_range).to(device) if height_range and fr.height_range is not None else None
   return (torch.from_numpy(fr.raw).to(device), torch.from_numpy(fr.invalid).to(device),
           torch.from_numpy(fr.gt).to(device), hr)
 
@@ -233,7 +233,7 @@ def train(cfg: TrainConfig) -> dict:
   step, history, elapsed_before = 0, [], 0.0
   if cfg.resume and ckpt_path.exists():
     _, ck = load_checkpoint(ckpt_path, device)
-    if ck["net_config"] != asdict(net):
+    if asdict(_net_config_from(ck["net_config"])) != asdict(net):  # keys added since default as before
       raise CheckpointError(f"{ckpt_path}: resume with a different network config")
     model.load_state_dict(ck["model"])
     opt.load_state_dict(ck["optimizer"])
@@ -253,7 +253,7 @@ def train(cfg: TrainConfig) -> dict:
   if net.input_height_range and (train_fr.height_range is None or (len(val_fr) and val_fr.height_range is None)):
     raise ValueError(f"{cfg.data}: the data has no cell height range (made before it existed); "
                      "generate it again to train with height_range")
-  raw, inv, gt, hrange = _tensors(train_fr, device)
+  raw, inv, gt, hrange = _tensors(train_fr, device, net.input_height_range)
   n = len(train_fr)
   writer = SummaryWriter(log_dir=str(out))
   writer.add_text("config", f"```\n{cfg}\n{net}\nparams={count_parameters(model)}\n```", step)
