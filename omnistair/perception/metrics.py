@@ -194,10 +194,10 @@ def edge_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarray) 
   err = _error(pred, gt)
   classes = edge_classes(gt, invalid)
   out = _class_breakdown(np.abs(err), classes, "e_mae")
-  for k, m in classes.items():
-    e = err[m]
-    out[k]["signed"] = float(e.mean()) if e.size else float("nan")
-    out[k]["gross"] = float((np.abs(e) > GROSS_EDGE_ERROR).mean()) if e.size else float("nan")
+  signed = _class_breakdown(err, classes, "signed")
+  gross = _class_breakdown((np.abs(err) > GROSS_EDGE_ERROR).astype(np.float64), classes, "gross")
+  for k in out:
+    out[k]["signed"], out[k]["gross"] = signed[k]["signed"], gross[k]["gross"]
   return out
 
 
