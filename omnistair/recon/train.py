@@ -106,12 +106,11 @@ def _tensors(fr: FrameArrays, device: torch.device, height_range: bool = False) 
 def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray, height_range: np.ndarray | None = None,
             batch: int = 512, device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
   """(height, edge probability) float32 [N, NX, NY] of a model in eval mode; ``height_range`` [N, NX, NY]
-  is passed on only to a network that takes it."""
+  goes to the network, which uses it only if it takes it (``NetConfig.input_height_range``)."""
   model.eval()
   hs, es = [], []
-  takes_range = getattr(getattr(model, "cfg", None), "input_height_range", False)
   for s in range(0, len(raw), batch):
-    hr = torch.from_numpy(height_range[s:s + batch]).to(device) if takes_range and height_range is not None else None
+    hr = torch.from_numpy(height_range[s:s + batch]).to(device) if height_range is not None else None
     h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device),
                  hr)
     hs.append(h.float().cpu().numpy())
@@ -279,7 +278,7 @@ def train(cfg: TrainConfig) -> dict:
   while step < cfg.steps:
     idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
     h, m, g = raw[idx], inv[idx], gt[idx]
-    r = hrange[idx] if net.input_height_range else None
+    r = hrange[idx] if hrange is not None else None  # only there for a network that takes it
     if cfg.flip_augment:
       flip = torch.rand(cfg.batch_size, generator=gen) < 0.5
       h = torch.where(flip[:, None, None], h.flip(-1), h)
