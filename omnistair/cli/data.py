@@ -34,6 +34,7 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
       frames are those of the same splits of the full dataset.
     progress: show a progress bar.
   """
+  from omnistair.cli.flags import comma_list
   from omnistair.recon.generate import GenerateConfig, generate_dataset
 
   try:
@@ -41,7 +42,7 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
                          heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
                          workers=workers, source="pipeline", cell_statistic=cell_statistic,
                          walk_in=walk_in, warmup=warmup, noiseless=noiseless,
-                         splits=None if splits is None else tuple(x.strip() for x in splits.split(",") if x.strip()))
+                         splits=None if splits is None else comma_list(splits))
     cfg.resolved_cell_statistic()
   except ValueError as e:
     print(f"omnistair data generate: {e}", file=sys.stderr)

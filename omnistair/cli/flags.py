@@ -6,3 +6,8 @@ import tyro
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json", help="print JSON instead of a table")]
 """`--json`: machine-readable output (keys documented in docs/cli.md)."""
+
+
+def comma_list(text: str) -> tuple[str, ...]:
+  """Items of a comma-separated flag value, stripped, blanks dropped ("a, b," -> ("a", "b"))."""
+  return tuple(x.strip() for x in text.split(",") if x.strip())

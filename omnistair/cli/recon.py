@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from omnistair.cli.flags import comma_list
+
 TARGET_LATENCY_MS = 2.0
 """The paper's onboard figure (2 ms on an Orin NX GPU), asked of one CPU core here."""
 
@@ -101,7 +103,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
     return 2
   pred, info = checkpoint_predictor(checkpoint) if checkpoint else onnx_predictor(onnx)
   name = info.get("model") or "network"
-  res = run_eval(pred, data, tuple(s.strip() for s in split.split(",") if s.strip()), name=name,
+  res = run_eval(pred, data, comma_list(split), name=name,
                  max_frames=max_frames)
   if figures:
     info["figures"] = save_figures(pred, data, figures)
@@ -148,7 +150,7 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
   from omnistair.recon.compare import comparison_markdown, group_sums, load_scored_frames, paired_bootstrap
   from omnistair.recon.evaluate import model_predictor
 
-  paths = [m.strip() for m in models.split(",") if m.strip()]
+  paths = list(comma_list(models))
   names = paths if labels is None else [x.strip() for x in labels.split(",")]
   if len(paths) < 2 or len(names) != len(paths) or len(set(names)) != len(names):
     print(f"omnistair recon compare: need two or more models and as many distinct labels; got {len(paths)} "
