@@ -159,10 +159,10 @@ def _sort_by_height(h, px, py):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
-  """Height of the level whose points' xy centroid is nearest the cell centre (cx, cy).
+  """(height, centroid x, centroid y) of the level whose points' xy centroid is nearest the cell centre (cx, cy).
 
   The heights [n] are split into levels where the sorted heights jump by more than ``gap``; the
-  result is the median height of the chosen level. For a cell split by a straight riser into two
+  height is the median of the chosen level. For a cell split by a straight riser into two
   uniformly sampled treads, the tread holding the centre has the nearer centroid. Sorts the
   three arrays in place.
   """
@@ -170,6 +170,8 @@ def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
   n = h.shape[0]
   best_d = np.inf
   best = 0.0
+  best_x = cx
+  best_y = cy
   start = 0
   sx = 0.0
   sy = 0.0
@@ -183,19 +185,21 @@ def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
         best_d = d
         mid = start + m // 2
         best = h[mid] if m % 2 else 0.5 * (h[mid - 1] + h[mid])
+        best_x = sx / m
+        best_y = sy / m
       start = q + 1
       sx = 0.0
       sy = 0.0
-  return best
+  return best, best_x, best_y
 
 
 @njit(cache=True, nogil=True)
 def _cell_value(h, px, py, cx, cy, mode, gap):  # pragma: no cover - compiled
-  if mode == STAT_MAX:
-    return h.max()
+  """(height, centroid x, centroid y) of the points the cell statistic chose (all of them but for 'level')."""
   if mode == STAT_LEVEL:
     return level_statistic(h, px, py, cx, cy, gap)
-  return np.median(h)
+  value = h.max() if mode == STAT_MAX else np.median(h)
+  return value, px.mean(), py.mean()
 
 
 @njit(cache=True, nogil=True)
@@ -208,9 +212,13 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   of the cell's *supported* points (slots merged from >= 2 returns); a cell with single returns
   only takes the same statistic of those, so one stray return never sets a cell that has support.
   Beyond ``max_per_cell`` points a cell keeps the first ones (the running maximum for 'max').
-  Returns (height, invalid, confidence, height_range): ``height_range`` is the range (max - min) of
-  the heights the statistic was taken over, 0 in invalid cells; a cell that a riser crosses holds
-  returns of both treads and reads about the riser height, a tread cell reads its noise.
+  Returns (height, invalid, confidence, height_range, offset): ``height_range`` is the range (max - min)
+  of the heights the statistic was taken over, 0 in invalid cells; a cell that a riser crosses holds
+  returns of both treads and reads about the riser height, a tread cell reads its noise. ``offset``
+  [nx, ny, 2] is the xy centroid of the points the statistic chose (for 'level' the chosen level),
+  relative to the cell centre in cells (in [-0.5, 0.5]), 0 in invalid cells: a cell whose height
+  comes from a sliver of an upper tread at its side reads far off centre, a fully seen tread cell
+  near 0.
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
@@ -261,6 +269,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
   height_range = np.zeros((nx, ny), np.float32)
+  offset = np.zeros((nx, ny, 2), np.float32)
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
@@ -274,6 +283,8 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
       else:
         continue
       height_range[i, j] = v[0, :n].max() - v[0, :n].min()
-      height[i, j] = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
+      height[i, j], mx, my = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
+      offset[i, j, 0] = (mx - cx) / res
+      offset[i, j, 1] = (my - cy) / res
       invalid[i, j] = False
-  return height, invalid, conf_cell, height_range
+  return height, invalid, conf_cell, height_range, offset

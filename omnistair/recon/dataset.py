@@ -11,7 +11,11 @@ Layout of a dataset directory::
 * ``terrain`` int32 [N]: index into ``meta["terrains"]``; ``t`` float32 [N]: frame time (s);
 * ``height_range`` float32 [N, NX, NY], optional (datasets made since it existed): the height range
   of the returns each cell's statistic was taken over (``LocalMap.info["height_range"]``), 0 in
-  invalid cells. A split has it only if every shard has it.
+  invalid cells;
+* ``cell_offset`` float32 [N, NX, NY, 2], optional: the xy centroid of the returns the statistic
+  chose, relative to the cell centre, in cells (``LocalMap.info["cell_offset"]``), 0 in invalid cells.
+
+A split has an optional array only if every shard has it.
 
 Splits are by terrain: every terrain (one terrain seed, one motion seed) belongs to exactly one
 of ``train``, ``val``, ``test``; ``heldout`` holds terrain families never used in training (narrow
@@ -33,7 +37,9 @@ from omnistair.grid import GRID
 
 SPLITS = ("train", "val", "test", "heldout")
 ARRAY_FIELDS = ("raw", "invalid", "gt", "edge", "terrain", "t")
-OPTIONAL_FIELDS = ("height_range",)
+OPTIONAL_FIELDS = ("height_range", "cell_offset")
+OPTIONAL_TRAILING = {"height_range": (), "cell_offset": (2,)}
+"""Shape of an optional array after [N, NX, NY]."""
 FORMAT_VERSION = 1
 
 
@@ -52,12 +58,17 @@ class FrameArrays:
   terrain: np.ndarray
   t: np.ndarray
   height_range: np.ndarray | None = None
+  cell_offset: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.raw.shape[0])
 
   def _optional(self, fn) -> dict:
     return {f: fn(getattr(self, f)) for f in OPTIONAL_FIELDS if getattr(self, f) is not None}
+
+  def cell_inputs(self) -> dict[str, np.ndarray]:
+    """The optional per-cell arrays present, by name (what a network's ``cell_inputs`` draw on)."""
+    return self._optional(lambda a: a)
 
   def subset(self, idx: np.ndarray) -> "FrameArrays":
     return FrameArrays(*(getattr(self, f)[idx] for f in ARRAY_FIELDS), **self._optional(lambda a: a[idx]))
@@ -93,7 +104,7 @@ def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def write_shard(path: Path, frames: FrameArrays) -> None:
-  write_npz_deterministic(path, {**{f: getattr(frames, f) for f in ARRAY_FIELDS}, **frames._optional(lambda a: a)})
+  write_npz_deterministic(path, {**{f: getattr(frames, f) for f in ARRAY_FIELDS}, **frames.cell_inputs()})
 
 
 def read_shard(path: Path) -> FrameArrays:
@@ -109,8 +120,10 @@ def read_shard(path: Path) -> FrameArrays:
     raise DatasetError(f"{path}: not a readable shard ({e})") from e
   if fr.raw.shape[1:] != GRID.shape or fr.gt.shape != fr.raw.shape or fr.invalid.shape != fr.raw.shape:
     raise DatasetError(f"{path}: arrays must be [N, {GRID.nx}, {GRID.ny}], got raw {fr.raw.shape}")
-  if fr.height_range is not None and fr.height_range.shape != fr.raw.shape:
-    raise DatasetError(f"{path}: height_range must have the shape of raw {fr.raw.shape}, got {fr.height_range.shape}")
+  for f, a in fr.cell_inputs().items():
+    want = fr.raw.shape + OPTIONAL_TRAILING[f]
+    if a.shape != want:
+      raise DatasetError(f"{path}: {f} must have shape {want}, got {a.shape}")
   return fr
 
 

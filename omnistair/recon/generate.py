@@ -27,7 +27,7 @@ import numpy as np
 
 from omnistair.grid import GRID
 from omnistair.perception.metrics import edge_flat_masks
-from omnistair.recon.dataset import FORMAT_VERSION, SPLITS, FrameArrays, write_shard
+from omnistair.recon.dataset import FORMAT_VERSION, OPTIONAL_FIELDS, SPLITS, FrameArrays, write_shard
 from omnistair.terrain.curriculum import (FAMILIES, NUM_LEVELS, CurriculumTerrainCfg, make_stairs,
                                           riser_for_level, sample_terrain)
 from omnistair.terrain.heights import height_at
@@ -238,13 +238,15 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
     from omnistair.sim.pipeline import PipelineCfg
 
     kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic))
-  raws, invs, gts, ts, ranges = [], [], [], [], []
+  raws, invs, gts, ts = [], [], [], []
+  optional = {f: [] for f in OPTIONAL_FIELDS}
   for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion, **kw):
     raws.append(np.asarray(fr.raw, np.float32))
     invs.append(np.asarray(fr.invalid, bool))
     gts.append(np.asarray(fr.gt, np.float32))
     ts.append(float(fr.t))
-    ranges.append(getattr(fr, "height_range", None))
+    for f, got in optional.items():
+      got.append(getattr(fr, f, None))
   if len(raws) != job.n_frames:
     raise RuntimeError(f"terrain {job.index}: source {source} gave {len(raws)} of {job.n_frames} frames")
   raw, inv, gt = np.stack(raws), np.stack(invs), np.stack(gts)
@@ -252,11 +254,13 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
   if not (np.isfinite(raw).all() and np.isfinite(gt).all()):
     raise RuntimeError(f"terrain {job.index}: source {source} produced NaN/inf heights")
   edge, _ = edge_flat_masks(gt)
-  height_range = None
-  if all(r is not None for r in ranges):
-    height_range = np.where(inv, 0.0, np.stack(ranges)).astype(np.float32)
-  return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32),
-                     height_range)
+  kept = {f: _zero_invalid(np.stack(got), inv) for f, got in optional.items() if all(a is not None for a in got)}
+  return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32), **kept)
+
+
+def _zero_invalid(a: np.ndarray, inv: np.ndarray) -> np.ndarray:
+  """A per-cell array [N, NX, NY, ...] as float32 with 0 in invalid cells."""
+  return np.where(inv.reshape(inv.shape + (1,) * (a.ndim - inv.ndim)), 0.0, a).astype(np.float32)
 
 
 def code_version() -> str:

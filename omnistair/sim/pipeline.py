@@ -200,6 +200,7 @@ class FrameSample:
   t: float
   info: dict
   height_range: np.ndarray | None = None  # [NX, NY] float32, height range of each cell's returns (0 where invalid)
+  cell_offset: np.ndarray | None = None  # [NX, NY, 2] float32, centroid of the chosen returns off the cell centre (cells)
 
 
 def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float, float], float]:
@@ -297,7 +298,7 @@ def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motio
     yield FrameSample(lm.height.copy(), lm.invalid.copy(), step.gt, step.t,
                       {"seed": seed, "segment": step.segment, "terrain": spec.name, "route_ok": ok,
                        "base_pos": step.base_pos.tolist(), "yaw": step.frame_true.yaw},
-                      lm.info.get("height_range"))
+                      lm.info.get("height_range"), lm.info.get("cell_offset"))
     produced += 1
     if produced >= n_frames:
       return

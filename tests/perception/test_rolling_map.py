@@ -223,6 +223,37 @@ def test_extra_columns_such_as_intensity_are_ignored():
   np.testing.assert_allclose(lm.height, 0.2, atol=1e-6)
 
 
+def test_cell_offset_is_the_centroid_of_the_chosen_returns_off_the_cell_centre():
+  m = RollingMap()
+  for k in range(3):
+    m.fuse(plane_points(lambda x, y: np.full_like(x, 0.1), seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  off = m.extract(frame_at(), 0.3).info["cell_offset"]
+  assert off.dtype == np.float32 and off.shape == GRID.shape + (2,)
+  # a uniformly seen plane: centroids near the centres, but for the sampling noise of a few returns per column
+  assert np.abs(off).mean() < 0.05 and np.abs(off).max() < 0.25
+  # returns at one spot only, a quarter cell forward and a quarter cell right of the centre of the
+  # cell [0.20, 0.25) x [0.00, 0.05): offset (+0.25, -0.25) cells there, 0 in every (invalid) other cell
+  one = m.extract(frame_at(x=5.0), 0.3)
+  assert (one.info["cell_offset"] == 0).all()
+  m2 = RollingMap()
+  spot = np.tile([0.2375, 0.0125, 0.1], (10, 1))
+  m2.fuse(spot, SENSOR, BASE, 0.1)
+  lm = m2.extract(frame_at(), 0.1)
+  i = int(np.flatnonzero(np.isclose(GRID.x_centers(), 0.225))[0])
+  j = int(np.flatnonzero(np.isclose(GRID.y_centers(), 0.025))[0])
+  np.testing.assert_allclose(lm.info["cell_offset"][i, j], [0.25, -0.25], atol=1e-5)
+  assert (~lm.invalid).sum() == 1 and (np.delete(lm.info["cell_offset"].reshape(-1, 2), i * GRID.ny + j, 0) == 0).all()
+  # a riser inside the cell [0.20, 0.25) on the upper side of its centre's line: the upper level is
+  # chosen, and its returns lie on the riser's far side of the centre (about +0.075 cells on average
+  # over the row for uniform returns, more where few columns hold supported returns)
+  m3 = RollingMap()
+  step = lambda x, y: np.where(x >= 0.215, 0.15, 0.0)
+  for k in range(3):
+    m3.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  off3 = m3.extract(frame_at(), 0.3).info["cell_offset"]
+  assert 0.05 < off3[i, :, 0].mean() < 0.2 and abs(np.delete(off3[..., 0], i, 0).mean()) < 0.02
+
+
 def test_level_statistic_picks_the_tread_under_the_cell_centre():
   from omnistair.perception.kernels import level_statistic
 
@@ -238,16 +269,16 @@ def test_level_statistic_picks_the_tread_under_the_cell_centre():
   h = np.concatenate([z, face_z])
   px = np.concatenate([gx, np.full(40, 0.015)])
   py = np.concatenate([gy, face_y])
-  assert level_statistic(h.copy(), px.copy(), py.copy(), 0.025, 0.025, 0.03) == pytest.approx(0.15)  # sorts in place
+  assert level_statistic(h.copy(), px.copy(), py.copy(), 0.025, 0.025, 0.03)[0] == pytest.approx(0.15)  # sorts in place
   # the riser moved past the centre: now the lower tread holds it
   z2 = np.where(gx < 0.035, 0.0, 0.15)
   h2 = np.concatenate([z2, face_z])
   px2 = np.concatenate([gx, np.full(40, 0.035)])
-  assert level_statistic(h2, px2, py.copy(), 0.025, 0.025, 0.03) == pytest.approx(0.0)
-  assert level_statistic(np.array([0.2]), np.array([0.0]), np.array([0.0]), 0.025, 0.025, 0.03) == 0.2
+  assert level_statistic(h2, px2, py.copy(), 0.025, 0.025, 0.03)[0] == pytest.approx(0.0)
+  assert level_statistic(np.array([0.2]), np.array([0.0]), np.array([0.0]), 0.025, 0.025, 0.03) == (0.2, 0.0, 0.0)
   # two levels of two points: the nearer one's median (the mean of its two heights)
   h3, x3, y3 = np.array([0.31, 0.0, 0.3, 0.01]), np.array([0.03, 0.0, 0.03, 0.0]), np.full(4, 0.025)
-  assert level_statistic(h3, x3, y3, 0.025, 0.025, 0.03) == pytest.approx(0.305)
+  assert level_statistic(h3, x3, y3, 0.025, 0.025, 0.03) == pytest.approx((0.305, 0.03, 0.025))  # and its centroid
   assert list(h3) == [0.0, 0.01, 0.3, 0.31] and list(x3) == [0.0, 0.0, 0.03, 0.03]  # sorted together
 
 
