@@ -26,7 +26,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
-          eval_every: int = 250, height_range: bool = False, resume: bool = False, progress: bool = True) -> int:
+          eval_every: int = 250, cell_inputs: str = "", resume: bool = False, progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -53,8 +53,10 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     ema_decay: also keep an exponential moving average of the weights (e.g. 0.999); load it as
       <out>/last.pt#ema in eval, compare and export.
     eval_every: validation metrics every N steps.
-    height_range: feed each cell's height range (the range of the returns it holds) to the network as
-      a third input; the data must have it (datasets made since it existed). Not exportable yet.
+    cell_inputs: per-cell map arrays fed to the network as extra inputs, comma separated subset of
+      height_range (the range of the returns a cell holds), cell_offset (where in the cell the returns
+      its height came from lie); the data must have them (datasets made since they existed). Not
+      exportable yet.
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
@@ -71,7 +73,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
-                    height_range=height_range, resume=resume, progress=progress)
+                    cell_inputs=tuple(comma_list(cell_inputs)), resume=resume, progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:
@@ -161,7 +163,7 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
     sums = {}
     for name, path in zip(names, paths):
       pred = model_predictor(path)
-      sums[name] = group_sums(pred(fr.raw, fr.invalid, fr.height_range)[0], fr.gt, groups)
+      sums[name] = group_sums(pred(fr.raw, fr.invalid, fr.cell_inputs())[0], fr.gt, groups)
     result = paired_bootstrap(sums, resamples=resamples, seed=seed)
   except ValueError as e:
     print(f"omnistair recon compare: {e}", file=sys.stderr)

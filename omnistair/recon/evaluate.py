@@ -20,7 +20,8 @@ from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_
 from omnistair.recon.references import raw_metrics, telea_inpaint
 
 Predictor = Callable[..., tuple[np.ndarray, np.ndarray]]
-"""``predictor(raw, invalid, height_range=None) -> (height, edge probability)``, all [N, NX, NY]."""
+"""``predictor(raw, invalid, cell_inputs=None) -> (height, edge probability)``, all [N, NX, NY];
+``cell_inputs`` are a split's optional per-cell arrays by name (``FrameArrays.cell_inputs()``)."""
 METRIC_KEYS = ("g_mse", "e_mae", "f_mae", "f_rgh")
 PAPER_TABLE2 = {
   "Baseline": {"g_mse": 2.05, "e_mae": 1.32, "f_mae": 5.57, "f_rgh": 2.57},
@@ -37,8 +38,8 @@ def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
 
   model, ck = load_checkpoint(path)
 
-  def run(raw: np.ndarray, inv: np.ndarray, height_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    return predict(model, raw, inv, height_range)
+  def run(raw: np.ndarray, inv: np.ndarray, cell_inputs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    return predict(model, raw, inv, cell_inputs)
 
   return run, {"kind": "checkpoint", "path": str(path), "model": ck["net_config"]["model"], "params": ck.get("params"),
                "steps": ck.get("step"), "loss_terms": ck["loss_config"]["terms"], "wall_s": ck.get("wall_s"),
@@ -52,8 +53,8 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
 
   runner = ReconRunner(path, num_threads=num_threads)
 
-  def run(raw: np.ndarray, inv: np.ndarray, height_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    hs, es = [], []  # the exported models take no height range
+  def run(raw: np.ndarray, inv: np.ndarray, cell_inputs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    hs, es = [], []  # the exported models take no cell inputs
     for s in range(0, len(raw), 256):
       r = runner.run(raw[s:s + 256], inv[s:s + 256])
       hs.append(r.height)
@@ -74,8 +75,8 @@ def model_predictor(spec: str) -> Predictor:
   if len(preds) == 1:
     return preds[0]
 
-  def run(raw: np.ndarray, inv: np.ndarray, height_range: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    outs = [p(raw, inv, height_range) for p in preds]
+  def run(raw: np.ndarray, inv: np.ndarray, cell_inputs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    outs = [p(raw, inv, cell_inputs) for p in preds]
     return np.mean([o[0] for o in outs], axis=0), np.mean([o[1] for o in outs], axis=0)
 
   return run
@@ -211,7 +212,7 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
     fr = load_split(data, split, max_frames)
     if len(fr) == 0:
       continue
-    pred = predictor(fr.raw, fr.invalid, fr.height_range)[0] if predictor is not None else None
+    pred = predictor(fr.raw, fr.invalid, fr.cell_inputs())[0] if predictor is not None else None
     rows = score_frames(pred, fr, name, references)
     entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
     if breakdowns and pred is not None:
@@ -269,7 +270,7 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
     idx = np.flatnonzero(fam == f)
     pick = np.sort(rng.choice(idx, size=min(per_family, len(idx)), replace=False))
     sub = fr.subset(pick)
-    pred, edge = predictor(sub.raw, sub.invalid, sub.height_range)
+    pred, edge = predictor(sub.raw, sub.invalid, sub.cell_inputs())
     fig, axes = plt.subplots(len(pick), 5, figsize=(13, 3.2 * len(pick)), squeeze=False)
     for r in range(len(pick)):
       lo, hi = float(sub.gt[r].min()) - 0.02, float(sub.gt[r].max()) + 0.02

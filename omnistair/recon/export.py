@@ -59,9 +59,9 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dic
   import onnx
 
   model, ck = load_checkpoint(checkpoint)
-  if ck["net_config"].get("input_height_range"):
-    raise ValueError(f"{checkpoint}: networks that take the cell height range cannot be exported yet "
-                     "(the ONNX runner has two inputs); export a model trained without --height-range")
+  if model.cfg.cell_inputs:
+    raise ValueError(f"{checkpoint}: networks that take cell inputs ({', '.join(model.cfg.cell_inputs)}) cannot be "
+                     "exported yet (the ONNX runner has two inputs); export a model trained without --cell-inputs")
   wrapper = ExportWrapper(model).eval()
   h = torch.zeros(1, *GRID.shape)
   m = torch.zeros(1, *GRID.shape, dtype=torch.bool)

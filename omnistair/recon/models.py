@@ -1,7 +1,7 @@
 """Reconstruction networks on the 28 x 20 grid: EGAU (Eq. (11)) and the late-branching baseline.
 
 Both take ``height`` [B, NX, NY] (metres, 0 in invalid cells) and ``invalid`` [B, NX, NY] (bool or
-0/1), with ``input_height_range`` also ``height_range`` [B, NX, NY] (m), and return
+0/1), with ``cell_inputs`` also a dict of those per-cell arrays (:data:`CELL_INPUTS`), and return
 ``(height_pred [B, NX, NY] metres, edge_logit [B, NX, NY])``.
 
 Input normalisation (shared, recorded in the ONNX metadata): the network sees two channels,
@@ -38,6 +38,9 @@ from torch import nn
 from omnistair.grid import GRID
 
 MODEL_NAMES = ("egau", "baseline")
+CELL_INPUTS = {"height_range": 1, "cell_offset": 2}
+"""Optional per-cell inputs of the rolling map (``LocalMap.info``) a network may take, with their
+channel counts: ``height_range`` [B, NX, NY] (m) and ``cell_offset`` [B, NX, NY, 2] (cells)."""
 
 
 @dataclass(frozen=True)
@@ -54,9 +57,10 @@ class NetConfig:
   residual_input: bool = True
   head_channels: int = 32
   """Baseline only: width of the 3 x 3 conv block of each late head."""
-  input_height_range: bool = False
-  """A third input channel: each cell's height range (``LocalMap.info["height_range"]``) / height_scale,
-  which marks the cells a riser crosses; the network then needs it at every call."""
+  cell_inputs: tuple[str, ...] = ()
+  """Extra input channels from :data:`CELL_INPUTS`, in the order given: ``height_range`` / height_scale
+  (marks the cells a riser crosses), ``cell_offset`` * 2 (where in the cell its returns lie), both 0
+  in invalid cells; the network then needs them at every call."""
 
 
 def egau_config(width: int = 26, **kw) -> NetConfig:
@@ -136,19 +140,27 @@ class _ReconNet(nn.Module):
     super().__init__()
     if len(cfg.encoder_channels) != len(cfg.decoder_channels):
       raise ValueError("encoder_channels and decoder_channels must have one width per level")
+    unknown = [n for n in cfg.cell_inputs if n not in CELL_INPUTS]
+    if unknown or len(set(cfg.cell_inputs)) != len(cfg.cell_inputs):
+      raise ValueError(f"cell_inputs must be distinct names of {tuple(CELL_INPUTS)}, got {cfg.cell_inputs}")
     self.cfg = cfg
-    self.encoder = Encoder(3 if cfg.input_height_range else 2, cfg.encoder_channels)
+    self.encoder = Encoder(2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs), cfg.encoder_channels)
 
   def _inputs(self, height: torch.Tensor, invalid: torch.Tensor,
-              height_range: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+              cell_inputs: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor]:
     inv = invalid.to(height.dtype)
-    measured = height * (1.0 - inv)
+    valid = 1.0 - inv
+    measured = height * valid
     ch = [measured / self.cfg.height_scale, inv]
-    if self.cfg.input_height_range:
-      if height_range is None:
-        raise ValueError("this network takes the cell height range as a third input (input_height_range); "
-                         "none was given (datasets made before it existed lack it)")
-      ch.append(height_range.to(height.dtype) * (1.0 - inv) / self.cfg.height_scale)
+    for name in self.cfg.cell_inputs:
+      if cell_inputs is None or cell_inputs.get(name) is None:
+        raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
+                         "(datasets made before it existed lack it)")
+      x = cell_inputs[name].to(height.dtype)
+      if name == "height_range":
+        ch.append(x * valid / self.cfg.height_scale)
+      else:  # cell_offset [B, NX, NY, 2] in [-0.5, 0.5] cells
+        ch.extend((2.0 * x[..., k] * valid) for k in range(2))
     return torch.stack(ch, dim=1), measured
 
   def _height_out(self, head: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
@@ -177,8 +189,8 @@ class EGAU(_ReconNet):
     self.edge_head = nn.Conv2d(edge[-1], 1, 1)
 
   def forward(self, height: torch.Tensor, invalid: torch.Tensor,
-              height_range: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    x, measured = self._inputs(height, invalid, height_range)
+              cell_inputs: dict[str, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    x, measured = self._inputs(height, invalid, cell_inputs)
     skips = list(reversed(self.encoder(x)))  # F_enc^(1) .. F_enc^(4)
     f_e = f_h = None
     for lvl, skip in enumerate(skips):
@@ -212,13 +224,20 @@ class LateBranchUNet(_ReconNet):
     self.edge_head = head()
 
   def forward(self, height: torch.Tensor, invalid: torch.Tensor,
-              height_range: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    x, measured = self._inputs(height, invalid, height_range)
+              cell_inputs: dict[str, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    x, measured = self._inputs(height, invalid, cell_inputs)
     skips = list(reversed(self.encoder(x)))
     f = None
     for lvl, skip in enumerate(skips):
       f = self.decoder[lvl](skip if lvl == 0 else torch.cat([skip, upsample(f, skip)], dim=1))
     return self._height_out(self.height_head(f), measured), self.edge_head(f)[:, 0]
+
+
+def mirror_cell_input(name: str, x: torch.Tensor) -> torch.Tensor:
+  """A cell input [B, NX, NY(, 2)] of the left-right mirrored map (y -> -y; an offset's y flips sign)."""
+  if name == "cell_offset":
+    return x.flip(-2) * x.new_tensor([1.0, -1.0])
+  return x.flip(-1)
 
 
 def build_model(cfg: NetConfig) -> _ReconNet:

@@ -26,7 +26,7 @@ from omnistair.grid import GRID
 from omnistair.perception.metrics import map_metrics
 from omnistair.recon.dataset import FrameArrays, load_splits
 from omnistair.recon.losses import LOSS_TERMS, LossConfig, region_loss
-from omnistair.recon.models import NetConfig, build_model, count_parameters, default_config
+from omnistair.recon.models import NetConfig, build_model, count_parameters, default_config, mirror_cell_input
 
 CKPT_FORMAT = "omnistair-recon-checkpoint"
 CKPT_VERSION = 1
@@ -62,9 +62,9 @@ class TrainConfig:
   max_minutes: float | None = None
   ema_decay: float | None = None
   """Keep an exponential moving average of the weights with this decay (e.g. 0.999), or none."""
-  height_range: bool = False
-  """Feed the cell height range to the network as a third input (``NetConfig.input_height_range``);
-  the data must have it."""
+  cell_inputs: tuple[str, ...] = ()
+  """Per-cell map arrays fed to the network as extra inputs (``NetConfig.cell_inputs``: 'height_range',
+  'cell_offset'); the data must have them."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -72,7 +72,7 @@ class TrainConfig:
 
 
 def net_config_for(cfg: TrainConfig) -> NetConfig:
-  net = dataclasses.replace(default_config(cfg.model), input_height_range=cfg.height_range)
+  net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs))
   if cfg.width is not None:
     w = cfg.width
     ch = (w, 2 * w, 4 * w, 8 * w)
@@ -95,24 +95,25 @@ def seed_everything(seed: int) -> None:
   torch.manual_seed(seed)
 
 
-def _tensors(fr: FrameArrays, device: torch.device, height_range: bool = False) -> tuple[torch.Tensor, ...]:
-  """(raw, invalid, gt, height range if asked for and present, else None) on the device."""
-  hr = torch.from_numpy(fr.height_range).to(device) if height_range and fr.height_range is not None else None
+def _tensors(fr: FrameArrays, device: torch.device, names: tuple[str, ...] = ()) -> tuple:
+  """(raw, invalid, gt, {name: cell input} of the ``names`` present) on the device."""
+  cells = {k: torch.from_numpy(v).to(device) for k, v in fr.cell_inputs().items() if k in names}
   return (torch.from_numpy(fr.raw).to(device), torch.from_numpy(fr.invalid).to(device),
-          torch.from_numpy(fr.gt).to(device), hr)
+          torch.from_numpy(fr.gt).to(device), cells)
 
 
 @torch.no_grad()
-def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray, height_range: np.ndarray | None = None,
-            batch: int = 512, device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
-  """(height, edge probability) float32 [N, NX, NY] of a model in eval mode; ``height_range`` [N, NX, NY]
-  goes to the network, which uses it only if it takes it (``NetConfig.input_height_range``)."""
+def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray,
+            cell_inputs: dict[str, np.ndarray] | None = None, batch: int = 512,
+            device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+  """(height, edge probability) float32 [N, NX, NY] of a model in eval mode; ``cell_inputs`` (by name,
+  [N, NX, NY(, 2)]) go to the network, which uses those it takes (``NetConfig.cell_inputs``)."""
   model.eval()
   hs, es = [], []
   for s in range(0, len(raw), batch):
-    hr = torch.from_numpy(height_range[s:s + batch]).to(device) if height_range is not None else None
+    cells = {k: torch.from_numpy(v[s:s + batch]).to(device) for k, v in (cell_inputs or {}).items()}
     h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device),
-                 hr)
+                 cells)
     hs.append(h.float().cpu().numpy())
     es.append(torch.sigmoid(e).float().cpu().numpy())
   if not hs:
@@ -128,8 +129,10 @@ def _loss_config_from(d: dict) -> LossConfig:
 
 def _net_config_from(d: dict) -> NetConfig:
   d = dict(d)
-  for k in ("encoder_channels", "decoder_channels"):
-    d[k] = tuple(d[k])
+  for k in ("encoder_channels", "decoder_channels", "cell_inputs"):
+    d[k] = tuple(d.get(k, ()))
+  if d.pop("input_height_range", False):  # checkpoints from before cell_inputs
+    d["cell_inputs"] = ("height_range",)
   return NetConfig(**d)
 
 
@@ -198,7 +201,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
 
 
 def evaluate_arrays(model: torch.nn.Module, fr: FrameArrays, device: torch.device | str = "cpu") -> dict[str, float]:
-  pred, _ = predict(model, fr.raw, fr.invalid, fr.height_range, device=device)
+  pred, _ = predict(model, fr.raw, fr.invalid, fr.cell_inputs(), device=device)
   return map_metrics(pred, fr.gt)
 
 
@@ -249,10 +252,12 @@ def train(cfg: TrainConfig) -> dict:
   val_fr = load_splits(cfg.data, "val", cfg.val_frames)
   if len(train_fr) == 0:
     raise ValueError(f"{cfg.data}: the train split is empty")
-  if net.input_height_range and (train_fr.height_range is None or (len(val_fr) and val_fr.height_range is None)):
-    raise ValueError(f"{cfg.data}: the data has no cell height range (made before it existed); "
-                     "generate it again to train with height_range")
-  raw, inv, gt, hrange = _tensors(train_fr, device, net.input_height_range)
+  missing = [k for k in net.cell_inputs
+             if k not in train_fr.cell_inputs() or (len(val_fr) and k not in val_fr.cell_inputs())]
+  if missing:
+    raise ValueError(f"{cfg.data}: the data has no {', '.join(missing)} (made before it existed); "
+                     f"generate it again to train with cell inputs {missing}")
+  raw, inv, gt, cells = _tensors(train_fr, device, net.cell_inputs)
   n = len(train_fr)
   writer = SummaryWriter(log_dir=str(out))
   writer.add_text("config", f"```\n{cfg}\n{net}\nparams={count_parameters(model)}\n```", step)
@@ -278,14 +283,14 @@ def train(cfg: TrainConfig) -> dict:
   while step < cfg.steps:
     idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
     h, m, g = raw[idx], inv[idx], gt[idx]
-    r = hrange[idx] if hrange is not None else None  # only there for a network that takes it
+    c = {k: v[idx] for k, v in cells.items()}  # only those the network takes
     if cfg.flip_augment:
       flip = torch.rand(cfg.batch_size, generator=gen) < 0.5
       h = torch.where(flip[:, None, None], h.flip(-1), h)
       m = torch.where(flip[:, None, None], m.flip(-1), m)
       g = torch.where(flip[:, None, None], g.flip(-1), g)
-      r = torch.where(flip[:, None, None], r.flip(-1), r) if r is not None else None
-    pred, logit = model(h, m, r)
+      c = {k: torch.where(flip.view(-1, *[1] * (v.ndim - 1)), mirror_cell_input(k, v), v) for k, v in c.items()}
+    pred, logit = model(h, m, c)
     loss, terms = region_loss(pred, logit, g, cfg.loss, invalid=m)
     opt.zero_grad(set_to_none=True)
     loss.backward()

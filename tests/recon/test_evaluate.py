@@ -38,7 +38,7 @@ def test_grouped_scores_pool_the_cells_of_each_group():
 def test_evaluate_groups_by_family_and_coverage_with_one_prediction(synthetic_data):
   calls = []
 
-  def predictor(raw, inv, height_range=None):
+  def predictor(raw, inv, cell_inputs=None):
     calls.append(len(raw))
     return np.where(inv, 0.0, raw), np.zeros_like(raw)
 

@@ -192,5 +192,14 @@ def test_shards_keep_the_height_range_when_every_part_has_it(tmp_path):
   assert np.array_equal(FrameArrays.concat([with_range, with_range]).height_range, np.concatenate([hr, hr]))
   assert FrameArrays.concat([with_range, fr]).height_range is None  # not every part has it
   write_shard(tmp_path / "bad.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr[:, :3]))
-  with pytest.raises(DatasetError, match="height_range must have the shape"):
+  with pytest.raises(DatasetError, match="height_range must have shape"):
     read_shard(tmp_path / "bad.npz")
+  off = np.zeros(fr.raw.shape + (2,), np.float32)
+  off[..., 1] = np.where(fr.invalid, 0.0, -0.25)
+  with_offset = FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr, off)
+  write_shard(tmp_path / "o.npz", with_offset)
+  assert np.array_equal(read_shard(tmp_path / "o.npz").cell_offset, off)
+  assert set(read_shard(tmp_path / "o.npz").cell_inputs()) == {"height_range", "cell_offset"}
+  write_shard(tmp_path / "bad2.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, None, off[..., 0]))
+  with pytest.raises(DatasetError, match=r"cell_offset must have shape \(\d+, 28, 20, 2\)"):
+    read_shard(tmp_path / "bad2.npz")

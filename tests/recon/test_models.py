@@ -68,19 +68,44 @@ def test_unknown_model_is_rejected():
     build_model(NetConfig(model="unet3d"))
 
 
-@pytest.mark.parametrize("cfg", [egau_config(8, input_height_range=True), baseline_config(8, input_height_range=True)])
-def test_a_network_with_the_height_range_input_uses_it_and_requires_it(cfg):
+@pytest.mark.parametrize("cfg", [egau_config(8, cell_inputs=("height_range", "cell_offset")),
+                                 baseline_config(8, cell_inputs=("height_range", "cell_offset"))])
+def test_a_network_with_cell_inputs_uses_them_and_requires_them(cfg):
   model = build_model(cfg).eval()
-  assert model.encoder.blocks[0][0].in_channels == 3
+  assert model.encoder.blocks[0][0].in_channels == 5  # height, invalid, range, offset x, offset y
   h = torch.randn(2, NX, NY) * 0.1
   inv = torch.rand(2, NX, NY) < 0.3
   flat, riser = torch.zeros(2, NX, NY), torch.zeros(2, NX, NY)
   riser[:, 14] = 0.15  # one row of cells crossed by a riser
+  centred, aside = torch.zeros(2, NX, NY, 2), torch.zeros(2, NX, NY, 2)
+  aside[:, 14, :, 0] = 0.4  # that row's returns lie at the cells' forward sides
   with torch.no_grad():
-    a, b = model(h, inv, flat)[0], model(h, inv, riser)[0]
-    c = model(h, inv, torch.where(inv, torch.full_like(riser, 9.0), flat))[0]  # garbage in invalid cells
-  assert not torch.allclose(a, b) and torch.equal(a, c)
-  with pytest.raises(ValueError, match="height range as a third input"):
+    a = model(h, inv, {"height_range": flat, "cell_offset": centred})[0]
+    b = model(h, inv, {"height_range": riser, "cell_offset": centred})[0]
+    c = model(h, inv, {"height_range": flat, "cell_offset": aside})[0]
+    garbage = {"height_range": torch.where(inv, torch.full_like(riser, 9.0), flat),
+               "cell_offset": torch.where(inv[..., None], torch.full_like(aside, 9.0), centred)}
+    d = model(h, inv, garbage)[0]  # garbage in invalid cells
+  assert not torch.allclose(a, b) and not torch.allclose(a, c) and torch.equal(a, d)
+  with pytest.raises(ValueError, match="takes the cell input 'height_range'"):
     model(h, inv)
+  with pytest.raises(ValueError, match="takes the cell input 'cell_offset'"):
+    model(h, inv, {"height_range": flat})
   plain = build_model(egau_config(8) if cfg.model == "egau" else baseline_config(8))
   assert plain.encoder.blocks[0][0].in_channels == 2
+  with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
+    build_model(egau_config(8, cell_inputs=("height_range", "normals")))
+  with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
+    build_model(egau_config(8, cell_inputs=("cell_offset", "cell_offset")))
+
+
+def test_mirroring_a_cell_input_flips_y_and_the_offsets_y_sign():
+  from omnistair.recon.models import mirror_cell_input
+
+  off = torch.zeros(1, NX, NY, 2)
+  off[0, 3, 0] = torch.tensor([0.1, 0.2])  # the rightmost cell of row 3, returns forward and left
+  m = mirror_cell_input("cell_offset", off)
+  assert torch.equal(m[0, 3, NY - 1], torch.tensor([0.1, -0.2])) and float(m.abs().sum()) == pytest.approx(0.3)
+  r = torch.zeros(1, NX, NY)
+  r[0, 3, 0] = 0.15
+  assert mirror_cell_input("height_range", r)[0, 3, NY - 1] == pytest.approx(0.15)

@@ -107,8 +107,9 @@ def test_weight_average_leaves_the_trained_weights_alone_and_loads_with_ema_suff
     train(_cfg(synthetic_data, tmp_path / "plain", ema_decay=0.9, resume=True, steps=8))
 
 
-def _with_height_range(src, dst):
-  """A copy of a dataset whose shards also hold a height range (here |raw - gt| on measured cells)."""
+def _with_cell_inputs(src, dst):
+  """A copy of a dataset whose shards also hold cell inputs: a height range (|raw - gt| on measured
+  cells) and a cell offset (the sign of raw - gt as an x offset)."""
   import shutil
 
   import numpy as np
@@ -119,31 +120,47 @@ def _with_height_range(src, dst):
   for p in sorted(dst.rglob("*.npz")):
     fr = read_shard(p)
     fr.height_range = np.where(fr.invalid, 0.0, np.abs(fr.raw - fr.gt)).astype(np.float32)
+    off = np.zeros(fr.raw.shape + (2,), np.float32)
+    off[..., 0] = np.where(fr.invalid, 0.0, 0.25 * np.sign(fr.raw - fr.gt))
+    fr.cell_offset = off
     write_shard(p, fr)
   return dst
 
 
-def test_training_with_the_height_range_input(synthetic_data, tmp_path):
+def test_training_with_cell_inputs(synthetic_data, tmp_path):
   from omnistair.recon.dataset import load_split
   from omnistair.recon.evaluate import checkpoint_predictor
   from omnistair.recon.export import export_onnx
 
-  with pytest.raises(ValueError, match="no cell height range"):
-    train(_cfg(synthetic_data, tmp_path / "a", height_range=True))
-  data = _with_height_range(synthetic_data, tmp_path / "hr")
+  both = ("height_range", "cell_offset")
+  with pytest.raises(ValueError, match="the data has no height_range, cell_offset"):
+    train(_cfg(synthetic_data, tmp_path / "a", cell_inputs=both))
+  data = _with_cell_inputs(synthetic_data, tmp_path / "ci")
   fr = load_split(data, "test")
-  assert fr.height_range is not None and fr.height_range.shape == fr.raw.shape
-  s = train(_cfg(data, tmp_path / "b", height_range=True))
+  assert set(fr.cell_inputs()) == set(both) and fr.cell_offset.shape == fr.raw.shape + (2,)
+  s = train(_cfg(data, tmp_path / "b", cell_inputs=both))
   model, ck = load_checkpoint(s["checkpoint"])
-  assert ck["net_config"]["input_height_range"] and model.encoder.blocks[0][0].in_channels == 3
+  assert tuple(ck["net_config"]["cell_inputs"]) == both and model.encoder.blocks[0][0].in_channels == 5
   pred, _ = checkpoint_predictor(s["checkpoint"])
-  h1, h2 = pred(fr.raw, fr.invalid, fr.height_range)[0], pred(fr.raw, fr.invalid, 0 * fr.height_range)[0]
+  h1 = pred(fr.raw, fr.invalid, fr.cell_inputs())[0]
+  h2 = pred(fr.raw, fr.invalid, {**fr.cell_inputs(), "cell_offset": 0 * fr.cell_offset})[0]
   assert h1.shape == fr.raw.shape and not (h1 == h2).all()
-  with pytest.raises(ValueError, match="height range as a third input"):
+  with pytest.raises(ValueError, match="takes the cell input 'height_range'"):
     pred(fr.raw, fr.invalid)
   with pytest.raises(ValueError, match="cannot be exported yet"):
     export_onnx(s["checkpoint"], tmp_path / "m.onnx")
-  # a plain network trained on the same data ignores the range
+  with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
+    train(_cfg(data, tmp_path / "d", cell_inputs=("normals",)))
+  # a plain network trained on the same data ignores them
   p = train(_cfg(data, tmp_path / "c"))
   plain, _ = checkpoint_predictor(p["checkpoint"])
-  assert (plain(fr.raw, fr.invalid, fr.height_range)[0] == plain(fr.raw, fr.invalid)[0]).all()
+  assert (plain(fr.raw, fr.invalid, fr.cell_inputs())[0] == plain(fr.raw, fr.invalid)[0]).all()
+
+
+def test_checkpoints_from_before_cell_inputs_load_their_height_range_input():
+  from omnistair.recon.train import _net_config_from
+
+  old = {"model": "egau", "encoder_channels": [8, 16, 32, 64], "decoder_channels": [8, 16, 32, 64],
+         "input_height_range": True}
+  assert _net_config_from(old).cell_inputs == ("height_range",)
+  assert _net_config_from({**old, "input_height_range": False}).cell_inputs == ()
