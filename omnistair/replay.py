@@ -72,7 +72,8 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
            reconstruct: Callable | None = None, rolling_map: RollingMap | None = None):
   """Run the pipeline over events; yields a :class:`ReplayFrame` per extraction, returns stats at the end.
 
-  ``reconstruct(height, invalid) -> height`` is applied to every raw map when given.
+  ``reconstruct(local_map) -> height`` is applied to every raw :class:`LocalMap` when given (its
+  ``info`` carries the cell inputs a network may take).
   """
   m = rolling_map or RollingMap(cfg.map)
   m.warmup()
@@ -119,7 +120,7 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
       rec, rec_ms = None, float("nan")
       if reconstruct is not None:
         t0 = time.perf_counter()
-        rec = reconstruct(lm.height, lm.invalid)
+        rec = reconstruct(lm)
         rec_ms = (time.perf_counter() - t0) * 1e3
       yield ReplayFrame(ev.t, frame, lm.height, lm.invalid, rec, ext_ms, rec_ms)
   for cloud in pending:  # clouds after the last odometry message

@@ -79,7 +79,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       h = None
       if recon is not None:
         t0 = time.perf_counter()
-        h = recon.run(step.local.height, step.local.invalid).height
+        h = recon.reconstruct(step.local)[0].height
         rec["recon_ms"].append((time.perf_counter() - t0) * 1e3)
       acc.add_step(step, recon=h)
       mid = step.segment not in figure_steps and step.t >= phase_mid[step.segment]

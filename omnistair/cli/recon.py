@@ -204,8 +204,8 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
 
     fr = load_split(check_data, "test", 512)
     model, _ = load_checkpoint(checkpoint)
-    th, te = predict(model, fr.raw, fr.invalid)
-    r = ReconRunner(out).run(fr.raw, fr.invalid)
+    th, te = predict(model, fr.raw, fr.invalid, fr.cell_inputs())
+    r = ReconRunner(out).run(fr.raw, fr.invalid, fr.cell_inputs())
     print(_json.dumps({"frames": len(fr), "max_abs_height_m": float(np.abs(th - r.height).max()),
                        "max_abs_edge_prob": float(np.abs(te - r.edge_prob).max())}))
   return 0
@@ -239,7 +239,8 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
         f"kept float; calibrated on {info['calibration']['frames']} train frames)")
   fr = load_splits(data, "test", check_frames)
   if len(fr):
-    a, b = ReconRunner(onnx).run(fr.raw, fr.invalid), ReconRunner(out).run(fr.raw, fr.invalid)
+    c = fr.cell_inputs()
+    a, b = ReconRunner(onnx).run(fr.raw, fr.invalid, c), ReconRunner(out).run(fr.raw, fr.invalid, c)
     d = np.abs(a.height - b.height)
     print(_json.dumps({"frames": len(fr), "mean_abs_height_diff_m": float(d.mean()),
                        "max_abs_height_diff_m": float(d.max()),
@@ -251,16 +252,18 @@ def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
   import numpy as np
 
   from omnistair.grid import GRID
+  from omnistair.perception.local_map import CELL_INPUT_SHAPES
 
   rng = np.random.default_rng(0)
   inv = rng.random(GRID.shape) < 0.6
   h = np.where(inv, 0.0, rng.normal(scale=0.1, size=GRID.shape)).astype(np.float32)
+  cells = {c: np.zeros(GRID.shape + CELL_INPUT_SHAPES[c], np.float32) for c in runner.cell_inputs}
   for _ in range(warmup):
-    runner.run(h, inv)
+    runner.run(h, inv, cells)
   ts = np.empty(iters)
   for k in range(iters):
     t0 = time.perf_counter()
-    runner.run(h, inv)
+    runner.run(h, inv, cells)
     ts[k] = time.perf_counter() - t0
   return {"median": float(np.median(ts) * 1e3), "p99": float(np.percentile(ts, 99) * 1e3)}
 

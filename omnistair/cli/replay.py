@@ -90,7 +90,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)
   cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height)
-  gen = replay(events, cfg, reconstruct=None if runner is None else (lambda h, m: runner.run(h, m).height))
+  gen = replay(events, cfg, reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
   frames = []
   while True:
     try:

@@ -8,6 +8,10 @@ import numpy as np
 
 from omnistair.grid import GRID
 
+CELL_INPUT_SHAPES = {"height_range": (), "cell_offset": (2,)}
+"""Per-cell arrays of a rolling-map ``LocalMap.info`` that a reconstruction network may take, with
+their shapes after [NX, NY]: ``height_range`` (m) and ``cell_offset`` (cells); 0 in invalid cells."""
+
 
 @dataclass(frozen=True)
 class LocalMap:

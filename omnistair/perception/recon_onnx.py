@@ -1,8 +1,10 @@
 """Onboard reconstruction runtime: an exported EGAU/baseline ONNX file run with onnxruntime (no torch).
 
 The ONNX file (``omnistair recon export``) has inputs ``sparse_height`` float32 [B, 28, 20] (metres in the
-foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], and outputs ``height`` float32
-[B, 28, 20] (metres) and ``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
+foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], then one float32 input per cell input
+the network takes (``net_config.cell_inputs``, named as in ``LocalMap.info``: ``height_range``
+[B, 28, 20], ``cell_offset`` [B, 28, 20, 2]), and outputs ``height`` float32 [B, 28, 20] (metres) and
+``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
 convention, the omnistair version, the normalisation and the network config; the runner refuses a
 file whose grid differs from :data:`omnistair.grid.GRID`.
 
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from omnistair.grid import GRID
-from omnistair.perception.local_map import LocalMap
+from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
@@ -80,10 +82,19 @@ class ReconRunner:
     want = {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min}
     if grid != want:
       raise ReconModelError(f"{self.path}: model grid {grid} differs from omnistair.grid.GRID {want}")
+    try:
+      cells = tuple(json.loads(meta.get("omnistair.net_config", "{}")).get("cell_inputs", ()))
+    except json.JSONDecodeError as e:
+      raise ReconModelError(f"{self.path}: malformed omnistair.net_config metadata ({e})") from e
+    if any(c not in CELL_INPUT_SHAPES for c in cells):
+      raise ReconModelError(f"{self.path}: unknown cell inputs {list(cells)}, known {list(CELL_INPUT_SHAPES)}")
+    self.cell_inputs = cells
+    """The per-cell inputs the model takes besides map and mask (names of ``LocalMap.info`` arrays)."""
     ins = [i.name for i in self.session.get_inputs()]
     outs = [o.name for o in self.session.get_outputs()]
-    if tuple(ins) != INPUT_NAMES or tuple(outs) != OUTPUT_NAMES:
-      raise ReconModelError(f"{self.path}: inputs {ins} / outputs {outs}, want {list(INPUT_NAMES)} / {list(OUTPUT_NAMES)}")
+    want_in = list(INPUT_NAMES + cells)
+    if ins != want_in or tuple(outs) != OUTPUT_NAMES:
+      raise ReconModelError(f"{self.path}: inputs {ins} / outputs {outs}, want {want_in} / {list(OUTPUT_NAMES)}")
     self.metadata = dict(meta)
     self.providers = self.session.get_providers()
 
@@ -117,14 +128,39 @@ class ReconRunner:
     m = np.ascontiguousarray(m)
     return (h32[None], m[None], True) if single else (h32, m, False)
 
-  def run(self, height: np.ndarray, invalid: np.ndarray) -> Reconstruction:
-    """Reconstruct one map [NX, NY] or a batch [B, NX, NY]."""
+  @staticmethod
+  def _check_cell_input(name: str, x, map_shape: tuple[int, ...]) -> np.ndarray:
+    if x is None:
+      raise ReconInputError(f"this model takes the cell input {name!r} (LocalMap.info[{name!r}] of the rolling "
+                            "map); none was given")
+    a = np.asarray(x)
+    want = map_shape + CELL_INPUT_SHAPES[name]
+    if a.shape != want:
+      raise ReconInputError(f"cell input {name!r} must be {list(want)} (the map's shape + "
+                            f"{list(CELL_INPUT_SHAPES[name])}), got {list(a.shape)}")
+    if a.dtype not in (np.float32, np.float64):
+      raise ReconInputError(f"cell input {name!r} dtype must be float32 (or float64), got {a.dtype}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+      raise ReconInputError(f"cell input {name!r} contains {int(bad.sum())} NaN/inf values; invalid cells must hold 0")
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    return a[None] if len(map_shape) == 2 else a
+
+  def run(self, height: np.ndarray, invalid: np.ndarray,
+          cell_inputs: dict[str, np.ndarray] | None = None) -> Reconstruction:
+    """Reconstruct one map [NX, NY] or a batch [B, NX, NY]; ``cell_inputs`` by name, shaped like the map
+    (+ [2] for ``cell_offset``), are needed for the ones the model takes (:attr:`cell_inputs`) and
+    ignored otherwise."""
     h, m, single = self._check(height, invalid)
-    out_h, out_e = self.session.run(None, {"sparse_height": h, "invalid": m})
+    feeds = {"sparse_height": h, "invalid": m}
+    for name in self.cell_inputs:
+      feeds[name] = self._check_cell_input(name, (cell_inputs or {}).get(name), np.shape(height))
+    out_h, out_e = self.session.run(None, feeds)
     return Reconstruction(out_h[0], out_e[0]) if single else Reconstruction(out_h, out_e)
 
   def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
-    """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map."""
-    r = self.run(local_map.height, local_map.invalid)
+    """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map (its
+    ``info`` supplies the cell inputs the model takes)."""
+    r = self.run(local_map.height, local_map.invalid, local_map.info)
     info = dict(local_map.info, reconstructed=True, model=self.path.name)
     return LocalMap(r.height, np.zeros(GRID.shape, bool), local_map.t, info), r.edge_prob

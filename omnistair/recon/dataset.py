@@ -34,12 +34,12 @@ from pathlib import Path
 import numpy as np
 
 from omnistair.grid import GRID
+from omnistair.perception.local_map import CELL_INPUT_SHAPES
 
 SPLITS = ("train", "val", "test", "heldout")
 ARRAY_FIELDS = ("raw", "invalid", "gt", "edge", "terrain", "t")
-OPTIONAL_FIELDS = ("height_range", "cell_offset")
-OPTIONAL_TRAILING = {"height_range": (), "cell_offset": (2,)}
-"""Shape of an optional array after [N, NX, NY]."""
+OPTIONAL_FIELDS = tuple(CELL_INPUT_SHAPES)
+"""The optional per-cell arrays, shaped [N, NX, NY] + ``CELL_INPUT_SHAPES[name]``."""
 FORMAT_VERSION = 1
 
 
@@ -121,7 +121,7 @@ def read_shard(path: Path) -> FrameArrays:
   if fr.raw.shape[1:] != GRID.shape or fr.gt.shape != fr.raw.shape or fr.invalid.shape != fr.raw.shape:
     raise DatasetError(f"{path}: arrays must be [N, {GRID.nx}, {GRID.ny}], got raw {fr.raw.shape}")
   for f, a in fr.cell_inputs().items():
-    want = fr.raw.shape + OPTIONAL_TRAILING[f]
+    want = fr.raw.shape + CELL_INPUT_SHAPES[f]
     if a.shape != want:
       raise DatasetError(f"{path}: {f} must have shape {want}, got {a.shape}")
   return fr

@@ -54,9 +54,9 @@ def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predi
   runner = ReconRunner(path, num_threads=num_threads)
 
   def run(raw: np.ndarray, inv: np.ndarray, cell_inputs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    hs, es = [], []  # the exported models take no cell inputs
+    hs, es = [], []
     for s in range(0, len(raw), 256):
-      r = runner.run(raw[s:s + 256], inv[s:s + 256])
+      r = runner.run(raw[s:s + 256], inv[s:s + 256], {k: v[s:s + 256] for k, v in (cell_inputs or {}).items()})
       hs.append(r.height)
       es.append(r.edge_prob)
     return np.concatenate(hs), np.concatenate(es)

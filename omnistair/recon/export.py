@@ -12,20 +12,21 @@ from torch import nn
 
 from omnistair import __version__
 from omnistair.grid import GRID
+from omnistair.perception.local_map import CELL_INPUT_SHAPES
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
 from omnistair.recon.train import load_checkpoint
 
 
 class ExportWrapper(nn.Module):
-  """(height, invalid bool) -> (height, edge probability)."""
+  """(height, invalid bool, *cell inputs in ``cfg.cell_inputs`` order) -> (height, edge probability)."""
 
   def __init__(self, model: nn.Module):
     super().__init__()
     self.model = model
 
-  def forward(self, height: torch.Tensor, invalid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    h, logit = self.model(height, invalid)
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor, *cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    h, logit = self.model(height, invalid, dict(zip(self.model.cfg.cell_inputs, cells)))
     return h, torch.sigmoid(logit)
 
 
@@ -43,7 +44,9 @@ def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
       "height_input": "valid * height / height_scale", "invalid_input": "invalid as 0/1",
       "height_output": ("valid * height + height_scale * net" if net["residual_input"] else "height_scale * net"),
       "height_scale": net["height_scale"], "residual_input": net["residual_input"]}),
-    "omnistair.inputs": "sparse_height float32 [B,28,20] m (0 where invalid); invalid bool [B,28,20]",
+    "omnistair.inputs": "sparse_height float32 [B,28,20] m (0 where invalid); invalid bool [B,28,20]"
+                        + "".join(f"; {c} float32 [B,28,20{''.join(f',{d}' for d in CELL_INPUT_SHAPES[c])}] "
+                                  "(LocalMap.info, 0 where invalid)" for c in model.cfg.cell_inputs),
     "omnistair.outputs": "height float32 [B,28,20] m; edge_prob float32 [B,28,20] (sigmoid of the edge logit)",
     "omnistair.net_config": json.dumps(net),
     "omnistair.params": str(count_parameters(model)),
@@ -59,20 +62,19 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dic
   import onnx
 
   model, ck = load_checkpoint(checkpoint)
-  if model.cfg.cell_inputs:
-    raise ValueError(f"{checkpoint}: networks that take cell inputs ({', '.join(model.cfg.cell_inputs)}) cannot be "
-                     "exported yet (the ONNX runner has two inputs); export a model trained without --cell-inputs")
   wrapper = ExportWrapper(model).eval()
-  h = torch.zeros(1, *GRID.shape)
-  m = torch.zeros(1, *GRID.shape, dtype=torch.bool)
+  cells = model.cfg.cell_inputs
+  example = (torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape, dtype=torch.bool),
+             *(torch.zeros(1, *GRID.shape, *CELL_INPUT_SHAPES[c]) for c in cells))
   batch = torch.export.Dim("batch", min=1, max=65536)
   out = Path(out)
   out.parent.mkdir(parents=True, exist_ok=True)
   with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    prog = torch.onnx.export(wrapper, (h, m), dynamo=True, external_data=False, opset_version=opset,
-                             input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
-                             dynamic_shapes=({0: batch}, {0: batch}), verbose=False)
+    prog = torch.onnx.export(wrapper, example, dynamo=True, external_data=False, opset_version=opset,
+                             input_names=list(INPUT_NAMES + cells), output_names=list(OUTPUT_NAMES),
+                             dynamic_shapes=({0: batch}, {0: batch}) + ((tuple({0: batch} for _ in cells),) if cells else ()),
+                             verbose=False)
   proto = prog.model_proto
   meta = onnx_metadata(model, ck)
   del proto.metadata_props[:]

@@ -29,6 +29,7 @@ height and edge heads split only after the last decoder level (a 3 x 3 conv bloc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -36,9 +37,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from omnistair.grid import GRID
+from omnistair.perception.local_map import CELL_INPUT_SHAPES
 
 MODEL_NAMES = ("egau", "baseline")
-CELL_INPUTS = {"height_range": 1, "cell_offset": 2}
+CELL_INPUTS = {name: math.prod(shape) for name, shape in CELL_INPUT_SHAPES.items()}
 """Optional per-cell inputs of the rolling map (``LocalMap.info``) a network may take, with their
 channel counts: ``height_range`` [B, NX, NY] (m) and ``cell_offset`` [B, NX, NY, 2] (cells)."""
 

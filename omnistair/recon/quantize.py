@@ -43,9 +43,13 @@ def full_resolution_convs(model) -> list[str]:
 class _Frames:
   """onnxruntime CalibrationDataReader over single frames (batch 1, as the runtime)."""
 
-  def __init__(self, fr: FrameArrays, idx: np.ndarray):
-    self._it = iter([{INPUT_NAMES[0]: fr.raw[i:i + 1].astype(np.float32), INPUT_NAMES[1]: fr.invalid[i:i + 1]}
-                     for i in idx])
+  def __init__(self, fr: FrameArrays, idx: np.ndarray, cell_inputs: tuple[str, ...] = ()):
+    cells = fr.cell_inputs()
+    missing = [c for c in cell_inputs if c not in cells]
+    if missing:
+      raise ValueError(f"the model takes cell inputs {missing} that the calibration data lacks")
+    self._it = iter([{INPUT_NAMES[0]: fr.raw[i:i + 1].astype(np.float32), INPUT_NAMES[1]: fr.invalid[i:i + 1],
+                      **{c: cells[c][i:i + 1].astype(np.float32) for c in cell_inputs}} for i in idx])
 
   def get_next(self):
     return next(self._it, None)
@@ -73,7 +77,7 @@ def quantize_onnx(src: str | Path, out: str | Path, calib: FrameArrays, frames: 
     keep_float = full_resolution_convs(onnx.load(str(pre)))
     q = Path(tmp) / "q.onnx"
     with contextlib.redirect_stdout(io.StringIO()):  # the calibrator prints its progress
-      quantize_static(str(pre), str(q), _Frames(calib, idx), quant_format=QuantFormat.QDQ, per_channel=True,
+      quantize_static(str(pre), str(q), _Frames(calib, idx, runner.cell_inputs), quant_format=QuantFormat.QDQ, per_channel=True,
                       activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                       op_types_to_quantize=["Conv", "Relu", "MaxPool", "Concat", "Resize"],
                       nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.Percentile)

@@ -23,8 +23,9 @@ def real_frames():
   raw = np.stack([f.raw for f in fr])
   inv = np.stack([f.invalid for f in fr])
   gt = np.stack([f.gt for f in fr])
+  cells = {"height_range": np.stack([f.height_range for f in fr]), "cell_offset": np.stack([f.cell_offset for f in fr])}
   assert inv.any() and (~inv).any()
-  return raw, inv, gt
+  return raw, inv, gt, cells
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +48,7 @@ def test_torch_onnxruntime_parity_on_real_frames(exported, real_frames):
   from omnistair.recon.train import load_checkpoint, predict
 
   ckpt, path = exported
-  raw, inv, _ = real_frames
+  raw, inv, _, _ = real_frames
   model, _ = load_checkpoint(ckpt)
   th, te = predict(model, raw, inv)
   r = ReconRunner(path, num_threads=1)
@@ -79,7 +80,7 @@ def test_runner_does_not_import_torch(exported, tmp_path):
 
 
 def test_reconstruct_local_map(exported, real_frames):
-  raw, inv, _ = real_frames
+  raw, inv, _, _ = real_frames
   lm = LocalMap(raw[0], inv[0], t=1.5, info={"src": "rolling"})
   dense, edge = ReconRunner(exported[1]).reconstruct(lm)
   assert dense.coverage == 1.0 and dense.t == 1.5 and dense.info["reconstructed"]
@@ -104,6 +105,66 @@ def test_bad_inputs_name_the_problem(exported):
   bad[3, 4] = np.nan
   with pytest.raises(ReconInputError, match="1 NaN/inf"):
     r.run(bad, m)
+
+
+@pytest.fixture(scope="module")
+def exported_cells(tmp_path_factory):
+  """A small EGAU taking both cell inputs after 2 training steps, exported to ONNX."""
+  from omnistair.recon.dataset import read_shard, write_shard
+  from omnistair.recon.export import export_onnx
+  from omnistair.recon.generate import GenerateConfig, generate_dataset
+  from omnistair.recon.train import TrainConfig, train
+
+  d = tmp_path_factory.mktemp("onnx_cells")
+  generate_dataset(GenerateConfig(out=str(d / "data"), frames=40, frames_per_terrain=20, heldout_frames=0,
+                                  workers=1, source="synthetic"), progress=False)
+  rng = np.random.default_rng(0)
+  for p in sorted((d / "data").rglob("*.npz")):
+    fr = read_shard(p)
+    fr.height_range = np.where(fr.invalid, 0.0, rng.uniform(0, 0.2, fr.raw.shape)).astype(np.float32)
+    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.5, 0.5, fr.raw.shape + (2,))).astype(np.float32)
+    write_shard(p, fr)
+  s = train(TrainConfig(data=str(d / "data"), out=str(d / "run"), width=8, steps=2, batch_size=8, warmup_steps=1,
+                        eval_every=2, ckpt_every=2, val_frames=8, progress=False, threads=1,
+                        cell_inputs=("height_range", "cell_offset")))
+  export_onnx(s["checkpoint"], d / "cells.onnx")
+  return s["checkpoint"], d / "cells.onnx"
+
+
+def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(exported_cells, real_frames):
+  from omnistair.recon.train import load_checkpoint, predict
+
+  ckpt, path = exported_cells
+  raw, inv, _, cells = real_frames
+  model, _ = load_checkpoint(ckpt)
+  th, te = predict(model, raw, inv, cells)
+  r = ReconRunner(path, num_threads=1)
+  assert r.cell_inputs == ("height_range", "cell_offset")
+  assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset"]
+  out = r.run(raw, inv, cells)
+  assert np.abs(out.height - th).max() <= 1e-4 and np.abs(out.edge_prob - te).max() <= 1e-4
+  moved = r.run(raw, inv, {**cells, "cell_offset": np.zeros_like(cells["cell_offset"])})
+  assert not np.array_equal(moved.height, out.height)  # the offsets are used
+  one = r.run(raw[0], inv[0], {k: v[0] for k, v in cells.items()})
+  assert np.abs(one.height - th[0]).max() <= 1e-4
+  lm = LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()})
+  dense, _ = r.reconstruct(lm)  # the rolling map's info supplies them
+  assert np.abs(dense.height - th[0]).max() <= 1e-4
+  with pytest.raises(ReconInputError, match="takes the cell input 'height_range'"):
+    r.run(raw, inv)
+  with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
+    r.reconstruct(LocalMap(raw[0], inv[0], info={"height_range": cells["height_range"][0]}))
+  with pytest.raises(ReconInputError, match=r"'cell_offset' must be \[12, 28, 20, 2\]"):
+    r.run(raw, inv, {**cells, "cell_offset": cells["cell_offset"][..., 0]})
+  with pytest.raises(ReconInputError, match="'height_range' dtype must be float32"):
+    r.run(raw, inv, {**cells, "height_range": cells["height_range"].astype(np.int8)})
+  bad = cells["height_range"].copy()
+  bad[0, 1, 2] = np.inf
+  with pytest.raises(ReconInputError, match="'height_range' contains 1 NaN/inf"):
+    r.run(raw, inv, {**cells, "height_range": bad})
+  # a model without cell inputs ignores those given
+  plain = ReconRunner(SHIPPED_MODEL, num_threads=1)
+  assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
 def test_bad_model_files_name_the_problem(tmp_path, exported):
@@ -139,7 +200,7 @@ def test_shipped_models_load_and_beat_telea_on_real_frames(name, params, real_fr
   from omnistair.perception.recon_onnx import ASSETS
   from omnistair.recon.references import telea_inpaint
 
-  raw, inv, gt = real_frames
+  raw, inv, gt, _ = real_frames
   r = ReconRunner(ASSETS / name, num_threads=1)
   assert r.params == params
   training = json.loads(r.metadata["omnistair.training"])

@@ -57,3 +57,14 @@ def test_cli_quantize_reports_bad_data(tmp_path):
   from omnistair.cli.main import main
 
   assert main(["recon", "quantize", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "q.onnx")]) == 2
+
+
+def test_calibration_frames_feed_the_cell_inputs_the_model_takes(synthetic_data):
+  from omnistair.recon.quantize import _Frames
+
+  fr = load_split(synthetic_data, "train")
+  with pytest.raises(ValueError, match=r"cell inputs \['cell_offset'\] that the calibration data lacks"):
+    _Frames(fr, np.arange(2), ("cell_offset",))
+  fr.cell_offset = np.zeros(fr.raw.shape + (2,), np.float32)
+  feed = _Frames(fr, np.arange(2), ("cell_offset",)).get_next()
+  assert set(feed) == {"sparse_height", "invalid", "cell_offset"} and feed["cell_offset"].shape == (1, 28, 20, 2)

@@ -147,8 +147,9 @@ def test_training_with_cell_inputs(synthetic_data, tmp_path):
   assert h1.shape == fr.raw.shape and not (h1 == h2).all()
   with pytest.raises(ValueError, match="takes the cell input 'height_range'"):
     pred(fr.raw, fr.invalid)
-  with pytest.raises(ValueError, match="cannot be exported yet"):
-    export_onnx(s["checkpoint"], tmp_path / "m.onnx")
+  export_onnx(s["checkpoint"], tmp_path / "m.onnx")  # the ONNX file takes them as named inputs (parity: tests/perception)
+  from omnistair.perception.recon_onnx import ReconRunner
+  assert ReconRunner(tmp_path / "m.onnx").cell_inputs == both
   with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
     train(_cfg(data, tmp_path / "d", cell_inputs=("normals",)))
   # a plain network trained on the same data ignores them
