@@ -28,20 +28,30 @@ def real_frames():
   return raw, inv, gt, cells
 
 
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-  """A full-size EGAU after 2 training steps (BN statistics away from init), exported to ONNX."""
+def _train_and_export(d, add_cell_inputs=None, **train_kw):
+  """(checkpoint, ONNX file) of a network trained 2 steps (BN statistics away from init) on synthetic
+  frames in ``d``; ``add_cell_inputs(frames)`` may add per-cell arrays to every shard first."""
+  from omnistair.recon.dataset import read_shard, write_shard
   from omnistair.recon.export import export_onnx
   from omnistair.recon.generate import GenerateConfig, generate_dataset
   from omnistair.recon.train import TrainConfig, train
 
-  d = tmp_path_factory.mktemp("onnx")
   generate_dataset(GenerateConfig(out=str(d / "data"), frames=40, frames_per_terrain=20, heldout_frames=0,
                                   workers=1, source="synthetic"), progress=False)
+  for p in sorted((d / "data").rglob("*.npz")) if add_cell_inputs else ():
+    fr = read_shard(p)
+    add_cell_inputs(fr)
+    write_shard(p, fr)
   s = train(TrainConfig(data=str(d / "data"), out=str(d / "run"), steps=2, batch_size=8, warmup_steps=1,
-                        eval_every=2, ckpt_every=2, val_frames=8, progress=False, threads=1))
-  export_onnx(s["checkpoint"], d / "egau.onnx")
-  return s["checkpoint"], d / "egau.onnx"
+                        eval_every=2, ckpt_every=2, val_frames=8, progress=False, threads=1, **train_kw))
+  export_onnx(s["checkpoint"], d / "model.onnx")
+  return s["checkpoint"], d / "model.onnx"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+  """A full-size EGAU after 2 training steps, exported to ONNX."""
+  return _train_and_export(tmp_path_factory.mktemp("onnx"))
 
 
 def test_torch_onnxruntime_parity_on_real_frames(exported, real_frames):
@@ -109,26 +119,15 @@ def test_bad_inputs_name_the_problem(exported):
 
 @pytest.fixture(scope="module")
 def exported_cells(tmp_path_factory):
-  """A small EGAU taking both cell inputs after 2 training steps, exported to ONNX."""
-  from omnistair.recon.dataset import read_shard, write_shard
-  from omnistair.recon.export import export_onnx
-  from omnistair.recon.generate import GenerateConfig, generate_dataset
-  from omnistair.recon.train import TrainConfig, train
-
-  d = tmp_path_factory.mktemp("onnx_cells")
-  generate_dataset(GenerateConfig(out=str(d / "data"), frames=40, frames_per_terrain=20, heldout_frames=0,
-                                  workers=1, source="synthetic"), progress=False)
+  """A small EGAU taking both cell inputs (random ones in training) after 2 training steps, exported."""
   rng = np.random.default_rng(0)
-  for p in sorted((d / "data").rglob("*.npz")):
-    fr = read_shard(p)
+
+  def add(fr):
     fr.height_range = np.where(fr.invalid, 0.0, rng.uniform(0, 0.2, fr.raw.shape)).astype(np.float32)
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.5, 0.5, fr.raw.shape + (2,))).astype(np.float32)
-    write_shard(p, fr)
-  s = train(TrainConfig(data=str(d / "data"), out=str(d / "run"), width=8, steps=2, batch_size=8, warmup_steps=1,
-                        eval_every=2, ckpt_every=2, val_frames=8, progress=False, threads=1,
-                        cell_inputs=("height_range", "cell_offset")))
-  export_onnx(s["checkpoint"], d / "cells.onnx")
-  return s["checkpoint"], d / "cells.onnx"
+
+  return _train_and_export(tmp_path_factory.mktemp("onnx_cells"), add, width=8,
+                           cell_inputs=("height_range", "cell_offset"))
 
 
 def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(exported_cells, real_frames):
