@@ -158,11 +158,9 @@ class _ReconNet(nn.Module):
       if cell_inputs is None or cell_inputs.get(name) is None:
         raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
                          "(datasets made before it existed lack it)")
-      x = cell_inputs[name].to(height.dtype)
-      if name == "height_range":
-        ch.append(x * valid / self.cfg.height_scale)
-      else:  # cell_offset [B, NX, NY, 2] in [-0.5, 0.5] cells
-        ch.extend((2.0 * x[..., k] * valid) for k in range(2))
+      x = cell_inputs[name].to(height.dtype).reshape(*height.shape, CELL_INPUTS[name])  # [B, NX, NY, C]
+      scale = 1.0 / self.cfg.height_scale if name == "height_range" else 2.0  # cell_offset: [-0.5, 0.5] cells
+      ch.extend(scale * x[..., k] * valid for k in range(CELL_INPUTS[name]))
     return torch.stack(ch, dim=1), measured
 
   def _height_out(self, head: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
