@@ -21,9 +21,19 @@ def test_replayed_bag_matches_the_live_pipeline(tmp_path):
       bag.write("/odom", pose_to_odometry(step.t, step.est_pos, step.est_quat), step.t)
       live[round(step.t, 6)] = (step.local.height + step.frame_est.z, step.local.invalid)
   stats = {}
+  seen = []
+
+  def reconstruct(lm):  # gets the whole local map: its info carries the cell inputs a network may take
+    seen.append(lm)
+    return np.where(lm.invalid, 0.0, lm.height) + 1.0
+
   frames = list(replay(read_bag(tmp_path / "bag", "/cloud", "/odom", stats), ReplayCfg(),
-                       extrinsic=g1_mid360_extrinsic()))
+                       extrinsic=g1_mid360_extrinsic(), reconstruct=reconstruct))
   assert stats["bad_messages"] == 0
+  assert len(seen) == len(frames) and all(np.array_equal(f.recon, f.height + 1.0) for f in frames)
+  assert all(lm.info["cell_offset"].shape == (28, 20, 2) and lm.info["height_range"].shape == (28, 20)
+             for lm in seen if lm.info.get("status") == "ok")
+  assert any(lm.info.get("status") == "ok" for lm in seen)
   assert len(frames) == len(live)
   compared = 0
   for f in frames:
