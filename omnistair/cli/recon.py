@@ -73,7 +73,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
-                    cell_inputs=tuple(comma_list(cell_inputs)), resume=resume, progress=progress)
+                    cell_inputs=comma_list(cell_inputs), resume=resume, progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:
@@ -252,12 +252,12 @@ def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
   import numpy as np
 
   from omnistair.grid import GRID
-  from omnistair.perception.local_map import CELL_INPUT_SHAPES
+  from omnistair.perception.local_map import zero_cell_inputs
 
   rng = np.random.default_rng(0)
   inv = rng.random(GRID.shape) < 0.6
   h = np.where(inv, 0.0, rng.normal(scale=0.1, size=GRID.shape)).astype(np.float32)
-  cells = {c: np.zeros(GRID.shape + CELL_INPUT_SHAPES[c], np.float32) for c in runner.cell_inputs}
+  cells = zero_cell_inputs(runner.cell_inputs)
   for _ in range(warmup):
     runner.run(h, inv, cells)
   ts = np.empty(iters)

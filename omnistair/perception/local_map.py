@@ -13,6 +13,12 @@ CELL_INPUT_SHAPES = {"height_range": (), "cell_offset": (2,)}
 their shapes after [NX, NY]: ``height_range`` (m) and ``cell_offset`` (cells); 0 in invalid cells."""
 
 
+def zero_cell_inputs(names, lead: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
+  """All-zero float32 cell inputs ``lead + [NX, NY] + CELL_INPUT_SHAPES[name]`` for ``names`` (examples
+  for export, latency benches and MAC counts)."""
+  return {n: np.zeros(lead + GRID.shape + CELL_INPUT_SHAPES[n], np.float32) for n in names}
+
+
 @dataclass(frozen=True)
 class LocalMap:
   """A robot-centric 28 x 20 map in the foot frame.

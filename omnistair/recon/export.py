@@ -12,7 +12,7 @@ from torch import nn
 
 from omnistair import __version__
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES
+from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
 from omnistair.recon.train import load_checkpoint
@@ -65,7 +65,7 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dic
   wrapper = ExportWrapper(model).eval()
   cells = model.cfg.cell_inputs
   example = (torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape, dtype=torch.bool),
-             *(torch.zeros(1, *GRID.shape, *CELL_INPUT_SHAPES[c]) for c in cells))
+             *(torch.from_numpy(v) for v in zero_cell_inputs(cells, (1,)).values()))
   batch = torch.export.Dim("batch", min=1, max=65536)
   out = Path(out)
   out.parent.mkdir(parents=True, exist_ok=True)

@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES
+from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
 
 MODEL_NAMES = ("egau", "baseline")
 CELL_INPUTS = {name: math.prod(shape) for name, shape in CELL_INPUT_SHAPES.items()}
@@ -265,7 +265,8 @@ def count_macs(model: nn.Module) -> int:
   was_training = model.training
   model.eval()
   with torch.no_grad():
-    model(torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape))
+    cells = {k: torch.from_numpy(v) for k, v in zero_cell_inputs(model.cfg.cell_inputs, (1,)).items()}
+    model(torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape), cells)
   model.train(was_training)
   for h in hs:
     h.remove()

@@ -129,10 +129,10 @@ def _loss_config_from(d: dict) -> LossConfig:
 
 def _net_config_from(d: dict) -> NetConfig:
   d = dict(d)
-  for k in ("encoder_channels", "decoder_channels", "cell_inputs"):
-    d[k] = tuple(d.get(k, ()))
-  if d.pop("input_height_range", False):  # checkpoints from before cell_inputs
-    d["cell_inputs"] = ("height_range",)
+  for k in ("encoder_channels", "decoder_channels"):
+    d[k] = tuple(d[k])
+  legacy_range = d.pop("input_height_range", False)  # checkpoints from before cell_inputs
+  d["cell_inputs"] = ("height_range",) if legacy_range else tuple(d.get("cell_inputs", ()))
   return NetConfig(**d)
 
 

@@ -93,6 +93,9 @@ def test_a_network_with_cell_inputs_uses_them_and_requires_them(cfg):
     model(h, inv, {"height_range": flat})
   plain = build_model(egau_config(8) if cfg.model == "egau" else baseline_config(8))
   assert plain.encoder.blocks[0][0].in_channels == 2
+  from omnistair.recon.models import count_macs
+  # the first conv sees 3 more input channels: 28 * 20 cells * 8 filters * 3 channels * 9 taps more
+  assert count_macs(model) - count_macs(plain) == NX * NY * 8 * 3 * 9
   with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
     build_model(egau_config(8, cell_inputs=("height_range", "normals")))
   with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
