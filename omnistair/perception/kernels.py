@@ -203,6 +203,24 @@ def _cell_value(h, px, py, cx, cy, mode, gap):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def quadrant_heights(h, px, py, cx, cy, value, out):  # pragma: no cover - compiled
+  """Fill ``out`` [2, 2, 2] with the cell's quadrants: ``out[a, b]`` = (median height of the points
+  in quadrant (a, b) minus ``value``, 1) where a = 1 is x >= cx (front) and b = 1 is y >= cy (left);
+  (0, 0) for a quadrant without points."""
+  tmp = np.empty(h.shape[0])
+  for a in range(2):
+    for b in range(2):
+      m = 0
+      for q in range(h.shape[0]):
+        if (px[q] >= cx) == (a == 1) and (py[q] >= cy) == (b == 1):
+          tmp[m] = h[q]
+          m += 1
+      if m > 0:
+        out[a, b, 0] = np.median(tmp[:m]) - value
+        out[a, b, 1] = 1.0
+
+
+@njit(cache=True, nogil=True)
 def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
               bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_per_cell,
               mode, level_gap):  # pragma: no cover
@@ -212,13 +230,16 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   of the cell's *supported* points (slots merged from >= 2 returns); a cell with single returns
   only takes the same statistic of those, so one stray return never sets a cell that has support.
   Beyond ``max_per_cell`` points a cell keeps the first ones (the running maximum for 'max').
-  Returns (height, invalid, confidence, height_range, offset): ``height_range`` is the range (max - min)
+  Returns (height, invalid, confidence, height_range, offset, sub_cells): ``height_range`` is the range (max - min)
   of the heights the statistic was taken over, 0 in invalid cells; a cell that a riser crosses holds
   returns of both treads and reads about the riser height, a tread cell reads its noise. ``offset``
   [nx, ny, 2] is the xy centroid of the points the statistic chose (for 'level' the chosen level),
   relative to the cell centre in cells (in [-0.5, 0.5]), 0 in invalid cells: a cell whose height
   comes from a sliver of an upper tread at its side reads far off centre, a fully seen tread cell
-  near 0.
+  near 0. ``sub_cells`` [nx, ny, 2, 2, 2] gives the cell's 2 x 2 quadrants
+  (:func:`quadrant_heights`: each quadrant's median height minus the cell's height, and whether it
+  holds points), 0 in invalid cells: a riser inside the cell shows as quadrants a riser apart, a
+  cell seen only on one side as empty quadrants on the other.
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
@@ -270,6 +291,8 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   invalid = np.ones((nx, ny), np.bool_)
   height_range = np.zeros((nx, ny), np.float32)
   offset = np.zeros((nx, ny, 2), np.float32)
+  sub_cells = np.zeros((nx, ny, 2, 2, 2), np.float32)
+  quad = np.zeros((2, 2, 2))
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
@@ -284,7 +307,10 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         continue
       height_range[i, j] = v[0, :n].max() - v[0, :n].min()
       height[i, j], mx, my = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
+      quad[:] = 0.0
+      quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], quad)
+      sub_cells[i, j] = quad
       offset[i, j, 0] = (mx - cx) / res
       offset[i, j, 1] = (my - cy) / res
       invalid[i, j] = False
-  return height, invalid, conf_cell, height_range, offset
+  return height, invalid, conf_cell, height_range, offset, sub_cells

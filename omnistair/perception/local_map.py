@@ -8,9 +8,10 @@ import numpy as np
 
 from omnistair.grid import GRID
 
-CELL_INPUT_SHAPES = {"height_range": (), "cell_offset": (2,)}
+CELL_INPUT_SHAPES = {"height_range": (), "cell_offset": (2,), "sub_cells": (2, 2, 2)}
 """Per-cell arrays of a rolling-map ``LocalMap.info`` that a reconstruction network may take, with
-their shapes after [NX, NY]: ``height_range`` (m) and ``cell_offset`` (cells); 0 in invalid cells."""
+their shapes after [NX, NY]: ``height_range`` (m), ``cell_offset`` (cells) and ``sub_cells`` (per
+2 x 2 quadrant [x half, y half]: height minus the cell's (m), holds points 0/1); 0 in invalid cells."""
 
 
 def zero_cell_inputs(names, lead: tuple[int, ...] = ()) -> dict[str, np.ndarray]:

@@ -251,7 +251,7 @@ class RollingMap:
     if base is None:
       base = np.array([frame.x, frame.y, snap.base_pos[2]])
     c, g = self.cfg, self.grid
-    height, invalid, conf, height_range, offset = kernels.rasterize(
+    height, invalid, conf, height_range, offset, sub_cells = kernels.rasterize(
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
@@ -259,4 +259,5 @@ class RollingMap:
     return LocalMap(height, invalid, float(t),
                     {"status": "ok", "version": snap.version, "snapshot_t": snap.t,
                      "n_points": int(snap.xyz.shape[0]), "confidence": conf.astype(np.float32),
-                     "height_range": height_range, "cell_offset": offset})
+                     "height_range": height_range, "cell_offset": offset,
+                     "sub_cells": sub_cells})

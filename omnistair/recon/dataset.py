@@ -13,7 +13,9 @@ Layout of a dataset directory::
   of the returns each cell's statistic was taken over (``LocalMap.info["height_range"]``), 0 in
   invalid cells;
 * ``cell_offset`` float32 [N, NX, NY, 2], optional: the xy centroid of the returns the statistic
-  chose, relative to the cell centre, in cells (``LocalMap.info["cell_offset"]``), 0 in invalid cells.
+  chose, relative to the cell centre, in cells (``LocalMap.info["cell_offset"]``), 0 in invalid cells;
+* ``sub_cells`` float32 [N, NX, NY, 2, 2, 2], optional: each cell's 2 x 2 quadrants (median height
+  minus the cell's height, holds points 0/1; ``LocalMap.info["sub_cells"]``), 0 in invalid cells.
 
 A split has an optional array only if every shard has it.
 
@@ -59,6 +61,7 @@ class FrameArrays:
   t: np.ndarray
   height_range: np.ndarray | None = None
   cell_offset: np.ndarray | None = None
+  sub_cells: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.raw.shape[0])

@@ -42,7 +42,18 @@ from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
 MODEL_NAMES = ("egau", "baseline")
 CELL_INPUTS = {name: math.prod(shape) for name, shape in CELL_INPUT_SHAPES.items()}
 """Optional per-cell inputs of the rolling map (``LocalMap.info``) a network may take, with their
-channel counts: ``height_range`` [B, NX, NY] (m) and ``cell_offset`` [B, NX, NY, 2] (cells)."""
+channel counts: ``height_range`` [B, NX, NY] (m), ``cell_offset`` [B, NX, NY, 2] (cells) and
+``sub_cells`` [B, NX, NY, 2, 2, 2] (quadrant height off the cell's (m), quadrant holds points)."""
+
+
+def cell_input_scale(name: str, height_scale: float) -> tuple[float, ...]:
+  """Per-channel factor of a cell input into the network: metres / ``height_scale``, a cell offset in
+  [-0.5, 0.5] cells times 2, a quadrant's 0/1 occupancy as is."""
+  if name == "height_range":
+    return (1.0 / height_scale,)
+  if name == "cell_offset":
+    return (2.0, 2.0)
+  return (1.0 / height_scale, 1.0) * 4  # sub_cells: (height, occupancy) per quadrant
 
 
 @dataclass(frozen=True)
@@ -60,9 +71,10 @@ class NetConfig:
   head_channels: int = 32
   """Baseline only: width of the 3 x 3 conv block of each late head."""
   cell_inputs: tuple[str, ...] = ()
-  """Extra input channels from :data:`CELL_INPUTS`, in the order given: ``height_range`` / height_scale
-  (marks the cells a riser crosses), ``cell_offset`` * 2 (where in the cell its returns lie), both 0
-  in invalid cells; the network then needs them at every call."""
+  """Extra input channels from :data:`CELL_INPUTS`, in the order given (:func:`cell_input_scale`):
+  ``height_range`` (marks the cells a riser crosses), ``cell_offset`` (where in the cell its returns
+  lie), ``sub_cells`` (the cell's quadrants), 0 in invalid cells; the network then needs them at
+  every call."""
 
 
 def egau_config(width: int = 26, **kw) -> NetConfig:
@@ -159,8 +171,8 @@ class _ReconNet(nn.Module):
         raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
                          "(datasets made before it existed lack it)")
       x = cell_inputs[name].to(height.dtype).reshape(*height.shape, CELL_INPUTS[name])  # [B, NX, NY, C]
-      scale = 1.0 / self.cfg.height_scale if name == "height_range" else 2.0  # cell_offset: [-0.5, 0.5] cells
-      ch.extend(scale * x[..., k] * valid for k in range(CELL_INPUTS[name]))
+      scale = cell_input_scale(name, self.cfg.height_scale)
+      ch.extend(scale[k] * x[..., k] * valid for k in range(CELL_INPUTS[name]))
     return torch.stack(ch, dim=1), measured
 
   def _height_out(self, head: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
@@ -234,9 +246,12 @@ class LateBranchUNet(_ReconNet):
 
 
 def mirror_cell_input(name: str, x: torch.Tensor) -> torch.Tensor:
-  """A cell input [B, NX, NY(, 2)] of the left-right mirrored map (y -> -y; an offset's y flips sign)."""
+  """A cell input [B, NX, NY, ...] of the left-right mirrored map (y -> -y: an offset's y flips sign,
+  a cell's left and right quadrants swap)."""
   if name == "cell_offset":
     return x.flip(-2) * x.new_tensor([1.0, -1.0])
+  if name == "sub_cells":
+    return x.flip(-4, -2)  # [B, NX, NY, 2 (x half), 2 (y half), 2]
   return x.flip(-1)
 
 
