@@ -55,7 +55,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     eval_every: validation metrics every N steps.
     cell_inputs: per-cell map arrays fed to the network as extra inputs, comma separated subset of
       height_range (the range of the returns a cell holds), cell_offset (where in the cell the returns
-      its height came from lie); the data must have them (datasets made since they existed). The
+      its height came from lie), sub_cells (the cell's 2 x 2 quadrants: height off the cell's, seen or
+      not); the data must have them (datasets made since they existed). The
       exported ONNX file takes them as extra inputs.
     resume: continue from <out>/last.pt.
     progress: show a progress bar.

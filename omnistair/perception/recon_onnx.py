@@ -3,7 +3,7 @@
 The ONNX file (``omnistair recon export``) has inputs ``sparse_height`` float32 [B, 28, 20] (metres in the
 foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], then one float32 input per cell input
 the network takes (``net_config.cell_inputs``, named as in ``LocalMap.info``: ``height_range``
-[B, 28, 20], ``cell_offset`` [B, 28, 20, 2]), and outputs ``height`` float32 [B, 28, 20] (metres) and
+[B, 28, 20], ``cell_offset`` [B, 28, 20, 2], ``sub_cells`` [B, 28, 20, 2, 2, 2]), and outputs ``height`` float32 [B, 28, 20] (metres) and
 ``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
 convention, the omnistair version, the normalisation and the network config; the runner refuses a
 file whose grid differs from :data:`omnistair.grid.GRID`.
@@ -149,7 +149,7 @@ class ReconRunner:
   def run(self, height: np.ndarray, invalid: np.ndarray,
           cell_inputs: dict[str, np.ndarray] | None = None) -> Reconstruction:
     """Reconstruct one map [NX, NY] or a batch [B, NX, NY]; ``cell_inputs`` by name, shaped like the map
-    (+ [2] for ``cell_offset``), are needed for the ones the model takes (:attr:`cell_inputs`) and
+    (+ ``CELL_INPUT_SHAPES[name]``), are needed for the ones the model takes (:attr:`cell_inputs`) and
     ignored otherwise."""
     h, m, single = self._check(height, invalid)
     feeds = {"sparse_height": h, "invalid": m}

@@ -64,7 +64,7 @@ class TrainConfig:
   """Keep an exponential moving average of the weights with this decay (e.g. 0.999), or none."""
   cell_inputs: tuple[str, ...] = ()
   """Per-cell map arrays fed to the network as extra inputs (``NetConfig.cell_inputs``: 'height_range',
-  'cell_offset'); the data must have them."""
+  'cell_offset', 'sub_cells'); the data must have them."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False

@@ -23,7 +23,7 @@ def real_frames():
   raw = np.stack([f.raw for f in fr])
   inv = np.stack([f.invalid for f in fr])
   gt = np.stack([f.gt for f in fr])
-  cells = {"height_range": np.stack([f.height_range for f in fr]), "cell_offset": np.stack([f.cell_offset for f in fr])}
+  cells = {k: np.stack([getattr(f, k) for f in fr]) for k in ("height_range", "cell_offset", "sub_cells")}
   assert inv.any() and (~inv).any()
   return raw, inv, gt, cells
 
@@ -119,15 +119,18 @@ def test_bad_inputs_name_the_problem(exported):
 
 @pytest.fixture(scope="module")
 def exported_cells(tmp_path_factory):
-  """A small EGAU taking both cell inputs (random ones in training) after 2 training steps, exported."""
+  """A small EGAU taking all three cell inputs (random ones in training) after 2 training steps, exported."""
   rng = np.random.default_rng(0)
 
   def add(fr):
     fr.height_range = np.where(fr.invalid, 0.0, rng.uniform(0, 0.2, fr.raw.shape)).astype(np.float32)
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.5, 0.5, fr.raw.shape + (2,))).astype(np.float32)
+    sub = rng.uniform(-0.1, 0.1, fr.raw.shape + (2, 2, 2))
+    sub[..., 1] = rng.random(sub[..., 1].shape) < 0.8
+    fr.sub_cells = np.where(fr.invalid[..., None, None, None], 0.0, sub).astype(np.float32)
 
   return _train_and_export(tmp_path_factory.mktemp("onnx_cells"), add, width=8,
-                           cell_inputs=("height_range", "cell_offset"))
+                           cell_inputs=("height_range", "cell_offset", "sub_cells"))
 
 
 def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(exported_cells, real_frames):
@@ -138,12 +141,15 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   model, _ = load_checkpoint(ckpt)
   th, te = predict(model, raw, inv, cells)
   r = ReconRunner(path, num_threads=1)
-  assert r.cell_inputs == ("height_range", "cell_offset")
-  assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset"]
+  assert r.cell_inputs == ("height_range", "cell_offset", "sub_cells")
+  assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset",
+                                                     "sub_cells"]
   out = r.run(raw, inv, cells)
   assert np.abs(out.height - th).max() <= 1e-4 and np.abs(out.edge_prob - te).max() <= 1e-4
   moved = r.run(raw, inv, {**cells, "cell_offset": np.zeros_like(cells["cell_offset"])})
   assert not np.array_equal(moved.height, out.height)  # the offsets are used
+  flat = r.run(raw, inv, {**cells, "sub_cells": np.zeros_like(cells["sub_cells"])})
+  assert not np.array_equal(flat.height, out.height)  # and the quadrants
   one = r.run(raw[0], inv[0], {k: v[0] for k, v in cells.items()})
   assert np.abs(one.height - th[0]).max() <= 1e-4
   lm = LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()})
@@ -155,6 +161,8 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
     r.reconstruct(LocalMap(raw[0], inv[0], info={"height_range": cells["height_range"][0]}))
   with pytest.raises(ReconInputError, match=r"'cell_offset' must be \[12, 28, 20, 2\]"):
     r.run(raw, inv, {**cells, "cell_offset": cells["cell_offset"][..., 0]})
+  with pytest.raises(ReconInputError, match=r"'sub_cells' must be \[12, 28, 20, 2, 2, 2\]"):
+    r.run(raw, inv, {**cells, "sub_cells": cells["sub_cells"].reshape(12, 28, 20, 8)})
   with pytest.raises(ReconInputError, match="'height_range' dtype must be float32"):
     r.run(raw, inv, {**cells, "height_range": cells["height_range"].astype(np.int8)})
   bad = cells["height_range"].copy()

@@ -68,41 +68,51 @@ def test_unknown_model_is_rejected():
     build_model(NetConfig(model="unet3d"))
 
 
-@pytest.mark.parametrize("cfg", [egau_config(8, cell_inputs=("height_range", "cell_offset")),
-                                 baseline_config(8, cell_inputs=("height_range", "cell_offset"))])
+ALL_CELL_INPUTS = ("height_range", "cell_offset", "sub_cells")
+
+
+@pytest.mark.parametrize("cfg", [egau_config(8, cell_inputs=ALL_CELL_INPUTS), baseline_config(8, cell_inputs=ALL_CELL_INPUTS)])
 def test_a_network_with_cell_inputs_uses_them_and_requires_them(cfg):
   model = build_model(cfg).eval()
-  assert model.encoder.blocks[0][0].in_channels == 5  # height, invalid, range, offset x, offset y
+  assert model.encoder.blocks[0][0].in_channels == 13  # height, invalid, range, offset x, y, 4 x (quadrant dh, seen)
   h = torch.randn(2, NX, NY) * 0.1
   inv = torch.rand(2, NX, NY) < 0.3
   flat, riser = torch.zeros(2, NX, NY), torch.zeros(2, NX, NY)
   riser[:, 14] = 0.15  # one row of cells crossed by a riser
   centred, aside = torch.zeros(2, NX, NY, 2), torch.zeros(2, NX, NY, 2)
   aside[:, 14, :, 0] = 0.4  # that row's returns lie at the cells' forward sides
+  seen, stepped = torch.zeros(2, NX, NY, 2, 2, 2), torch.zeros(2, NX, NY, 2, 2, 2)
+  seen[..., 1] = 1.0
+  stepped[..., 1] = 1.0
+  stepped[:, 14, :, 1, :, 0] = 0.15  # that row's front quadrants a riser above the rear ones
   with torch.no_grad():
-    a = model(h, inv, {"height_range": flat, "cell_offset": centred})[0]
-    b = model(h, inv, {"height_range": riser, "cell_offset": centred})[0]
-    c = model(h, inv, {"height_range": flat, "cell_offset": aside})[0]
+    a = model(h, inv, {"height_range": flat, "cell_offset": centred, "sub_cells": seen})[0]
+    b = model(h, inv, {"height_range": riser, "cell_offset": centred, "sub_cells": seen})[0]
+    c = model(h, inv, {"height_range": flat, "cell_offset": aside, "sub_cells": seen})[0]
+    e = model(h, inv, {"height_range": flat, "cell_offset": centred, "sub_cells": stepped})[0]
     garbage = {"height_range": torch.where(inv, torch.full_like(riser, 9.0), flat),
-               "cell_offset": torch.where(inv[..., None], torch.full_like(aside, 9.0), centred)}
+               "cell_offset": torch.where(inv[..., None], torch.full_like(aside, 9.0), centred),
+               "sub_cells": torch.where(inv[..., None, None, None], torch.full_like(seen, 9.0), seen)}
     d = model(h, inv, garbage)[0]  # garbage in invalid cells
-  assert not torch.allclose(a, b) and not torch.allclose(a, c) and torch.equal(a, d)
+  assert not torch.allclose(a, b) and not torch.allclose(a, c) and not torch.allclose(a, e) and torch.equal(a, d)
   with pytest.raises(ValueError, match="takes the cell input 'height_range'"):
     model(h, inv)
   with pytest.raises(ValueError, match="takes the cell input 'cell_offset'"):
     model(h, inv, {"height_range": flat})
+  with pytest.raises(ValueError, match="takes the cell input 'sub_cells'"):
+    model(h, inv, {"height_range": flat, "cell_offset": centred})
   plain = build_model(egau_config(8) if cfg.model == "egau" else baseline_config(8))
   assert plain.encoder.blocks[0][0].in_channels == 2
   from omnistair.recon.models import count_macs
-  # the first conv sees 3 more input channels: 28 * 20 cells * 8 filters * 3 channels * 9 taps more
-  assert count_macs(model) - count_macs(plain) == NX * NY * 8 * 3 * 9
+  # the first conv sees 11 more input channels: 28 * 20 cells * 8 filters * 11 channels * 9 taps more
+  assert count_macs(model) - count_macs(plain) == NX * NY * 8 * 11 * 9
   with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
     build_model(egau_config(8, cell_inputs=("height_range", "normals")))
   with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
     build_model(egau_config(8, cell_inputs=("cell_offset", "cell_offset")))
 
 
-def test_mirroring_a_cell_input_flips_y_and_the_offsets_y_sign():
+def test_mirroring_a_cell_input_flips_y_the_offsets_y_sign_and_the_quadrants_sides():
   from omnistair.recon.models import mirror_cell_input
 
   off = torch.zeros(1, NX, NY, 2)
@@ -112,3 +122,7 @@ def test_mirroring_a_cell_input_flips_y_and_the_offsets_y_sign():
   r = torch.zeros(1, NX, NY)
   r[0, 3, 0] = 0.15
   assert mirror_cell_input("height_range", r)[0, 3, NY - 1] == pytest.approx(0.15)
+  sub = torch.zeros(1, NX, NY, 2, 2, 2)
+  sub[0, 3, 0, 1, 0] = torch.tensor([0.15, 1.0])  # the rightmost cell of row 3: its front-right quadrant
+  ms = mirror_cell_input("sub_cells", sub)
+  assert torch.equal(ms[0, 3, NY - 1, 1, 1], torch.tensor([0.15, 1.0])) and float(ms.sum()) == pytest.approx(1.15)

@@ -109,7 +109,7 @@ def test_weight_average_leaves_the_trained_weights_alone_and_loads_with_ema_suff
 
 def _with_cell_inputs(src, dst):
   """A copy of a dataset whose shards also hold cell inputs: a height range (|raw - gt| on measured
-  cells) and a cell offset (the sign of raw - gt as an x offset)."""
+  cells), a cell offset (the sign of raw - gt as an x offset) and quadrants (gt - raw in front, all seen)."""
   import shutil
 
   import numpy as np
@@ -123,6 +123,10 @@ def _with_cell_inputs(src, dst):
     off = np.zeros(fr.raw.shape + (2,), np.float32)
     off[..., 0] = np.where(fr.invalid, 0.0, 0.25 * np.sign(fr.raw - fr.gt))
     fr.cell_offset = off
+    sub = np.zeros(fr.raw.shape + (2, 2, 2), np.float32)
+    sub[..., 1, :, 0] = (fr.gt - fr.raw)[..., None]
+    sub[..., 1] = 1.0
+    fr.sub_cells = np.where(fr.invalid[..., None, None, None], 0.0, sub).astype(np.float32)
     write_shard(p, fr)
   return dst
 
@@ -132,15 +136,16 @@ def test_training_with_cell_inputs(synthetic_data, tmp_path):
   from omnistair.recon.evaluate import checkpoint_predictor
   from omnistair.recon.export import export_onnx
 
-  both = ("height_range", "cell_offset")
-  with pytest.raises(ValueError, match="the data has no height_range, cell_offset"):
+  both = ("height_range", "cell_offset", "sub_cells")
+  with pytest.raises(ValueError, match="the data has no height_range, cell_offset, sub_cells"):
     train(_cfg(synthetic_data, tmp_path / "a", cell_inputs=both))
   data = _with_cell_inputs(synthetic_data, tmp_path / "ci")
   fr = load_split(data, "test")
   assert set(fr.cell_inputs()) == set(both) and fr.cell_offset.shape == fr.raw.shape + (2,)
+  assert fr.sub_cells.shape == fr.raw.shape + (2, 2, 2)
   s = train(_cfg(data, tmp_path / "b", cell_inputs=both))
   model, ck = load_checkpoint(s["checkpoint"])
-  assert tuple(ck["net_config"]["cell_inputs"]) == both and model.encoder.blocks[0][0].in_channels == 5
+  assert tuple(ck["net_config"]["cell_inputs"]) == both and model.encoder.blocks[0][0].in_channels == 13
   pred, _ = checkpoint_predictor(s["checkpoint"])
   h1 = pred(fr.raw, fr.invalid, fr.cell_inputs())[0]
   h2 = pred(fr.raw, fr.invalid, {**fr.cell_inputs(), "cell_offset": 0 * fr.cell_offset})[0]
