@@ -133,6 +133,39 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
   return 0
 
 
+def cells(data: str, split: str = "test", json: bool = False) -> int:
+  """How well each per-cell input of a dataset tells the measured lower edge cells the raw map reads
+  more than 5 cm high from the upper edge cells it reads right (AUC; 0.5 is chance), and how often
+  measured flat cells have empty quadrants.
+
+  Args:
+    data: dataset directory (comma-separated for several).
+    split: the split to score.
+    json: print JSON instead of Markdown.
+  """
+  from omnistair.recon.cell_diagnostics import cell_input_separation
+  from omnistair.recon.dataset import load_splits
+
+  fr = load_splits(data, split)
+  res = cell_input_separation(fr)
+  if json:
+    print(_json.dumps(res, indent=1))
+    return 0
+  print(f"{split} split, {len(fr)} frames: {res['wrong_lower']} measured lower edge cells read > 5 cm high, "
+        f"{res['right_upper']} upper edge cells read right")
+  print()
+  print("| cell input | score | AUC |")
+  print("|---|---|---|")
+  what = {"cell_offset": "return centroid's offset uphill", "height_range": "height range",
+          "sub_cells": "share of downhill quadrants empty"}
+  for k, v in res["auc"].items():
+    print(f"| {k} | {what[k]} | {v:.3f} |")
+  if "flat_empty_quadrants" in res:
+    shares = " / ".join(f"{v:.3f}" for v in res["flat_empty_quadrants"])
+    print(f"\nmeasured flat cells with 0 / 1 / 2 / 3 / 4 empty quadrants: {shares}")
+  return 0
+
+
 def compare(data: str, models: str, labels: str | None = None, split: str = "test", max_frames: int | None = None,
             resamples: int = 2000, seed: int = 0, json: bool = False) -> int:
   """Score several models on the same frames; relative change of each against the first with a paired

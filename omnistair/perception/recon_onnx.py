@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from omnistair.errors import InputFileError
 from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap
 
@@ -33,11 +34,11 @@ INPUT_NAMES = ("sparse_height", "invalid")
 OUTPUT_NAMES = ("height", "edge_prob")
 
 
-class ReconModelError(ValueError):
+class ReconModelError(InputFileError):
   """The ONNX file is missing, corrupt or not an omnistair reconstruction model."""
 
 
-class ReconInputError(ValueError):
+class ReconInputError(InputFileError):
   """An input map or mask has the wrong shape or dtype, contains NaN/inf, or is missing."""
 
 

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from omnistair.errors import InputFileError
 from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_INPUT_SHAPES
 
@@ -45,7 +46,7 @@ OPTIONAL_FIELDS = tuple(CELL_INPUT_SHAPES)
 FORMAT_VERSION = 1
 
 
-class DatasetError(ValueError):
+class DatasetError(InputFileError):
   """A dataset directory or shard is missing or malformed; the message names the file."""
 
 

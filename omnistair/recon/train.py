@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from omnistair import __version__
+from omnistair.errors import InputFileError
 from omnistair.grid import GRID
 from omnistair.perception.metrics import map_metrics
 from omnistair.recon.dataset import FrameArrays, load_splits
@@ -32,7 +33,7 @@ CKPT_FORMAT = "omnistair-recon-checkpoint"
 CKPT_VERSION = 1
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputFileError):
   """A checkpoint file is missing, corrupt or not a reconstruction checkpoint."""
 
 

@@ -38,8 +38,10 @@ from typing import Any
 
 import numpy as np
 
+from omnistair.errors import InputFileError
 
-class TerrainSpecError(ValueError):
+
+class TerrainSpecError(InputFileError):
   """A terrain spec is malformed; the message names the feature and the field."""
 
 

@@ -1,0 +1,75 @@
+"""Which per-cell input tells the edge cells a map reads on the wrong tread (numpy only).
+
+The raw map's measured lower-side edge cells that read more than :data:`WRONG` high (the lower tread
+near the riser not seen, the cell's returns all from the upper tread) look like upper-side cells
+read right to a network that sees one height per cell. :func:`cell_input_separation` scores how well
+each cell input of a dataset separates the two groups (area under the ROC curve of a per-cell score;
+0.5 is chance), and how often the quadrants of measured flat cells are empty (the input's noise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from omnistair.perception.metrics import edge_classes, edge_flat_masks, sobel_xy
+from omnistair.recon.dataset import FrameArrays
+
+WRONG = 0.05
+"""A raw edge cell at least this far above its ground truth reads on the wrong tread (m; as
+``metrics.GROSS_EDGE_ERROR``)."""
+QUADRANT_SIGN = np.array([-1.0, 1.0])
+"""Direction of a cell's halves from its centre: index 0 rear / right, 1 front / left."""
+
+
+def auc(pos: np.ndarray, neg: np.ndarray) -> float:
+  """P(score of a positive > score of a negative) + 0.5 P(equal): the Mann-Whitney AUC, ties counted
+  half (NaN when a group is empty)."""
+  pos, neg = np.ravel(pos).astype(np.float64), np.sort(np.ravel(neg).astype(np.float64))
+  if not len(pos) or not len(neg):
+    return float("nan")
+  below = np.searchsorted(neg, pos, side="left")
+  equal = np.searchsorted(neg, pos, side="right") - below
+  return float((below + 0.5 * equal).sum() / (len(pos) * len(neg)))
+
+
+def _uphill(gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """Unit vector [N, NX, NY] x 2 of the ground truth's Sobel gradient (0 on flat ground)."""
+  gx, gy = sobel_xy(gt)
+  norm = np.hypot(gx, gy)
+  safe = np.where(norm > 0, norm, 1.0)
+  return gx / safe, gy / safe
+
+
+def cell_scores(fr: FrameArrays) -> dict[str, np.ndarray]:
+  """Per-cell scores [N, NX, NY] of the cell inputs ``fr`` holds, each higher where a cell should be
+  lower than it reads: ``cell_offset``: the return centroid's offset uphill (cells); ``height_range``:
+  the range (m); ``sub_cells``: the share of the cell's downhill quadrants without points."""
+  ux, uy = _uphill(fr.gt)
+  out = {}
+  if fr.cell_offset is not None:
+    out["cell_offset"] = fr.cell_offset[..., 0] * ux + fr.cell_offset[..., 1] * uy
+  if fr.height_range is not None:
+    out["height_range"] = fr.height_range
+  if fr.sub_cells is not None:
+    dot = ux[..., None, None] * QUADRANT_SIGN[:, None] + uy[..., None, None] * QUADRANT_SIGN[None, :]  # [N, NX, NY, 2, 2]
+    down = dot < 0
+    empty = fr.sub_cells[..., 1] < 0.5
+    out["sub_cells"] = (down & empty).sum((-1, -2)) / np.maximum(down.sum((-1, -2)), 1)
+  return out
+
+
+def cell_input_separation(fr: FrameArrays) -> dict:
+  """{"wrong_lower": cells, "right_upper": cells, "auc": {input: AUC}, "flat_empty_quadrants": share of
+  measured flat cells with 0..4 empty quadrants (when the data has ``sub_cells``)}."""
+  cls = edge_classes(fr.gt, fr.invalid)
+  lower = cls["ascending-lower-measured"] | cls["descending-lower-measured"]
+  upper = cls["ascending-upper-measured"] | cls["descending-upper-measured"]
+  err = fr.raw - fr.gt
+  wrong, right = lower & (err > WRONG), upper & (np.abs(err) < WRONG)
+  res = {"wrong_lower": int(wrong.sum()), "right_upper": int(right.sum()),
+         "auc": {k: auc(s[wrong], s[right]) for k, s in cell_scores(fr).items()}}
+  if fr.sub_cells is not None:
+    flat = edge_flat_masks(fr.gt)[1] & ~fr.invalid
+    n_empty = (fr.sub_cells[..., 1] < 0.5).sum((-1, -2))[flat]
+    res["flat_empty_quadrants"] = [float((n_empty == k).mean()) if len(n_empty) else float("nan") for k in range(5)]
+  return res

@@ -1,0 +1,56 @@
+"""Cell-input diagnostics: the tie-aware AUC and the separation of a hand-made step."""
+
+import numpy as np
+import pytest
+
+from omnistair.grid import GRID
+from omnistair.recon.cell_diagnostics import auc, cell_input_separation
+from omnistair.recon.dataset import FrameArrays
+
+
+def test_auc_counts_ties_half():
+  assert auc(np.array([1.0, 2.0]), np.array([0.0, 1.0])) == pytest.approx(0.875)  # (1 + 1 + 1 + 0.5) / 4
+  assert auc(np.ones(3), np.ones(5)) == pytest.approx(0.5)
+  assert auc(np.zeros(2), np.ones(2)) == 0.0 and np.isnan(auc(np.zeros(0), np.ones(2)))
+
+
+def _step_frame():
+  """A 0.15 m step up at x = 0 (ahead of the robot), every cell measured; the raw map reads the
+  lower-side row just before the riser on the upper tread, and that row's rear (downhill) quadrants
+  hold no points; every other cell has all four quadrants seen at its height."""
+  nx, ny = GRID.shape
+  x = GRID.x_centers()
+  gt = np.where(x > 0, 0.15, 0.0)[:, None] * np.ones((1, ny))
+  raw = gt.copy()
+  row = int(np.flatnonzero(x < 0)[-1])  # the last lower row
+  raw[row] = 0.15
+  sub = np.zeros(GRID.shape + (2, 2, 2), np.float32)
+  sub[..., 1] = 1.0
+  sub[row, :, 0, :, 1] = 0.0  # rear quadrants empty
+  fr = FrameArrays(raw[None].astype(np.float32), np.zeros((1, nx, ny), bool), gt[None].astype(np.float32),
+                   np.zeros((1, nx, ny), bool), np.zeros(1, np.int32), np.zeros(1, np.float32),
+                   height_range=np.zeros((1, nx, ny), np.float32), sub_cells=sub[None])
+  return fr, row
+
+
+def test_empty_downhill_quadrants_single_out_the_lower_row_read_high():
+  fr, row = _step_frame()
+  res = cell_input_separation(fr)
+  assert res["wrong_lower"] == GRID.ny  # the whole row reads 0.15 m high
+  assert res["right_upper"] > 0
+  assert res["auc"]["sub_cells"] == 1.0  # its downhill quadrants are empty, no upper cell's are
+  assert res["auc"]["height_range"] == 0.5  # all zeros: chance
+  assert "cell_offset" not in res["auc"]  # the data has none
+  flat = res["flat_empty_quadrants"]
+  assert flat[0] == 1.0 and sum(flat) == pytest.approx(1.0)  # flat cells have all quadrants seen
+  fr.sub_cells[0, row, :, 0, :, 1] = 1.0  # quadrants seen: no signal left
+  assert cell_input_separation(fr)["auc"]["sub_cells"] == 0.5
+
+
+def test_recon_cells_command(synthetic_data, tmp_path, capsys):
+  from omnistair.cli.main import main
+
+  assert main(["recon", "cells", "--data", str(tmp_path / "none")]) == 2
+  assert "no dataset here" in capsys.readouterr().err
+  assert main(["recon", "cells", "--data", str(synthetic_data), "--split", "val"]) == 0
+  assert "measured lower edge cells read > 5 cm high" in capsys.readouterr().out
