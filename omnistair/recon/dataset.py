@@ -111,13 +111,15 @@ def write_shard(path: Path, frames: FrameArrays) -> None:
   write_npz_deterministic(path, {**{f: getattr(frames, f) for f in ARRAY_FIELDS}, **frames.cell_inputs()})
 
 
-def read_shard(path: Path) -> FrameArrays:
+def read_shard(path: Path, cell_inputs: tuple[str, ...] | None = None) -> FrameArrays:
+  """A shard's frames, with the optional arrays named in ``cell_inputs`` (default: all it has)."""
+  wanted = OPTIONAL_FIELDS if cell_inputs is None else tuple(cell_inputs)
   try:
     with np.load(path, allow_pickle=False) as z:
       missing = [f for f in ARRAY_FIELDS if f not in z.files]
       if missing:
         raise DatasetError(f"{path}: shard lacks arrays {missing}")
-      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS), **{f: z[f] for f in OPTIONAL_FIELDS if f in z.files})
+      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS), **{f: z[f] for f in OPTIONAL_FIELDS if f in z.files and f in wanted})
   except (OSError, zipfile.BadZipFile, ValueError) as e:
     if isinstance(e, DatasetError):
       raise
@@ -141,14 +143,16 @@ def read_meta(data_dir: str | Path) -> dict:
     raise DatasetError(f"{p}: malformed meta.json ({e})") from e
 
 
-def load_split(data_dir: str | Path, split: str, max_frames: int | None = None) -> FrameArrays:
-  """All frames of a split (in shard order), optionally only the first ``max_frames``."""
+def load_split(data_dir: str | Path, split: str, max_frames: int | None = None,
+               cell_inputs: tuple[str, ...] | None = None) -> FrameArrays:
+  """All frames of a split (in shard order), optionally only the first ``max_frames``, with the optional
+  arrays named in ``cell_inputs`` (default: all the shards have)."""
   if split not in SPLITS:
     raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
   meta = read_meta(data_dir)
   parts, n = [], 0
   for rel in meta["splits"].get(split, {}).get("shards", []):
-    fr = read_shard(Path(data_dir) / rel)
+    fr = read_shard(Path(data_dir) / rel, cell_inputs)
     parts.append(fr)
     n += len(fr)
     if max_frames is not None and n >= max_frames:
@@ -162,15 +166,17 @@ def dataset_dirs(data: str | Path) -> list[str]:
   return [d.strip() for d in str(data).split(",") if d.strip()]
 
 
-def load_splits(data: str | Path, split: str, max_frames: int | None = None) -> FrameArrays:
+def load_splits(data: str | Path, split: str, max_frames: int | None = None,
+                cell_inputs: tuple[str, ...] | None = None) -> FrameArrays:
   """Frames of a split from one dataset or several, given as comma-separated directories (their
   frames concatenated in that order; ``max_frames`` is shared evenly). ``terrain`` indices then refer
-  to each frame's own dataset, so use this for training, not for per-family scoring."""
+  to each frame's own dataset, so use this for training, not for per-family scoring. ``cell_inputs``:
+  as :func:`load_split`."""
   dirs = dataset_dirs(data)
   if not dirs:
     raise DatasetError("no dataset directory given")
   each = None if max_frames is None else -(-max_frames // len(dirs))  # ceil
-  out = FrameArrays.concat([load_split(d, split, each) for d in dirs])
+  out = FrameArrays.concat([load_split(d, split, each, cell_inputs) for d in dirs])
   return out if max_frames is None or len(out) <= max_frames else out.subset(np.arange(max_frames))
 
 

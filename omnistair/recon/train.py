@@ -249,8 +249,8 @@ def train(cfg: TrainConfig) -> dict:
         raise CheckpointError(f"{ckpt_path}: resume with ema_decay, but the run kept no weight average")
       avg = WeightAverage.from_dict(model, ck["ema"])
 
-  train_fr = load_splits(cfg.data, "train", cfg.train_frames)
-  val_fr = load_splits(cfg.data, "val", cfg.val_frames)
+  train_fr = load_splits(cfg.data, "train", cfg.train_frames, net.cell_inputs)  # only the cell inputs it takes
+  val_fr = load_splits(cfg.data, "val", cfg.val_frames, net.cell_inputs)
   if len(train_fr) == 0:
     raise ValueError(f"{cfg.data}: the train split is empty")
   missing = [k for k in net.cell_inputs

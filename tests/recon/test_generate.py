@@ -200,6 +200,8 @@ def test_shards_keep_the_height_range_when_every_part_has_it(tmp_path):
   write_shard(tmp_path / "o.npz", with_offset)
   assert np.array_equal(read_shard(tmp_path / "o.npz").cell_offset, off)
   assert set(read_shard(tmp_path / "o.npz").cell_inputs()) == {"height_range", "cell_offset"}
+  only = read_shard(tmp_path / "o.npz", ("cell_offset",))  # a training run loads only what its network takes
+  assert set(only.cell_inputs()) == {"cell_offset"} and read_shard(tmp_path / "o.npz", ()).cell_inputs() == {}
   write_shard(tmp_path / "bad2.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, None, off[..., 0]))
   with pytest.raises(DatasetError, match=r"cell_offset must have shape \(\d+, 28, 20, 2\)"):
     read_shard(tmp_path / "bad2.npz")
