@@ -26,7 +26,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
-          eval_every: int = 250, cell_inputs: str = "", resume: bool = False, progress: bool = True) -> int:
+          eval_every: int = 250, cell_inputs: str = "", max_cell_offset: float | None = None, resume: bool = False,
+          progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -58,6 +59,10 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       its height came from lie), sub_cells (the cell's 2 x 2 quadrants: height off the cell's, seen or
       not); the data must have them (datasets made since they existed). The
       exported ONNX file takes them as extra inputs.
+    max_cell_offset: take a measured cell as unmeasured when the centroid of its returns lies farther
+      than this from its centre (cells, e.g. 0.25: the returns cover at most the far half), so a cell
+      whose height comes from a sliver of the next tread is filled like a hole (needs cell_offset in
+      the data; the exported file takes it as an input).
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
@@ -67,6 +72,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     loss = _loss_config(losses, lambda_e, lambda_r, lambda_s, lambda_g, alpha, support_radius)
     if ema_decay is not None and not 0.0 < ema_decay < 1.0:
       raise ValueError(f"--ema-decay must lie in (0, 1), got {ema_decay}")
+    if max_cell_offset is not None and not max_cell_offset > 0:
+      raise ValueError(f"--max-cell-offset must be a positive number of cells, got {max_cell_offset}")
   except ValueError as e:
     print(f"omnistair recon train: {e}", file=sys.stderr)
     return 2
@@ -74,7 +81,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
-                    cell_inputs=comma_list(cell_inputs), resume=resume, progress=progress)
+                    cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset, resume=resume, progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:

@@ -14,6 +14,13 @@ their shapes after [NX, NY]: ``height_range`` (m), ``cell_offset`` (cells) and `
 2 x 2 quadrant [x half, y half]: height minus the cell's (m), holds points 0/1); 0 in invalid cells."""
 
 
+def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None) -> tuple[str, ...]:
+  """The ``LocalMap.info`` arrays a reconstruction network needs at every call: its ``cell_inputs``,
+  and ``cell_offset`` when it takes off-centre cells as unmeasured (``max_cell_offset``)."""
+  names = tuple(cell_inputs)
+  return names + ("cell_offset",) if max_cell_offset is not None and "cell_offset" not in names else names
+
+
 def zero_cell_inputs(names, lead: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
   """All-zero float32 cell inputs ``lead + [NX, NY] + CELL_INPUT_SHAPES[name]`` for ``names`` (examples
   for export, latency benches and MAC counts)."""

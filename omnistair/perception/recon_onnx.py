@@ -22,7 +22,7 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap
+from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap, network_cell_inputs
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
@@ -84,8 +84,9 @@ class ReconRunner:
     if grid != want:
       raise ReconModelError(f"{self.path}: model grid {grid} differs from omnistair.grid.GRID {want}")
     try:
-      cells = tuple(json.loads(meta.get("omnistair.net_config", "{}")).get("cell_inputs", ()))
-    except json.JSONDecodeError as e:
+      net = json.loads(meta.get("omnistair.net_config", "{}"))
+      cells = network_cell_inputs(net.get("cell_inputs", ()), net.get("max_cell_offset"))
+    except (json.JSONDecodeError, TypeError, AttributeError) as e:
       raise ReconModelError(f"{self.path}: malformed omnistair.net_config metadata ({e})") from e
     if any(c not in CELL_INPUT_SHAPES for c in cells):
       raise ReconModelError(f"{self.path}: unknown cell inputs {list(cells)}, known {list(CELL_INPUT_SHAPES)}")

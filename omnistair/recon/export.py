@@ -19,14 +19,14 @@ from omnistair.recon.train import load_checkpoint
 
 
 class ExportWrapper(nn.Module):
-  """(height, invalid bool, *cell inputs in ``cfg.cell_inputs`` order) -> (height, edge probability)."""
+  """(height, invalid bool, *cell inputs in ``cfg.runtime_inputs`` order) -> (height, edge probability)."""
 
   def __init__(self, model: nn.Module):
     super().__init__()
     self.model = model
 
   def forward(self, height: torch.Tensor, invalid: torch.Tensor, *cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    h, logit = self.model(height, invalid, dict(zip(self.model.cfg.cell_inputs, cells)))
+    h, logit = self.model(height, invalid, dict(zip(self.model.cfg.runtime_inputs, cells)))
     return h, torch.sigmoid(logit)
 
 
@@ -46,7 +46,7 @@ def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
       "height_scale": net["height_scale"], "residual_input": net["residual_input"]}),
     "omnistair.inputs": "sparse_height float32 [B,28,20] m (0 where invalid); invalid bool [B,28,20]"
                         + "".join(f"; {c} float32 [B,28,20{''.join(f',{d}' for d in CELL_INPUT_SHAPES[c])}] "
-                                  "(LocalMap.info, 0 where invalid)" for c in model.cfg.cell_inputs),
+                                  "(LocalMap.info, 0 where invalid)" for c in model.cfg.runtime_inputs),
     "omnistair.outputs": "height float32 [B,28,20] m; edge_prob float32 [B,28,20] (sigmoid of the edge logit)",
     "omnistair.net_config": json.dumps(net),
     "omnistair.params": str(count_parameters(model)),
@@ -63,7 +63,7 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dic
 
   model, ck = load_checkpoint(checkpoint)
   wrapper = ExportWrapper(model).eval()
-  cells = model.cfg.cell_inputs
+  cells = model.cfg.runtime_inputs
   example = (torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape, dtype=torch.bool),
              *(torch.from_numpy(v) for v in zero_cell_inputs(cells, (1,)).values()))
   batch = torch.export.Dim("batch", min=1, max=65536)

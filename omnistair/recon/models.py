@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
+from omnistair.perception.local_map import CELL_INPUT_SHAPES, network_cell_inputs, zero_cell_inputs
 
 MODEL_NAMES = ("egau", "baseline")
 CELL_INPUTS = {name: math.prod(shape) for name, shape in CELL_INPUT_SHAPES.items()}
@@ -75,6 +75,16 @@ class NetConfig:
   ``height_range`` (marks the cells a riser crosses), ``cell_offset`` (where in the cell its returns
   lie), ``sub_cells`` (the cell's quadrants), 0 in invalid cells; the network then needs them at
   every call."""
+  max_cell_offset: float | None = None
+  """Take a measured cell as unmeasured when the centroid of its chosen returns (``cell_offset``) lies
+  farther than this from its centre (cells; 0.25: the returns cover at most the far half of the cell),
+  so a cell whose height comes from a sliver of the next tread is filled like a hole; the network then
+  needs ``cell_offset`` at every call. None: off."""
+
+  @property
+  def runtime_inputs(self) -> tuple[str, ...]:
+    """The cell inputs it needs at every call (:func:`~omnistair.perception.local_map.network_cell_inputs`)."""
+    return network_cell_inputs(self.cell_inputs, self.max_cell_offset)
 
 
 def egau_config(width: int = 26, **kw) -> NetConfig:
@@ -157,19 +167,25 @@ class _ReconNet(nn.Module):
     unknown = [n for n in cfg.cell_inputs if n not in CELL_INPUTS]
     if unknown or len(set(cfg.cell_inputs)) != len(cfg.cell_inputs):
       raise ValueError(f"cell_inputs must be distinct names of {tuple(CELL_INPUTS)}, got {cfg.cell_inputs}")
+    if cfg.max_cell_offset is not None and not 0.0 < cfg.max_cell_offset:
+      raise ValueError(f"max_cell_offset must be a positive number of cells or None, got {cfg.max_cell_offset}")
     self.cfg = cfg
     self.encoder = Encoder(2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs), cfg.encoder_channels)
 
   def _inputs(self, height: torch.Tensor, invalid: torch.Tensor,
               cell_inputs: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor]:
+    for name in self.cfg.runtime_inputs:
+      if cell_inputs is None or cell_inputs.get(name) is None:
+        raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
+                         "(datasets made before it existed lack it)")
+    if self.cfg.max_cell_offset is not None:
+      off = cell_inputs["cell_offset"].to(height.dtype)  # [B, NX, NY, 2]
+      invalid = invalid | ((off * off).sum(-1) > self.cfg.max_cell_offset ** 2)
     inv = invalid.to(height.dtype)
     valid = 1.0 - inv
     measured = height * valid
     ch = [measured / self.cfg.height_scale, inv]
     for name in self.cfg.cell_inputs:
-      if cell_inputs is None or cell_inputs.get(name) is None:
-        raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
-                         "(datasets made before it existed lack it)")
       x = cell_inputs[name].to(height.dtype).reshape(*height.shape, CELL_INPUTS[name])  # [B, NX, NY, C]
       scale = cell_input_scale(name, self.cfg.height_scale)
       ch.extend(scale[k] * x[..., k] * valid for k in range(CELL_INPUTS[name]))

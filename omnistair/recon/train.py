@@ -66,6 +66,8 @@ class TrainConfig:
   cell_inputs: tuple[str, ...] = ()
   """Per-cell map arrays fed to the network as extra inputs (``NetConfig.cell_inputs``: 'height_range',
   'cell_offset', 'sub_cells'); the data must have them."""
+  max_cell_offset: float | None = None
+  """Take cells whose returns lie off-centre as unmeasured (``NetConfig.max_cell_offset``, cells)."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -73,7 +75,8 @@ class TrainConfig:
 
 
 def net_config_for(cfg: TrainConfig) -> NetConfig:
-  net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs))
+  net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
+                            max_cell_offset=cfg.max_cell_offset)
   if cfg.width is not None:
     w = cfg.width
     ch = (w, 2 * w, 4 * w, 8 * w)
@@ -249,16 +252,16 @@ def train(cfg: TrainConfig) -> dict:
         raise CheckpointError(f"{ckpt_path}: resume with ema_decay, but the run kept no weight average")
       avg = WeightAverage.from_dict(model, ck["ema"])
 
-  train_fr = load_splits(cfg.data, "train", cfg.train_frames, net.cell_inputs)  # only the cell inputs it takes
-  val_fr = load_splits(cfg.data, "val", cfg.val_frames, net.cell_inputs)
+  train_fr = load_splits(cfg.data, "train", cfg.train_frames, net.runtime_inputs)  # only the cell inputs it takes
+  val_fr = load_splits(cfg.data, "val", cfg.val_frames, net.runtime_inputs)
   if len(train_fr) == 0:
     raise ValueError(f"{cfg.data}: the train split is empty")
-  missing = [k for k in net.cell_inputs
+  missing = [k for k in net.runtime_inputs
              if k not in train_fr.cell_inputs() or (len(val_fr) and k not in val_fr.cell_inputs())]
   if missing:
     raise ValueError(f"{cfg.data}: the data has no {', '.join(missing)} (made before it existed); "
                      f"generate it again to train with cell inputs {missing}")
-  raw, inv, gt, cells = _tensors(train_fr, device, net.cell_inputs)
+  raw, inv, gt, cells = _tensors(train_fr, device, net.runtime_inputs)
   n = len(train_fr)
   writer = SummaryWriter(log_dir=str(out))
   writer.add_text("config", f"```\n{cfg}\n{net}\nparams={count_parameters(model)}\n```", step)

@@ -174,6 +174,27 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
+def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames):
+  from omnistair.recon.train import load_checkpoint, predict
+
+  def add(fr):
+    rng = np.random.default_rng(1)
+    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))).astype(np.float32)
+
+  ckpt, path = _train_and_export(tmp_path, add, width=8, max_cell_offset=0.25)
+  raw, inv, _, cells = real_frames
+  r = ReconRunner(path, num_threads=1)
+  assert r.cell_inputs == ("cell_offset",)
+  th, _ = predict(load_checkpoint(ckpt)[0], raw, inv, cells)
+  assert np.abs(r.run(raw, inv, cells).height - th).max() <= 1e-4
+  far = np.hypot(cells["cell_offset"][..., 0], cells["cell_offset"][..., 1]) > 0.25
+  assert (far & ~inv).any()  # real frames have off-centre cells
+  as_holes = r.run(np.where(far, 0.0, raw).astype(np.float32), inv | far, cells).height
+  np.testing.assert_allclose(r.run(raw, inv, cells).height, as_holes, atol=1e-6)
+  with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
+    r.run(raw, inv)
+
+
 def test_bad_model_files_name_the_problem(tmp_path, exported):
   with pytest.raises(ReconModelError, match="not found"):
     ReconRunner(tmp_path / "missing.onnx")

@@ -126,3 +126,27 @@ def test_mirroring_a_cell_input_flips_y_the_offsets_y_sign_and_the_quadrants_sid
   sub[0, 3, 0, 1, 0] = torch.tensor([0.15, 1.0])  # the rightmost cell of row 3: its front-right quadrant
   ms = mirror_cell_input("sub_cells", sub)
   assert torch.equal(ms[0, 3, NY - 1, 1, 1], torch.tensor([0.15, 1.0])) and float(ms.sum()) == pytest.approx(1.15)
+
+
+@pytest.mark.parametrize("make", [egau_config, baseline_config])
+def test_a_network_with_max_cell_offset_fills_off_centre_cells_like_holes(make):
+  model = build_model(make(8, max_cell_offset=0.25)).eval()
+  assert model.cfg.runtime_inputs == ("cell_offset",) and model.encoder.blocks[0][0].in_channels == 2
+  h = torch.randn(2, NX, NY) * 0.1
+  inv = torch.rand(2, NX, NY) < 0.3
+  off = torch.zeros(2, NX, NY, 2)
+  off[:, 14, 3] = torch.tensor([0.2, 0.2])  # |offset| 0.28 cells: past the limit
+  off[:, 14, 5] = torch.tensor([0.2, 0.0])  # 0.2 cells: kept
+  far = torch.zeros(2, NX, NY, dtype=torch.bool)
+  far[:, 14, 3] = True
+  with torch.no_grad():
+    a = model(h, inv, {"cell_offset": off})
+    b = model(h, inv | far, {"cell_offset": torch.zeros_like(off)})  # the same cell given as a hole
+    c = model(h, inv, {"cell_offset": torch.zeros_like(off)})
+  assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]) and not torch.equal(a[0], c[0])
+  with pytest.raises(ValueError, match="takes the cell input 'cell_offset'"):
+    model(h, inv)
+  both = build_model(make(8, cell_inputs=("cell_offset",), max_cell_offset=0.25))
+  assert both.cfg.runtime_inputs == ("cell_offset",) and both.encoder.blocks[0][0].in_channels == 4
+  with pytest.raises(ValueError, match="max_cell_offset must be a positive number"):
+    build_model(make(8, max_cell_offset=0.0))
