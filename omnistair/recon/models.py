@@ -46,6 +46,26 @@ channel counts: ``height_range`` [B, NX, NY] (m), ``cell_offset`` [B, NX, NY, 2]
 ``sub_cells`` [B, NX, NY, 2, 2, 2] (quadrant height off the cell's (m), quadrant holds points)."""
 
 
+NEAR_STEP = 0.05
+"""A measured cell borders a step when the measured heights of its 3 x 3 neighbourhood span more than
+this (m; :func:`off_centre_cells`)."""
+
+
+def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.Tensor, limit: float) -> torch.Tensor:
+  """Measured cells [B, NX, NY] whose returns' centroid ``offset`` [B, NX, NY, 2] (cells) lies farther than
+  ``limit`` from the centre and whose 3 x 3 neighbourhood holds an unmeasured cell or measured heights
+  more than :data:`NEAR_STEP` apart: the cells whose height may come from a sliver of the next tread
+  or whose own part the sensor did not see. On open flat ground, where sampling alone moves the
+  centroid, none."""
+  big = 1e4  # stands for infinity (finite for ONNX)
+  pool = lambda x: F.max_pool2d(x[:, None], 3, stride=1, padding=1)[:, 0]  # noqa: E731  pads with -inf
+  hi = pool(torch.where(invalid, torch.full_like(height, -big), height))
+  lo = -pool(torch.where(invalid, torch.full_like(height, -big), -height))
+  near_hole = pool(invalid.to(height.dtype)) > 0  # the grid's border is not a hole
+  far = (offset * offset).sum(-1) > limit * limit
+  return far & ~invalid & (near_hole | (hi - lo > NEAR_STEP))
+
+
 def cell_input_scale(name: str, height_scale: float) -> tuple[float, ...]:
   """Per-channel factor of a cell input into the network: metres / ``height_scale``, a cell offset in
   [-0.5, 0.5] cells times 2, a quadrant's 0/1 occupancy as is."""
@@ -77,9 +97,10 @@ class NetConfig:
   every call."""
   max_cell_offset: float | None = None
   """Take a measured cell as unmeasured when the centroid of its chosen returns (``cell_offset``) lies
-  farther than this from its centre (cells; 0.25: the returns cover at most the far half of the cell),
-  so a cell whose height comes from a sliver of the next tread is filled like a hole; the network then
-  needs ``cell_offset`` at every call. None: off."""
+  farther than this from its centre (cells; 0.25: the returns cover at most the far half of the cell)
+  and it borders a hole or a step (:func:`off_centre_cells`), so a cell whose height comes from a
+  sliver of the next tread is filled like a hole; the network then needs ``cell_offset`` at every
+  call. None: off."""
 
   @property
   def runtime_inputs(self) -> tuple[str, ...]:
@@ -180,7 +201,7 @@ class _ReconNet(nn.Module):
                          "(datasets made before it existed lack it)")
     if self.cfg.max_cell_offset is not None:
       off = cell_inputs["cell_offset"].to(height.dtype)  # [B, NX, NY, 2]
-      invalid = invalid | ((off * off).sum(-1) > self.cfg.max_cell_offset ** 2)
+      invalid = invalid | off_centre_cells(height, invalid, off, self.cfg.max_cell_offset)
     inv = invalid.to(height.dtype)
     valid = 1.0 - inv
     measured = height * valid

@@ -187,9 +187,14 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
   assert r.cell_inputs == ("cell_offset",)
   th, _ = predict(load_checkpoint(ckpt)[0], raw, inv, cells)
   assert np.abs(r.run(raw, inv, cells).height - th).max() <= 1e-4
-  far = np.hypot(cells["cell_offset"][..., 0], cells["cell_offset"][..., 1]) > 0.25
-  assert (far & ~inv).any()  # real frames have off-centre cells
-  as_holes = r.run(np.where(far, 0.0, raw).astype(np.float32), inv | far, cells).height
+  import torch
+
+  from omnistair.recon.models import off_centre_cells
+
+  far = off_centre_cells(torch.from_numpy(raw), torch.from_numpy(inv), torch.from_numpy(cells["cell_offset"]), 0.25).numpy()
+  assert far.any()  # real frames have off-centre cells beside holes or steps
+  centred = {"cell_offset": np.zeros_like(cells["cell_offset"])}  # the same cells as holes, nothing else off centre
+  as_holes = r.run(np.where(far, 0.0, raw).astype(np.float32), inv | far, centred).height
   np.testing.assert_allclose(r.run(raw, inv, cells).height, as_holes, atol=1e-6)
   with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
     r.run(raw, inv)

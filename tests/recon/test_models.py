@@ -128,20 +128,41 @@ def test_mirroring_a_cell_input_flips_y_the_offsets_y_sign_and_the_quadrants_sid
   assert torch.equal(ms[0, 3, NY - 1, 1, 1], torch.tensor([0.15, 1.0])) and float(ms.sum()) == pytest.approx(1.15)
 
 
+def _off_centre_case():
+  """Flat ground with a 0.15 m step up from row 6 and one hole at (14, 2); cells (14, 3) (beside the
+  hole), (5, 5) (beside the step) and (20, 10) (open flat ground) read 0.28 cells off centre, (14, 5)
+  0.2 cells."""
+  h = torch.zeros(2, NX, NY)
+  h[:, 6:] = 0.15
+  inv = torch.zeros(2, NX, NY, dtype=torch.bool)
+  inv[:, 14, 2] = True
+  off = torch.zeros(2, NX, NY, 2)
+  for i, j in ((14, 3), (5, 5), (20, 10)):
+    off[:, i, j] = torch.tensor([0.2, 0.2])
+  off[:, 14, 5] = torch.tensor([0.2, 0.0])
+  want = torch.zeros(2, NX, NY, dtype=torch.bool)
+  want[:, 14, 3] = want[:, 5, 5] = True
+  return h, inv, off, want
+
+
+def test_off_centre_cells_are_those_beside_a_hole_or_a_step():
+  from omnistair.recon.models import off_centre_cells
+
+  h, inv, off, want = _off_centre_case()
+  assert torch.equal(off_centre_cells(h, inv, off, 0.25), want)
+  assert not off_centre_cells(h, inv, off, 0.3).any()  # 0.28 cells is within 0.3
+  assert not off_centre_cells(h, inv | want, off, 0.25).any()  # only measured cells
+
+
 @pytest.mark.parametrize("make", [egau_config, baseline_config])
 def test_a_network_with_max_cell_offset_fills_off_centre_cells_like_holes(make):
   model = build_model(make(8, max_cell_offset=0.25)).eval()
   assert model.cfg.runtime_inputs == ("cell_offset",) and model.encoder.blocks[0][0].in_channels == 2
-  h = torch.randn(2, NX, NY) * 0.1
-  inv = torch.rand(2, NX, NY) < 0.3
-  off = torch.zeros(2, NX, NY, 2)
-  off[:, 14, 3] = torch.tensor([0.2, 0.2])  # |offset| 0.28 cells: past the limit
-  off[:, 14, 5] = torch.tensor([0.2, 0.0])  # 0.2 cells: kept
-  far = torch.zeros(2, NX, NY, dtype=torch.bool)
-  far[:, 14, 3] = True
+  h, inv, off, far = _off_centre_case()
+  h = h + torch.randn(2, NX, NY) * 0.001
   with torch.no_grad():
     a = model(h, inv, {"cell_offset": off})
-    b = model(h, inv | far, {"cell_offset": torch.zeros_like(off)})  # the same cell given as a hole
+    b = model(h, inv | far, {"cell_offset": torch.zeros_like(off)})  # the same cells given as holes
     c = model(h, inv, {"cell_offset": torch.zeros_like(off)})
   assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]) and not torch.equal(a[0], c[0])
   with pytest.raises(ValueError, match="takes the cell input 'cell_offset'"):
