@@ -203,11 +203,10 @@ def _cell_value(h, px, py, cx, cy, mode, gap):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def quadrant_heights(h, px, py, cx, cy, value, out):  # pragma: no cover - compiled
+def quadrant_heights(h, px, py, cx, cy, value, out, tmp):  # pragma: no cover - compiled
   """Fill ``out`` [2, 2, 2] with the cell's quadrants: ``out[a, b]`` = (median height of the points
   in quadrant (a, b) minus ``value``, 1) where a = 1 is x >= cx (front) and b = 1 is y >= cy (left);
-  (0, 0) for a quadrant without points."""
-  tmp = np.empty(h.shape[0])
+  (0, 0) for a quadrant without points. ``tmp``: scratch of at least ``len(h)``."""
   for a in range(2):
     for b in range(2):
       m = 0
@@ -216,7 +215,15 @@ def quadrant_heights(h, px, py, cx, cy, value, out):  # pragma: no cover - compi
           tmp[m] = h[q]
           m += 1
       if m > 0:
-        out[a, b, 0] = np.median(tmp[:m]) - value
+        for u in range(1, m):  # insertion sort: a quadrant holds a few points
+          vu = tmp[u]
+          w = u - 1
+          while w >= 0 and tmp[w] > vu:
+            tmp[w + 1] = tmp[w]
+            w -= 1
+          tmp[w + 1] = vu
+        med = tmp[m // 2] if m % 2 else 0.5 * (tmp[m // 2 - 1] + tmp[m // 2])
+        out[a, b, 0] = med - value
         out[a, b, 1] = 1.0
 
 
@@ -293,6 +300,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   offset = np.zeros((nx, ny, 2), np.float32)
   sub_cells = np.zeros((nx, ny, 2, 2, 2), np.float32)
   quad = np.zeros((2, 2, 2))
+  scratch = np.empty(max_per_cell)
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
@@ -308,7 +316,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
       height_range[i, j] = v[0, :n].max() - v[0, :n].min()
       height[i, j], mx, my = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
       quad[:] = 0.0
-      quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], quad)
+      quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], quad, scratch)
       sub_cells[i, j] = quad
       offset[i, j, 0] = (mx - cx) / res
       offset[i, j, 1] = (my - cy) / res
