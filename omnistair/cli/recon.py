@@ -140,7 +140,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
   return 0
 
 
-def cells(data: str, split: str = "test", json: bool = False) -> int:
+def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, json: bool = False) -> int:
   """How well each per-cell input of a dataset tells the measured lower edge cells the raw map reads
   more than 5 cm high from the upper edge cells it reads right (AUC; 0.5 is chance), and how often
   measured flat cells have empty quadrants.
@@ -148,13 +148,15 @@ def cells(data: str, split: str = "test", json: bool = False) -> int:
   Args:
     data: dataset directory (comma-separated for several).
     split: the split to score.
+    max_cell_offset: also say which share of each group a network trained with this
+      --max-cell-offset takes as unmeasured (needs cell_offset in the data).
     json: print JSON instead of Markdown.
   """
   from omnistair.recon.cell_diagnostics import cell_input_separation
   from omnistair.recon.dataset import load_splits
 
   fr = load_splits(data, split)
-  res = cell_input_separation(fr)
+  res = cell_input_separation(fr, max_cell_offset)
   if json:
     print(_json.dumps(res, indent=1))
     return 0
@@ -170,6 +172,11 @@ def cells(data: str, split: str = "test", json: bool = False) -> int:
   if "flat_empty_quadrants" in res:
     shares = " / ".join(f"{v:.3f}" for v in res["flat_empty_quadrants"])
     print(f"\nmeasured flat cells with 0 / 1 / 2 / 3 / 4 empty quadrants: {shares}")
+  if "off_centre" in res:
+    o = res["off_centre"]
+    print(f"\n--max-cell-offset {max_cell_offset} takes as unmeasured: {o['wrong_lower']:.3f} of the lower cells read "
+          f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
+          f"{o['measured']:.4f} of all measured cells")
   return 0
 
 

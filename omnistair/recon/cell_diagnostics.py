@@ -1,4 +1,4 @@
-"""Which per-cell input tells the edge cells a map reads on the wrong tread (numpy only).
+"""Which per-cell input tells the edge cells a map reads on the wrong tread.
 
 The raw map's measured lower-side edge cells that read more than :data:`WRONG` high (the lower tread
 near the riser not seen, the cell's returns all from the upper tread) look like upper-side cells
@@ -58,9 +58,23 @@ def cell_scores(fr: FrameArrays) -> dict[str, np.ndarray]:
   return out
 
 
-def cell_input_separation(fr: FrameArrays) -> dict:
+def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_offset: float) -> dict[str, float]:
+  """{group: share of its cells that a network with ``max_cell_offset`` takes as unmeasured}
+  (:func:`omnistair.recon.models.off_centre_cells`)."""
+  import torch
+
+  from omnistair.recon.models import off_centre_cells
+
+  far = off_centre_cells(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.cell_offset),
+                         max_cell_offset).numpy()
+  return {k: float(far[m].mean()) if m.any() else float("nan") for k, m in groups.items()}
+
+
+def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None) -> dict:
   """{"wrong_lower": cells, "right_upper": cells, "auc": {input: AUC}, "flat_empty_quadrants": share of
-  measured flat cells with 0..4 empty quadrants (when the data has ``sub_cells``)}."""
+  measured flat cells with 0..4 empty quadrants (when the data has ``sub_cells``), "off_centre": share of
+  the wrong lower, right upper, measured flat and all measured cells that ``max_cell_offset`` takes as
+  unmeasured (when given and the data has ``cell_offset``)}."""
   cls = edge_classes(fr.gt, fr.invalid)
   lower = cls["ascending-lower-measured"] | cls["descending-lower-measured"]
   upper = cls["ascending-upper-measured"] | cls["descending-upper-measured"]
@@ -68,8 +82,11 @@ def cell_input_separation(fr: FrameArrays) -> dict:
   wrong, right = lower & (err > WRONG), upper & (np.abs(err) < WRONG)
   res = {"wrong_lower": int(wrong.sum()), "right_upper": int(right.sum()),
          "auc": {k: auc(s[wrong], s[right]) for k, s in cell_scores(fr).items()}}
+  flat = edge_flat_masks(fr.gt)[1] & ~fr.invalid
+  if max_cell_offset is not None and fr.cell_offset is not None:
+    res["off_centre"] = off_centre_shares(fr, {"wrong_lower": wrong, "right_upper": right, "flat": flat,
+                                               "measured": ~fr.invalid}, max_cell_offset)
   if fr.sub_cells is not None:
-    flat = edge_flat_masks(fr.gt)[1] & ~fr.invalid
     n_empty = (fr.sub_cells[..., 1] < 0.5).sum((-1, -2))[flat]
     res["flat_empty_quadrants"] = [float((n_empty == k).mean()) if len(n_empty) else float("nan") for k in range(5)]
   return res

@@ -47,6 +47,19 @@ def test_empty_downhill_quadrants_single_out_the_lower_row_read_high():
   assert cell_input_separation(fr)["auc"]["sub_cells"] == 0.5
 
 
+
+def test_the_off_centre_rule_takes_the_lower_row_read_high_as_unmeasured():
+  fr, row = _step_frame()
+  assert "off_centre" not in cell_input_separation(fr, 0.25)  # no cell_offset in the data
+  fr.cell_offset = np.zeros(fr.raw.shape + (2,), np.float32)
+  fr.cell_offset[0, row, :, 0] = 0.4  # its returns lie at its front (upper) side, beside the step
+  res = cell_input_separation(fr, 0.25)
+  assert res["auc"]["cell_offset"] == 1.0
+  o = res["off_centre"]
+  assert o["wrong_lower"] == 1.0 and o["right_upper"] == 0.0 and o["flat"] == 0.0
+  assert o["measured"] == pytest.approx(1 / GRID.nx)  # one row of the map
+
+
 def test_recon_cells_command(synthetic_data, tmp_path, capsys):
   from omnistair.cli.main import main
 
