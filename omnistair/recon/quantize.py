@@ -27,11 +27,13 @@ QUANT_KEY = "omnistair.quantization"
 
 
 def full_resolution_convs(model) -> list[str]:
-  """Names of the Conv nodes of an ONNX model (shapes inferred) whose output is [B, C, NX, NY]."""
+  """Names of the Conv and MaxPool nodes of an ONNX model (shapes inferred) whose output is [B, C, NX, NY]:
+  the convolutions at full resolution, and the 3 x 3 pools of the off-centre rule
+  (``models.off_centre_cells``), whose inputs hold a large stand-in for infinity that 8 bits cannot keep."""
   vi = {v.name: v for v in list(model.graph.value_info) + list(model.graph.output)}
   names = []
   for node in model.graph.node:
-    if node.op_type != "Conv":
+    if node.op_type not in ("Conv", "MaxPool"):
       continue
     t = vi.get(node.output[0])
     dims = [d.dim_value for d in t.type.tensor_type.shape.dim] if t is not None else []
