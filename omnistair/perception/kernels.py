@@ -204,9 +204,12 @@ def _cell_value(h, px, py, cx, cy, mode, gap):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def quadrant_heights(h, px, py, cx, cy, value, out, tmp):  # pragma: no cover - compiled
-  """Fill ``out`` [2, 2, 2] with the cell's quadrants: ``out[a, b]`` = (median height of the points
-  in quadrant (a, b) minus ``value``, 1) where a = 1 is x >= cx (front) and b = 1 is y >= cy (left);
-  (0, 0) for a quadrant without points. ``tmp``: scratch of at least ``len(h)``."""
+  """Fill ``out`` [2, 2, 2] (zeros on entry) with the cell's quadrants: ``out[a, b]`` = (median height of
+  the points in quadrant (a, b) minus ``value``, 1) where a = 1 is x >= cx (front) and b = 1 is y >= cy
+  (left); (0, 0) for a quadrant without points. Sorts the three arrays by height in place (a no-op
+  after :func:`level_statistic`), so each quadrant's points are gathered in order into ``tmp``
+  (scratch of at least ``len(h)``)."""
+  _sort_by_height(h, px, py)
   for a in range(2):
     for b in range(2):
       m = 0
@@ -215,13 +218,6 @@ def quadrant_heights(h, px, py, cx, cy, value, out, tmp):  # pragma: no cover - 
           tmp[m] = h[q]
           m += 1
       if m > 0:
-        for u in range(1, m):  # insertion sort: a quadrant holds a few points
-          vu = tmp[u]
-          w = u - 1
-          while w >= 0 and tmp[w] > vu:
-            tmp[w + 1] = tmp[w]
-            w -= 1
-          tmp[w + 1] = vu
         med = tmp[m // 2] if m % 2 else 0.5 * (tmp[m // 2 - 1] + tmp[m // 2])
         out[a, b, 0] = med - value
         out[a, b, 1] = 1.0
@@ -299,7 +295,6 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   height_range = np.zeros((nx, ny), np.float32)
   offset = np.zeros((nx, ny, 2), np.float32)
   sub_cells = np.zeros((nx, ny, 2, 2, 2), np.float32)
-  quad = np.zeros((2, 2, 2))
   scratch = np.empty(max_per_cell)
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
@@ -315,9 +310,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         continue
       height_range[i, j] = v[0, :n].max() - v[0, :n].min()
       height[i, j], mx, my = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
-      quad[:] = 0.0
-      quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], quad, scratch)
-      sub_cells[i, j] = quad
+      quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], sub_cells[i, j], scratch)
       offset[i, j, 0] = (mx - cx) / res
       offset[i, j, 1] = (my - cy) / res
       invalid[i, j] = False
