@@ -81,7 +81,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
-                    cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset, resume=resume, progress=progress)
+                    cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset, resume=resume,
+                    progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:
@@ -283,8 +284,8 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   except (ReconModelError, DatasetError, ValueError) as e:
     print(f"omnistair recon quantize: {e}", file=sys.stderr)
     return 2
-  print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_convs'])} full-resolution convs and pools "
-        f"kept float; calibrated on {info['calibration']['frames']} train frames)")
+  print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_convs'])} full-resolution convs "
+        f"and pools kept float; calibrated on {info['calibration']['frames']} train frames)")
   fr = load_splits(data, "test", check_frames)
   if len(fr):
     c = fr.cell_inputs()

@@ -3,8 +3,8 @@
 The ONNX file (``omnistair recon export``) has inputs ``sparse_height`` float32 [B, 28, 20] (metres in the
 foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], then one float32 input per cell input
 the network takes (``net_config.cell_inputs``, named as in ``LocalMap.info``: ``height_range``
-[B, 28, 20], ``cell_offset`` [B, 28, 20, 2], ``sub_cells`` [B, 28, 20, 2, 2, 2]), and outputs ``height`` float32 [B, 28, 20] (metres) and
-``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
+[B, 28, 20], ``cell_offset`` [B, 28, 20, 2], ``sub_cells`` [B, 28, 20, 2, 2, 2]), and outputs ``height``
+float32 [B, 28, 20] (metres) and ``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
 convention, the omnistair version, the normalisation and the network config; the runner refuses a
 file whose grid differs from :data:`omnistair.grid.GRID`.
 

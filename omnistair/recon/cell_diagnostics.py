@@ -51,7 +51,8 @@ def cell_scores(fr: FrameArrays) -> dict[str, np.ndarray]:
   if fr.height_range is not None:
     out["height_range"] = fr.height_range
   if fr.sub_cells is not None:
-    dot = ux[..., None, None] * QUADRANT_SIGN[:, None] + uy[..., None, None] * QUADRANT_SIGN[None, :]  # [N, NX, NY, 2, 2]
+    # [N, NX, NY, 2, 2]: each quadrant's direction from the centre along the uphill vector
+    dot = ux[..., None, None] * QUADRANT_SIGN[:, None] + uy[..., None, None] * QUADRANT_SIGN[None, :]
     down = dot < 0
     empty = fr.sub_cells[..., 1] < 0.5
     out["sub_cells"] = (down & empty).sum((-1, -2)) / np.maximum(down.sum((-1, -2)), 1)

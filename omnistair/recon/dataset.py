@@ -119,7 +119,8 @@ def read_shard(path: Path, cell_inputs: tuple[str, ...] | None = None) -> FrameA
       missing = [f for f in ARRAY_FIELDS if f not in z.files]
       if missing:
         raise DatasetError(f"{path}: shard lacks arrays {missing}")
-      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS), **{f: z[f] for f in OPTIONAL_FIELDS if f in z.files and f in wanted})
+      fr = FrameArrays(*(z[f] for f in ARRAY_FIELDS),
+                       **{f: z[f] for f in OPTIONAL_FIELDS if f in z.files and f in wanted})
   except (OSError, zipfile.BadZipFile, ValueError) as e:
     if isinstance(e, DatasetError):
       raise

@@ -179,7 +179,8 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
 
   def add(fr):
     rng = np.random.default_rng(1)
-    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))).astype(np.float32)
+    off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
+    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
   ckpt, path = _train_and_export(tmp_path, add, width=8, max_cell_offset=0.25)
   raw, inv, _, cells = real_frames
@@ -191,7 +192,8 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
 
   from omnistair.recon.models import off_centre_cells
 
-  far = off_centre_cells(torch.from_numpy(raw), torch.from_numpy(inv), torch.from_numpy(cells["cell_offset"]), 0.25).numpy()
+  far = off_centre_cells(torch.from_numpy(raw), torch.from_numpy(inv), torch.from_numpy(cells["cell_offset"]),
+                         0.25).numpy()
   assert far.any()  # real frames have off-centre cells beside holes or steps
   centred = {"cell_offset": np.zeros_like(cells["cell_offset"])}  # the same cells as holes, nothing else off centre
   as_holes = r.run(np.where(far, 0.0, raw).astype(np.float32), inv | far, centred).height

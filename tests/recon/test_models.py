@@ -71,7 +71,8 @@ def test_unknown_model_is_rejected():
 ALL_CELL_INPUTS = ("height_range", "cell_offset", "sub_cells")
 
 
-@pytest.mark.parametrize("cfg", [egau_config(8, cell_inputs=ALL_CELL_INPUTS), baseline_config(8, cell_inputs=ALL_CELL_INPUTS)])
+@pytest.mark.parametrize("cfg", [egau_config(8, cell_inputs=ALL_CELL_INPUTS),
+                                 baseline_config(8, cell_inputs=ALL_CELL_INPUTS)])
 def test_a_network_with_cell_inputs_uses_them_and_requires_them(cfg):
   model = build_model(cfg).eval()
   assert model.encoder.blocks[0][0].in_channels == 13  # height, invalid, range, offset x, y, 4 x (quadrant dh, seen)

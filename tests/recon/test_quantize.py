@@ -84,7 +84,8 @@ def test_the_off_centre_rule_stays_float_in_an_int8_model(synthetic_data, tmp_pa
   rng = np.random.default_rng(0)
   for p in sorted(data.rglob("*.npz")):
     fr = read_shard(p)
-    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))).astype(np.float32)
+    off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
+    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
     write_shard(p, fr)
   s = train(TrainConfig(data=str(data), out=str(tmp_path / "run"), steps=2, batch_size=8, warmup_steps=1, eval_every=2,
                         ckpt_every=2, val_frames=8, progress=False, threads=1, width=8, max_cell_offset=0.25))
