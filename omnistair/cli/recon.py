@@ -26,8 +26,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
-          eval_every: int = 250, cell_inputs: str = "", max_cell_offset: float | None = None, resume: bool = False,
-          progress: bool = True) -> int:
+          eval_every: int = 250, cell_inputs: str = "", max_cell_offset: float | None = None,
+          off_centre_beside_holes: bool = True, resume: bool = False, progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -62,7 +62,9 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     max_cell_offset: take a measured cell as unmeasured when the centroid of its returns lies farther
       than this from its centre (cells, e.g. 0.25: the returns cover at most the far half), so a cell
       whose height comes from a sliver of the next tread is filled like a hole (needs cell_offset in
-      the data; the exported file takes it as an input).
+      the data; the exported file takes it as an input). Only a cell beside a step or a hole.
+    off_centre_beside_holes: with --max-cell-offset, also such cells beside a hole, not only beside
+      a step (--no-off-centre-beside-holes spares the flat cells beside the holes of sparse maps).
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
@@ -81,8 +83,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   cfg = TrainConfig(data=data, out=out, model=model, width=width, loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
-                    cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset, resume=resume,
-                    progress=progress)
+                    cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset,
+                    off_centre_beside_holes=off_centre_beside_holes, resume=resume, progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:
@@ -141,7 +143,8 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
   return 0
 
 
-def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, json: bool = False) -> int:
+def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, off_centre_beside_holes: bool = True,
+          json: bool = False) -> int:
   """How well each per-cell input of a dataset tells the measured lower edge cells the raw map reads
   more than 5 cm high from the upper edge cells it reads right (AUC; 0.5 is chance), and how often
   measured flat cells have empty quadrants.
@@ -151,13 +154,14 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
     split: the split to score.
     max_cell_offset: also say which share of each group a network trained with this
       --max-cell-offset takes as unmeasured (needs cell_offset in the data).
+    off_centre_beside_holes: as in `recon train`: the rule also takes off-centre cells beside holes.
     json: print JSON instead of Markdown.
   """
   from omnistair.recon.cell_diagnostics import cell_input_separation
   from omnistair.recon.dataset import load_splits
 
   fr = load_splits(data, split)
-  res = cell_input_separation(fr, max_cell_offset)
+  res = cell_input_separation(fr, max_cell_offset, off_centre_beside_holes)
   if json:
     print(_json.dumps(res, indent=1))
     return 0
@@ -175,7 +179,8 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
     print(f"\nmeasured flat cells with 0 / 1 / 2 / 3 / 4 empty quadrants: {shares}")
   if "off_centre" in res:
     o = res["off_centre"]
-    print(f"\n--max-cell-offset {max_cell_offset} takes as unmeasured: {o['wrong_lower']:.3f} of the lower cells read "
+    rule = f"--max-cell-offset {max_cell_offset}" + ("" if off_centre_beside_holes else " --no-off-centre-beside-holes")
+    print(f"\n{rule} takes as unmeasured: {o['wrong_lower']:.3f} of the lower cells read "
           f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
           f"{o['measured']:.4f} of all measured cells")
   return 0

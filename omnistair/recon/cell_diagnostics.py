@@ -59,23 +59,25 @@ def cell_scores(fr: FrameArrays) -> dict[str, np.ndarray]:
   return out
 
 
-def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_offset: float) -> dict[str, float]:
-  """{group: share of its cells that a network with ``max_cell_offset`` takes as unmeasured}
-  (:func:`omnistair.recon.models.off_centre_cells`)."""
+def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_offset: float,
+                      beside_holes: bool = True) -> dict[str, float]:
+  """{group: share of its cells that a network with ``max_cell_offset`` (and ``off_centre_beside_holes``)
+  takes as unmeasured} (:func:`omnistair.recon.models.off_centre_cells`)."""
   import torch
 
   from omnistair.recon.models import off_centre_cells
 
   far = off_centre_cells(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.cell_offset),
-                         max_cell_offset).numpy()
+                         max_cell_offset, beside_holes).numpy()
   return {k: float(far[m].mean()) if m.any() else float("nan") for k, m in groups.items()}
 
 
-def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None) -> dict:
+def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None, beside_holes: bool = True) -> dict:
   """{"wrong_lower": cells, "right_upper": cells, "auc": {input: AUC}, "flat_empty_quadrants": share of
   measured flat cells with 0..4 empty quadrants (when the data has ``sub_cells``), "off_centre": share of
-  the wrong lower, right upper, measured flat and all measured cells that ``max_cell_offset`` takes as
-  unmeasured (when given and the data has ``cell_offset``)}."""
+  the wrong lower, right upper, measured flat and all measured cells that ``max_cell_offset`` (beside
+  holes too or only beside steps: ``beside_holes``) takes as unmeasured (when given and the data has
+  ``cell_offset``)}."""
   cls = edge_classes(fr.gt, fr.invalid)
   lower = cls["ascending-lower-measured"] | cls["descending-lower-measured"]
   upper = cls["ascending-upper-measured"] | cls["descending-upper-measured"]
@@ -86,7 +88,7 @@ def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None)
   flat = edge_flat_masks(fr.gt)[1] & ~fr.invalid
   if max_cell_offset is not None and fr.cell_offset is not None:
     res["off_centre"] = off_centre_shares(fr, {"wrong_lower": wrong, "right_upper": right, "flat": flat,
-                                               "measured": ~fr.invalid}, max_cell_offset)
+                                               "measured": ~fr.invalid}, max_cell_offset, beside_holes)
   if fr.sub_cells is not None:
     n_empty = (fr.sub_cells[..., 1] < 0.5).sum((-1, -2))[flat]
     res["flat_empty_quadrants"] = [float((n_empty == k).mean()) if len(n_empty) else float("nan") for k in range(5)]

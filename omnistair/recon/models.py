@@ -51,19 +51,23 @@ NEAR_STEP = 0.05
 this (m; :func:`off_centre_cells`)."""
 
 
-def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.Tensor, limit: float) -> torch.Tensor:
+def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.Tensor, limit: float,
+                     beside_holes: bool = True) -> torch.Tensor:
   """Measured cells [B, NX, NY] whose returns' centroid ``offset`` [B, NX, NY, 2] (cells) lies farther than
-  ``limit`` from the centre and whose 3 x 3 neighbourhood holds an unmeasured cell or measured heights
-  more than :data:`NEAR_STEP` apart: the cells whose height may come from a sliver of the next tread
-  or whose own part the sensor did not see. On open flat ground, where sampling alone moves the
-  centroid, none."""
+  ``limit`` from the centre and whose 3 x 3 neighbourhood holds measured heights more than
+  :data:`NEAR_STEP` apart or (``beside_holes``) an unmeasured cell: the cells whose height may come
+  from a sliver of the next tread or whose own part the sensor did not see. On open flat ground, where
+  sampling alone moves the centroid, none; without ``beside_holes`` also none beside the holes of a
+  sparse map."""
   big = 1e4  # stands for infinity (finite for ONNX)
   pool = lambda x: F.max_pool2d(x[:, None], 3, stride=1, padding=1)[:, 0]  # noqa: E731  pads with -inf
   hi = pool(torch.where(invalid, torch.full_like(height, -big), height))
   lo = -pool(torch.where(invalid, torch.full_like(height, -big), -height))
-  near_hole = pool(invalid.to(height.dtype)) > 0  # the grid's border is not a hole
   far = (offset * offset).sum(-1) > limit * limit
-  return far & ~invalid & (near_hole | (hi - lo > NEAR_STEP))
+  beside = hi - lo > NEAR_STEP
+  if beside_holes:
+    beside = beside | (pool(invalid.to(height.dtype)) > 0)  # the grid's border is not a hole
+  return far & ~invalid & beside
 
 
 def cell_input_scale(name: str, height_scale: float) -> tuple[float, ...]:
@@ -101,6 +105,9 @@ class NetConfig:
   and it borders a hole or a step (:func:`off_centre_cells`), so a cell whose height comes from a
   sliver of the next tread is filled like a hole; the network then needs ``cell_offset`` at every
   call. None: off."""
+  off_centre_beside_holes: bool = True
+  """With ``max_cell_offset``: also take off-centre cells beside a hole, not only beside a step (False
+  spares the flat cells beside the many holes of a sparse map)."""
 
   @property
   def runtime_inputs(self) -> tuple[str, ...]:
@@ -201,7 +208,8 @@ class _ReconNet(nn.Module):
                          "(datasets made before it existed lack it)")
     if self.cfg.max_cell_offset is not None:
       off = cell_inputs["cell_offset"].to(height.dtype)  # [B, NX, NY, 2]
-      invalid = invalid | off_centre_cells(height, invalid, off, self.cfg.max_cell_offset)
+      invalid = invalid | off_centre_cells(height, invalid, off, self.cfg.max_cell_offset,
+                                           self.cfg.off_centre_beside_holes)
     inv = invalid.to(height.dtype)
     valid = 1.0 - inv
     measured = height * valid

@@ -68,6 +68,8 @@ class TrainConfig:
   'cell_offset', 'sub_cells'); the data must have them."""
   max_cell_offset: float | None = None
   """Take cells whose returns lie off-centre as unmeasured (``NetConfig.max_cell_offset``, cells)."""
+  off_centre_beside_holes: bool = True
+  """``NetConfig.off_centre_beside_holes``: the rule also takes off-centre cells beside holes."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -76,7 +78,7 @@ class TrainConfig:
 
 def net_config_for(cfg: TrainConfig) -> NetConfig:
   net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
-                            max_cell_offset=cfg.max_cell_offset)
+                            max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes)
   if cfg.width is not None:
     w = cfg.width
     ch = (w, 2 * w, 4 * w, 8 * w)

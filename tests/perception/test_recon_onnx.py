@@ -174,7 +174,8 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
-def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames):
+@pytest.mark.parametrize("beside_holes", [True, False])
+def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames, beside_holes):
   from omnistair.recon.train import load_checkpoint, predict
 
   def add(fr):
@@ -182,7 +183,7 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
     off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
-  ckpt, path = _train_and_export(tmp_path, add, width=8, max_cell_offset=0.25)
+  ckpt, path = _train_and_export(tmp_path, add, width=8, max_cell_offset=0.25, off_centre_beside_holes=beside_holes)
   raw, inv, _, cells = real_frames
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",)
@@ -193,7 +194,7 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
   from omnistair.recon.models import off_centre_cells
 
   far = off_centre_cells(torch.from_numpy(raw), torch.from_numpy(inv), torch.from_numpy(cells["cell_offset"]),
-                         0.25).numpy()
+                         0.25, beside_holes).numpy()
   assert far.any()  # real frames have off-centre cells beside holes or steps
   centred = {"cell_offset": np.zeros_like(cells["cell_offset"])}  # the same cells as holes, nothing else off centre
   as_holes = r.run(np.where(far, 0.0, raw).astype(np.float32), inv | far, centred).height

@@ -58,6 +58,9 @@ def test_the_off_centre_rule_takes_the_lower_row_read_high_as_unmeasured():
   o = res["off_centre"]
   assert o["wrong_lower"] == 1.0 and o["right_upper"] == 0.0 and o["flat"] == 0.0
   assert o["measured"] == pytest.approx(1 / GRID.nx)  # one row of the map
+  fr.invalid[0, row - 1] = True  # the lower tread behind the row unseen: no step left in its neighbourhood
+  assert cell_input_separation(fr, 0.25)["off_centre"]["wrong_lower"] == 1.0  # beside holes
+  assert cell_input_separation(fr, 0.25, beside_holes=False)["off_centre"]["wrong_lower"] == 0.0
 
 
 def test_recon_cells_command(synthetic_data, tmp_path, capsys):
@@ -67,3 +70,19 @@ def test_recon_cells_command(synthetic_data, tmp_path, capsys):
   assert "no dataset here" in capsys.readouterr().err
   assert main(["recon", "cells", "--data", str(synthetic_data), "--split", "val"]) == 0
   assert "measured lower edge cells read > 5 cm high" in capsys.readouterr().out
+
+
+def test_recon_cells_command_says_which_rule(monkeypatch, capsys):
+  import omnistair.recon.dataset as dataset
+  from omnistair.cli.main import main
+
+  fr, row = _step_frame()
+  fr.cell_offset = np.zeros(fr.raw.shape + (2,), np.float32)
+  fr.cell_offset[0, row, :, 0] = 0.4
+  fr.invalid[0, row - 1] = True  # only holes beside the row read high
+  monkeypatch.setattr(dataset, "load_splits", lambda data, split: fr)
+  assert main(["recon", "cells", "--data", "x", "--no-off-centre-beside-holes"]) == 0
+  assert "--max-cell-offset 0.25 --no-off-centre-beside-holes takes as unmeasured: 0.000 of the lower" in \
+    capsys.readouterr().out
+  assert main(["recon", "cells", "--data", "x"]) == 0
+  assert "--max-cell-offset 0.25 takes as unmeasured: 1.000 of the lower" in capsys.readouterr().out

@@ -153,6 +153,8 @@ def test_off_centre_cells_are_those_beside_a_hole_or_a_step():
   assert torch.equal(off_centre_cells(h, inv, off, 0.25), want)
   assert not off_centre_cells(h, inv, off, 0.3).any()  # 0.28 cells is within 0.3
   assert not off_centre_cells(h, inv | want, off, 0.25).any()  # only measured cells
+  steps_only = off_centre_cells(h, inv, off, 0.25, beside_holes=False)
+  assert steps_only.sum() == 2 and steps_only[:, 5, 5].all()  # the cell beside the step, not the one beside the hole
 
 
 @pytest.mark.parametrize("make", [egau_config, baseline_config])
@@ -172,3 +174,11 @@ def test_a_network_with_max_cell_offset_fills_off_centre_cells_like_holes(make):
   assert both.cfg.runtime_inputs == ("cell_offset",) and both.encoder.blocks[0][0].in_channels == 4
   with pytest.raises(ValueError, match="max_cell_offset must be a positive number"):
     build_model(make(8, max_cell_offset=0.0))
+  steps_only = build_model(make(8, max_cell_offset=0.25, off_centre_beside_holes=False)).eval()
+  steps_only.load_state_dict(model.state_dict())
+  beside_step = far.clone()
+  beside_step[:, 14, 3] = False  # the cell beside the hole stays measured
+  with torch.no_grad():
+    d = steps_only(h, inv, {"cell_offset": off})
+    e = model(h, inv | beside_step, {"cell_offset": torch.zeros_like(off)})
+  assert torch.equal(d[0], e[0]) and not torch.equal(d[0], a[0])
