@@ -175,7 +175,8 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
 
 
 @pytest.mark.parametrize("beside_holes", [True, False])
-def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames, beside_holes):
+def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames,
+                                                                                   beside_holes):
   from omnistair.recon.train import load_checkpoint, predict
 
   def add(fr):
