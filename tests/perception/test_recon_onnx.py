@@ -124,7 +124,8 @@ def exported_cells(tmp_path_factory):
 
   def add(fr):
     fr.height_range = np.where(fr.invalid, 0.0, rng.uniform(0, 0.2, fr.raw.shape)).astype(np.float32)
-    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, rng.uniform(-0.5, 0.5, fr.raw.shape + (2,))).astype(np.float32)
+    off = rng.uniform(-0.5, 0.5, fr.raw.shape + (2,))
+    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
     sub = rng.uniform(-0.1, 0.1, fr.raw.shape + (2, 2, 2))
     sub[..., 1] = rng.random(sub[..., 1].shape) < 0.8
     fr.sub_cells = np.where(fr.invalid[..., None, None, None], 0.0, sub).astype(np.float32)
