@@ -92,7 +92,8 @@ def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
   base = _time_map(ProbElevationMap, rec, False)
   # A real frame returns about half of its 24,000 rays (sky, range, drop, self-filter); two
   # consecutive frames merged and cut at 24,000 points give the "24k-point frame" figures.
-  merged = [dataclasses.replace(a, points=np.vstack([a.points, b.points])[:24_000]) for a, b in zip(rec[::2], rec[1::2])]
+  merged = [dataclasses.replace(a, points=np.vstack([a.points, b.points])[:24_000])
+            for a, b in zip(rec[::2], rec[1::2])]
   ours24 = _time_map(RollingMap, merged, True)
   base24 = _time_map(ProbElevationMap, merged, False)
   result = dict(ours)

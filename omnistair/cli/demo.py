@@ -59,7 +59,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   starts = np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
   phase_mid = (starts[:-1] + starts[1:]) / 2  # one figure per phase, at its midpoint
   n_steps = int(route.duration / sim.cfg.control_dt)
-  rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms", "recon_ms")}
+  rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms",
+                         "recon_ms")}
   per_phase: dict[str, MapAccumulator] = {}
   figure_steps: dict[str, object] = {}
   wall0 = time.perf_counter()

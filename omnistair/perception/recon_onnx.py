@@ -114,7 +114,8 @@ class ReconRunner:
     m = np.asarray(invalid)
     shape = GRID.shape
     if h.shape[-2:] != shape or h.ndim not in (2, 3):
-      raise ReconInputError(f"height map must be [{shape[0]}, {shape[1]}] or [B, {shape[0]}, {shape[1]}], got {list(h.shape)}")
+      raise ReconInputError(f"height map must be [{shape[0]}, {shape[1]}] or [B, {shape[0]}, {shape[1]}], "
+                            f"got {list(h.shape)}")
     if m.shape != h.shape:
       raise ReconInputError(f"invalid mask shape {list(m.shape)} != height map shape {list(h.shape)}")
     if h.dtype not in (np.float32, np.float64):

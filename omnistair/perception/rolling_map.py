@@ -47,7 +47,8 @@ import numpy as np
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok, is_teleport
+from omnistair.perception.inputs import (FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok,
+                                         is_teleport)
 from omnistair.perception.local_map import LocalMap
 
 

@@ -25,7 +25,8 @@ class ExportWrapper(nn.Module):
     super().__init__()
     self.model = model
 
-  def forward(self, height: torch.Tensor, invalid: torch.Tensor, *cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+  def forward(self, height: torch.Tensor, invalid: torch.Tensor,
+              *cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     h, logit = self.model(height, invalid, dict(zip(self.model.cfg.runtime_inputs, cells)))
     return h, torch.sigmoid(logit)
 
@@ -73,7 +74,8 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dic
     warnings.simplefilter("ignore")
     prog = torch.onnx.export(wrapper, example, dynamo=True, external_data=False, opset_version=opset,
                              input_names=list(INPUT_NAMES + cells), output_names=list(OUTPUT_NAMES),
-                             dynamic_shapes=({0: batch}, {0: batch}) + ((tuple({0: batch} for _ in cells),) if cells else ()),
+                             dynamic_shapes=({0: batch}, {0: batch})
+                             + ((tuple({0: batch} for _ in cells),) if cells else ()),
                              verbose=False)
   proto = prog.model_proto
   meta = onnx_metadata(model, ck)

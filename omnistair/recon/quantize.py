@@ -79,7 +79,8 @@ def quantize_onnx(src: str | Path, out: str | Path, calib: FrameArrays, frames: 
     keep_float = full_resolution_convs(onnx.load(str(pre)))
     q = Path(tmp) / "q.onnx"
     with contextlib.redirect_stdout(io.StringIO()):  # the calibrator prints its progress
-      quantize_static(str(pre), str(q), _Frames(calib, idx, runner.cell_inputs), quant_format=QuantFormat.QDQ, per_channel=True,
+      quantize_static(str(pre), str(q), _Frames(calib, idx, runner.cell_inputs), quant_format=QuantFormat.QDQ,
+                      per_channel=True,
                       activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                       op_types_to_quantize=["Conv", "Relu", "MaxPool", "Concat", "Resize"],
                       nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.Percentile)

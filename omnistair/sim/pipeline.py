@@ -200,7 +200,7 @@ class FrameSample:
   t: float
   info: dict
   height_range: np.ndarray | None = None  # [NX, NY] float32, height range of each cell's returns (0 where invalid)
-  cell_offset: np.ndarray | None = None  # [NX, NY, 2] float32, centroid of the chosen returns off the cell centre (cells)
+  cell_offset: np.ndarray | None = None  # [NX, NY, 2] float32, chosen returns' centroid off the cell centre (cells)
   sub_cells: np.ndarray | None = None  # [NX, NY, 2, 2, 2] float32, quadrant heights off the cell's (m), occupancy
 
 

@@ -138,7 +138,8 @@ def evaluate(task: str, checkpoint: str | None, heights: tuple[float, ...], trea
   steps_e, haz_e = counter.steps.sum(-1), counter.hazards.sum(-1)
   riser_e, edge_e = counter.riser.sum(-1), counter.edge.sum(-1)
   result: dict = {"task": task, "policy": "zero" if checkpoint is None else checkpoint, "device": device,
-                  "tread": tread, "duration_s": duration_s, "settle_s": settle_s, "repeats": repeats, "safe_stepping": {}}
+                  "tread": tread, "duration_s": duration_s, "settle_s": settle_s, "repeats": repeats,
+                  "safe_stepping": {}}
   for d in DIRECTIONS:
     for c, kind in enumerate(("ascent", "descent")):
       rows_out = []

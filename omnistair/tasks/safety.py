@@ -77,7 +77,8 @@ def cone_ray_offsets(vel_xy: torch.Tensor, cfg: UnsafeSteppingCfg) -> torch.Tens
 
 def nearest_obstacle(offsets: torch.Tensor, heights: torch.Tensor, foot_z: torch.Tensor,
                      obstacle_height: float) -> tuple[torch.Tensor, torch.Tensor]:
-  """Nearest sample rising above the sole: d_xy [B, F, 2] and found [B, F] from offsets [B, F, K, M, 2], heights [B, F, K, M]."""
+  """Nearest sample rising above the sole: d_xy [B, F, 2] and found [B, F] from offsets [B, F, K, M, 2],
+  heights [B, F, K, M]."""
   b, f, k, m, _ = offsets.shape
   is_obs = heights > (foot_z.view(b, f, 1, 1) + obstacle_height)  # [B, F, K, M]
   dist = torch.linalg.norm(offsets, dim=-1)  # [B, F, K, M]
