@@ -28,30 +28,19 @@ def real_frames():
   return raw, inv, gt, cells
 
 
-def _train_and_export(d, add_cell_inputs=None, **train_kw):
-  """(checkpoint, ONNX file) of a network trained 2 steps (BN statistics away from init) on synthetic
-  frames in ``d``; ``add_cell_inputs(frames)`` may add per-cell arrays to every shard first."""
-  from omnistair.recon.dataset import read_shard, write_shard
-  from omnistair.recon.export import export_onnx
+def _synthetic_train_and_export(d, train_and_export, add_cell_inputs=None, **train_kw):
+  """``train_and_export`` (tests/conftest.py) on 40 synthetic frames made in ``d``."""
   from omnistair.recon.generate import GenerateConfig, generate_dataset
-  from omnistair.recon.train import TrainConfig, train
 
   generate_dataset(GenerateConfig(out=str(d / "data"), frames=40, frames_per_terrain=20, heldout_frames=0,
                                   workers=1, source="synthetic"), progress=False)
-  for p in sorted((d / "data").rglob("*.npz")) if add_cell_inputs else ():
-    fr = read_shard(p)
-    add_cell_inputs(fr)
-    write_shard(p, fr)
-  s = train(TrainConfig(data=str(d / "data"), out=str(d / "run"), steps=2, batch_size=8, warmup_steps=1,
-                        eval_every=2, ckpt_every=2, val_frames=8, progress=False, threads=1, **train_kw))
-  export_onnx(s["checkpoint"], d / "model.onnx")
-  return s["checkpoint"], d / "model.onnx"
+  return train_and_export(d / "data", d, add_cell_inputs, **train_kw)
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory):
+def exported(tmp_path_factory, train_and_export):
   """A full-size EGAU after 2 training steps, exported to ONNX."""
-  return _train_and_export(tmp_path_factory.mktemp("onnx"))
+  return _synthetic_train_and_export(tmp_path_factory.mktemp("onnx"), train_and_export)
 
 
 def test_torch_onnxruntime_parity_on_real_frames(exported, real_frames):
@@ -118,7 +107,7 @@ def test_bad_inputs_name_the_problem(exported):
 
 
 @pytest.fixture(scope="module")
-def exported_cells(tmp_path_factory):
+def exported_cells(tmp_path_factory, train_and_export):
   """A small EGAU taking all three cell inputs (random ones in training) after 2 training steps, exported."""
   rng = np.random.default_rng(0)
 
@@ -130,8 +119,8 @@ def exported_cells(tmp_path_factory):
     sub[..., 1] = rng.random(sub[..., 1].shape) < 0.8
     fr.sub_cells = np.where(fr.invalid[..., None, None, None], 0.0, sub).astype(np.float32)
 
-  return _train_and_export(tmp_path_factory.mktemp("onnx_cells"), add, width=8,
-                           cell_inputs=("height_range", "cell_offset", "sub_cells"))
+  return _synthetic_train_and_export(tmp_path_factory.mktemp("onnx_cells"), train_and_export, add, width=8,
+                                     cell_inputs=("height_range", "cell_offset", "sub_cells"))
 
 
 def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(exported_cells, real_frames):
@@ -177,7 +166,7 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
 
 @pytest.mark.parametrize("beside_holes", [True, False])
 def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames,
-                                                                                   beside_holes):
+                                                                                   beside_holes, train_and_export):
   from omnistair.recon.train import load_checkpoint, predict
 
   def add(fr):
@@ -185,7 +174,8 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
     off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
-  ckpt, path = _train_and_export(tmp_path, add, width=8, max_cell_offset=0.25, off_centre_beside_holes=beside_holes)
+  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add, width=8, max_cell_offset=0.25,
+                                           off_centre_beside_holes=beside_holes)
   raw, inv, _, cells = real_frames
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",)

@@ -70,27 +70,21 @@ def test_calibration_frames_feed_the_cell_inputs_the_model_takes(synthetic_data)
   assert set(feed) == {"sparse_height", "invalid", "cell_offset"} and feed["cell_offset"].shape == (1, 28, 20, 2)
 
 
-def test_the_off_centre_rule_stays_float_in_an_int8_model(synthetic_data, tmp_path):
+def test_the_off_centre_rule_stays_float_in_an_int8_model(synthetic_data, tmp_path, train_and_export):
   import shutil
 
   import onnx
 
-  from omnistair.recon.dataset import read_shard, write_shard
-  from omnistair.recon.export import export_onnx
-  from omnistair.recon.train import TrainConfig, train
-
   data = tmp_path / "d"
   shutil.copytree(synthetic_data, data)
   rng = np.random.default_rng(0)
-  for p in sorted(data.rglob("*.npz")):
-    fr = read_shard(p)
+
+  def add(fr):
     off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
-    write_shard(p, fr)
-  s = train(TrainConfig(data=str(data), out=str(tmp_path / "run"), steps=2, batch_size=8, warmup_steps=1, eval_every=2,
-                        ckpt_every=2, val_frames=8, progress=False, threads=1, width=8, max_cell_offset=0.25))
-  export_onnx(s["checkpoint"], tmp_path / "f.onnx")
-  info = quantize_onnx(tmp_path / "f.onnx", tmp_path / "q.onnx", load_split(data, "train"), frames=8, seed=0)
+
+  _, float_model = train_and_export(data, tmp_path, add, width=8, max_cell_offset=0.25)
+  info = quantize_onnx(float_model, tmp_path / "q.onnx", load_split(data, "train"), frames=8, seed=0)
   m = onnx.load(str(tmp_path / "q.onnx"))
   produced_by = {o: n.op_type for n in m.graph.node for o in n.output}
   pools = [n for n in m.graph.node if n.op_type == "MaxPool"]
@@ -98,6 +92,6 @@ def test_the_off_centre_rule_stays_float_in_an_int8_model(synthetic_data, tmp_pa
   assert len(rule) == 3  # the 3 x 3 pools of off_centre_cells: heights high, heights low, holes
   assert all(produced_by.get(n.input[0]) != "DequantizeLinear" for n in pools if n.name in rule)
   fr = load_split(data, "test")
-  a = ReconRunner(tmp_path / "f.onnx", num_threads=1).run(fr.raw, fr.invalid, fr.cell_inputs())
+  a = ReconRunner(float_model, num_threads=1).run(fr.raw, fr.invalid, fr.cell_inputs())
   b = ReconRunner(tmp_path / "q.onnx", num_threads=1).run(fr.raw, fr.invalid, fr.cell_inputs())
   assert np.abs(a.height - b.height).mean() < 0.005
