@@ -26,7 +26,7 @@ from omnistair.recon.dataset import FrameArrays
 QUANT_KEY = "omnistair.quantization"
 
 
-def full_resolution_convs(model) -> list[str]:
+def full_resolution_nodes(model) -> list[str]:
   """Names of the Conv and MaxPool nodes of an ONNX model (shapes inferred) whose output is [B, C, NX, NY]:
   the convolutions at full resolution, and the 3 x 3 pools of the off-centre rule
   (``models.off_centre_cells``), whose inputs hold a large stand-in for infinity that 8 bits cannot keep."""
@@ -76,7 +76,7 @@ def quantize_onnx(src: str | Path, out: str | Path, calib: FrameArrays, frames: 
   with tempfile.TemporaryDirectory() as tmp:
     pre = Path(tmp) / "pre.onnx"
     quant_pre_process(str(src), str(pre), skip_optimization=True)  # shape inference only: portable ops
-    keep_float = full_resolution_convs(onnx.load(str(pre)))
+    keep_float = full_resolution_nodes(onnx.load(str(pre)))
     q = Path(tmp) / "q.onnx"
     with contextlib.redirect_stdout(io.StringIO()):  # the calibrator prints its progress
       quantize_static(str(pre), str(q), _Frames(calib, idx, runner.cell_inputs), quant_format=QuantFormat.QDQ,
