@@ -231,7 +231,7 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
 
 
 def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int = 18,
-           check_data: str | None = None) -> int:
+           check_data: str | None = None, channel_multiple: int = 16) -> int:
   """Export a checkpoint to a single-file ONNX with metadata; optionally check parity on real frames.
 
   Args:
@@ -239,11 +239,13 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
     out: ONNX file to write.
     opset: ONNX opset.
     check_data: dataset directory: compare torch and onnxruntime on its test split (max |dh| in m).
+    channel_multiple: zero-pad the hidden channels to this multiple (16: AVX-512's block, also AVX2's
+      8 x 2) so onnxruntime runs every convolution in its blocked x86 kernels; same outputs. 1: off.
   """
   from omnistair.recon.export import export_onnx
 
   try:
-    meta = export_onnx(checkpoint, out)
+    meta = export_onnx(checkpoint, out, opset, channel_multiple)
   except ValueError as e:  # CheckpointError included
     print(f"omnistair recon export: {e}", file=sys.stderr)
     return 2
@@ -262,6 +264,47 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
     r = ReconRunner(out).run(fr.raw, fr.invalid, fr.cell_inputs())
     print(_json.dumps({"frames": len(fr), "max_abs_height_m": float(np.abs(th - r.height).max()),
                        "max_abs_edge_prob": float(np.abs(te - r.edge_prob).max())}))
+  return 0
+
+
+def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int = 64) -> int:
+  """Zero-pad the hidden channels of a float reconstruction ONNX (one the export wrote without
+  padding, e.g. an older shipped file) to a multiple of the x86 SIMD block; prints what changed and
+  the largest output difference on random maps.
+
+  Args:
+    onnx: float ONNX file.
+    out: file to write (default: overwrite --onnx).
+    multiple: channel multiple (16 for AVX-512 and AVX2).
+    check_frames: random sparse maps on which the padded and the original outputs are compared.
+  """
+  import numpy as np
+  import onnx as onnx_lib
+
+  from omnistair.grid import GRID
+  from omnistair.perception.local_map import zero_cell_inputs
+  from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
+  from omnistair.recon.padding import pad_for_cpu
+
+  out = out or onnx
+  try:
+    src = ReconRunner(onnx)  # validates the file: exists, omnistair model, our grid
+    proto, counts = pad_for_cpu(onnx_lib.load(onnx), multiple)
+  except (ReconModelError, ValueError) as e:
+    print(f"omnistair recon pad: {e}", file=sys.stderr)
+    return 2
+  tmp = Path(out).with_suffix(".tmp")
+  onnx_lib.save_model(proto, str(tmp))
+  tmp.replace(out)
+  rng = np.random.default_rng(0)
+  inv = rng.random((check_frames, *GRID.shape)) < rng.random((check_frames, 1, 1))
+  h = np.where(inv, 0.0, rng.normal(scale=0.1, size=inv.shape)).astype(np.float32)
+  cells = zero_cell_inputs(src.cell_inputs, (check_frames,))
+  a, b = src.run(h, inv, cells), ReconRunner(out).run(h, inv, cells)
+  print(f"wrote {out}: {counts['convs_widened']} convs widened to a multiple of {multiple}, "
+        f"{counts['resizes_with_scales']} resizes given constant scales")
+  print(_json.dumps({"frames": check_frames, "max_abs_height_diff_m": float(np.abs(a.height - b.height).max()),
+                     "max_abs_edge_prob_diff": float(np.abs(a.edge_prob - b.edge_prob).max())}))
   return 0
 
 

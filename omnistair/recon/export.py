@@ -15,6 +15,7 @@ from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
+from omnistair.recon.padding import PADDING_KEY, pad_for_cpu
 from omnistair.recon.train import load_checkpoint
 
 
@@ -58,8 +59,10 @@ def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
   }
 
 
-def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dict:
-  """Write ``out`` (one file, weights embedded); returns its metadata."""
+def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18, channel_multiple: int = 16) -> dict:
+  """Write ``out`` (one file, weights embedded); returns its metadata. With ``channel_multiple`` > 1
+  the hidden channels are zero-padded to that multiple (:func:`~omnistair.recon.padding.pad_for_cpu`:
+  same outputs, onnxruntime's blocked x86 kernels; 1 keeps the trained widths)."""
   import onnx
 
   model, ck = load_checkpoint(checkpoint)
@@ -84,6 +87,9 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18) -> dic
     entry = proto.metadata_props.add()
     entry.key, entry.value = k, v
   onnx.checker.check_model(proto)
+  if channel_multiple > 1:
+    proto, _ = pad_for_cpu(proto, channel_multiple)
+    meta[PADDING_KEY] = str(channel_multiple)
   tmp = out.with_suffix(".tmp")
   onnx.save_model(proto, str(tmp), save_as_external_data=False)
   tmp.replace(out)

@@ -75,7 +75,8 @@ def quantize_onnx(src: str | Path, out: str | Path, calib: FrameArrays, frames: 
   out.parent.mkdir(parents=True, exist_ok=True)
   with tempfile.TemporaryDirectory() as tmp:
     pre = Path(tmp) / "pre.onnx"
-    quant_pre_process(str(src), str(pre), skip_optimization=True)  # shape inference only: portable ops
+    # ONNX shape inference only (portable ops; the symbolic pass cannot size a Resize given scales)
+    quant_pre_process(str(src), str(pre), skip_optimization=True, skip_symbolic_shape=True)
     keep_float = full_resolution_nodes(onnx.load(str(pre)))
     q = Path(tmp) / "q.onnx"
     with contextlib.redirect_stdout(io.StringIO()):  # the calibrator prints its progress

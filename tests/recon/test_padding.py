@@ -1,0 +1,105 @@
+"""Channel padding of exported networks (omnistair.recon.padding): same outputs, widths a multiple of the block."""
+
+import json
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+from onnx import TensorProto, helper, numpy_helper
+
+from omnistair.cli.main import main
+from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, ReconRunner
+from omnistair.recon.dataset import load_split
+from omnistair.recon.export import export_onnx
+from omnistair.recon.padding import PADDING_KEY, pad_for_cpu
+
+
+def _conv_widths(proto) -> list[int]:
+  inits = {t.name: t for t in proto.graph.initializer}
+  return [numpy_helper.to_array(inits[n.input[1]]).shape[0] for n in proto.graph.node if n.op_type == "Conv"]
+
+
+def _run(proto, feeds: dict) -> list[np.ndarray]:
+  return ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"]).run(None, feeds)
+
+
+def _graph(nodes, inits, out_channels: int):
+  x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, 6, 4])
+  y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, out_channels, None, None])
+  g = helper.make_graph(nodes, "g", [x], [y], [numpy_helper.from_array(v, k) for k, v in inits.items()])
+  return helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
+
+
+def _weights(*shape, seed=0):
+  return np.random.default_rng(seed).normal(size=shape).astype(np.float32)
+
+
+def test_a_hidden_conv_is_widened_and_the_next_conv_reads_each_concat_piece_where_it_now_lies():
+  # x -> Conv A (3 -> 5) -> Relu r -> [r, r pooled and resized back] concat (10) -> Conv B (10 -> 3) = y
+  nodes = [helper.make_node("Conv", ["x", "wa", "ba"], ["a"], pads=[1, 1, 1, 1]),
+           helper.make_node("Relu", ["a"], ["r"]),
+           helper.make_node("MaxPool", ["r"], ["p"], kernel_shape=[2, 2], strides=[2, 2], ceil_mode=1),
+           helper.make_node("Resize", ["p", "", "scales"], ["u"], mode="linear"),
+           helper.make_node("Concat", ["r", "u"], ["c"], axis=1),
+           helper.make_node("Conv", ["c", "wb"], ["y"])]
+  inits = {"wa": _weights(5, 3, 3, 3), "ba": _weights(5, seed=1), "wb": _weights(3, 10, 1, 1, seed=2),
+           "scales": np.array([1, 1, 2, 2], np.float32)}
+  model = _graph(nodes, inits, 3)
+  feeds = {"x": _weights(1, 3, 6, 4, seed=3)}
+  padded, counts = pad_for_cpu(model, 8)
+  assert counts["convs_widened"] == 1
+  assert _conv_widths(padded) == [8, 3]  # the output conv keeps its width
+  w_b = {t.name: numpy_helper.to_array(t) for t in padded.graph.initializer}["wb"]
+  assert w_b.shape == (3, 16, 1, 1)
+  np.testing.assert_array_equal(w_b[:, 5:8], 0)  # the padding of the first piece
+  np.testing.assert_array_equal(w_b[:, 8:13], inits["wb"][:, 5:10])  # the second piece moved
+  np.testing.assert_allclose(_run(padded, feeds)[0], _run(model, feeds)[0], atol=1e-5)
+  assert {p.key: p.value for p in padded.metadata_props}[PADDING_KEY] == "8"
+
+
+def test_a_conv_whose_output_reaches_another_op_keeps_its_width():
+  nodes = [helper.make_node("Conv", ["x", "wa"], ["a"]), helper.make_node("Relu", ["a"], ["r"]),
+           helper.make_node("Add", ["r", "r"], ["s"]), helper.make_node("Conv", ["s", "wb"], ["y"])]
+  model = _graph(nodes, {"wa": _weights(5, 3, 1, 1), "wb": _weights(2, 5, 1, 1)}, 2)
+  padded, counts = pad_for_cpu(model, 8)
+  assert counts["convs_widened"] == 0 and _conv_widths(padded) == [5, 2]
+
+
+def test_a_grouped_conv_is_refused_with_its_name():
+  nodes = [helper.make_node("Conv", ["x", "wa"], ["y"], group=3, name="grouped")]
+  with pytest.raises(ValueError, match="grouped"):
+    pad_for_cpu(_graph(nodes, {"wa": _weights(6, 1, 1, 1)}, 6), 8)
+
+
+@pytest.mark.parametrize("model", ["egau", "baseline"])
+def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_multiple_of_16(
+    synthetic_data, train_and_export, tmp_path, model):
+  ckpt, padded_path = train_and_export(synthetic_data, tmp_path, model=model)
+  plain_path = tmp_path / "plain.onnx"
+  meta = export_onnx(ckpt, plain_path, channel_multiple=1)
+  assert PADDING_KEY not in meta
+  plain, padded = onnx.load(plain_path), onnx.load(padded_path)
+  assert any(w % 16 for w in _conv_widths(plain))  # the trained widths (26, 30, ...) are not
+  assert all(w % 16 == 0 for w in _conv_widths(padded) if w > 1)  # only the 1-channel heads stay
+  assert {p.key: p.value for p in padded.metadata_props}[PADDING_KEY] == "16"
+  resizes = [n for n in padded.graph.node if n.op_type == "Resize"]
+  assert sum(len(n.input) == 3 for n in resizes) == len(resizes) * 2 // 3  # 14 x 10 -> 28 x 20 and 7 x 5 -> 14 x 10
+  fr = load_split(synthetic_data, "test", 40)
+  a, b = ReconRunner(plain_path).run(fr.raw, fr.invalid), ReconRunner(padded_path).run(fr.raw, fr.invalid)
+  assert np.abs(a.height - b.height).max() <= 1e-5 and np.abs(a.edge_prob - b.edge_prob).max() <= 1e-5
+
+
+def test_recon_pad_widens_an_unpadded_file_once_and_refuses_an_int8_model(synthetic_data, train_and_export,
+                                                                          tmp_path, capsys):
+  ckpt, _ = train_and_export(synthetic_data, tmp_path)
+  plain = tmp_path / "plain.onnx"
+  export_onnx(ckpt, plain, channel_multiple=1)
+  assert main(["recon", "pad", "--onnx", str(plain), "--out", str(tmp_path / "p.onnx")]) == 0
+  lines = capsys.readouterr().out.strip().splitlines()
+  assert int(lines[0].split(": ")[1].split()[0]) > 0  # "wrote FILE: N convs widened ..."
+  assert json.loads(lines[1])["max_abs_height_diff_m"] <= 1e-5
+  assert main(["recon", "pad", "--onnx", str(tmp_path / "p.onnx"), "--out", str(tmp_path / "pp.onnx")]) == 0
+  assert capsys.readouterr().out.startswith(f"wrote {tmp_path / 'pp.onnx'}: 0 convs widened")
+  assert main(["recon", "pad", "--onnx", str(SHIPPED_INT8_MODEL), "--out", str(tmp_path / "q.onnx")]) == 2
+  assert "float model" in capsys.readouterr().err
