@@ -27,7 +27,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
           eval_every: int = 250, cell_inputs: str = "", max_cell_offset: float | None = None,
-          off_centre_beside_holes: bool = True, resume: bool = False, progress: bool = True) -> int:
+          off_centre_beside_holes: bool = True, off_centre_input: bool = False, resume: bool = False,
+          progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -65,6 +66,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       the data; the exported file takes it as an input). Only a cell beside a step or a hole.
     off_centre_beside_holes: with --max-cell-offset, also such cells beside a hole, not only beside
       a step (--no-off-centre-beside-holes spares the flat cells beside the holes of sparse maps).
+    off_centre_input: with --max-cell-offset, keep those cells measured and mark them in one more
+      0/1 input channel instead (the network decides whether to trust them).
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
@@ -76,6 +79,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       raise ValueError(f"--ema-decay must lie in (0, 1), got {ema_decay}")
     if max_cell_offset is not None and not max_cell_offset > 0:
       raise ValueError(f"--max-cell-offset must be a positive number of cells, got {max_cell_offset}")
+    if off_centre_input and max_cell_offset is None:
+      raise ValueError("--off-centre-input needs --max-cell-offset (the rule whose cells it marks)")
   except ValueError as e:
     print(f"omnistair recon train: {e}", file=sys.stderr)
     return 2
@@ -84,7 +89,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
                     cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset,
-                    off_centre_beside_holes=off_centre_beside_holes, resume=resume, progress=progress)
+                    off_centre_beside_holes=off_centre_beside_holes, off_centre_input=off_centre_input,
+                    resume=resume, progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:

@@ -108,6 +108,10 @@ class NetConfig:
   off_centre_beside_holes: bool = True
   """With ``max_cell_offset``: also take off-centre cells beside a hole, not only beside a step (False
   spares the flat cells beside the many holes of a sparse map)."""
+  off_centre_input: bool = False
+  """With ``max_cell_offset``: keep the off-centre cells measured and mark them in one more 0/1 input
+  channel instead, so the network itself decides whether to trust them (the rule as a hint, not a
+  verdict: beside the gaps of a sparse map most of them are right)."""
 
   @property
   def runtime_inputs(self) -> tuple[str, ...]:
@@ -198,7 +202,10 @@ class _ReconNet(nn.Module):
     if cfg.max_cell_offset is not None and not 0.0 < cfg.max_cell_offset:
       raise ValueError(f"max_cell_offset must be a positive number of cells or None, got {cfg.max_cell_offset}")
     self.cfg = cfg
-    self.encoder = Encoder(2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs), cfg.encoder_channels)
+    if cfg.off_centre_input and cfg.max_cell_offset is None:
+      raise ValueError("off_centre_input needs max_cell_offset (the rule whose cells it marks)")
+    n_in = 2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs) + int(cfg.off_centre_input)
+    self.encoder = Encoder(n_in, cfg.encoder_channels)
 
   def _inputs(self, height: torch.Tensor, invalid: torch.Tensor,
               cell_inputs: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -206,14 +213,18 @@ class _ReconNet(nn.Module):
       if cell_inputs is None or cell_inputs.get(name) is None:
         raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
                          "(datasets made before it existed lack it)")
+    suspect = None
     if self.cfg.max_cell_offset is not None:
       off = cell_inputs["cell_offset"].to(height.dtype)  # [B, NX, NY, 2]
-      invalid = invalid | off_centre_cells(height, invalid, off, self.cfg.max_cell_offset,
-                                           self.cfg.off_centre_beside_holes)
+      suspect = off_centre_cells(height, invalid, off, self.cfg.max_cell_offset, self.cfg.off_centre_beside_holes)
+      if not self.cfg.off_centre_input:
+        invalid = invalid | suspect
     inv = invalid.to(height.dtype)
     valid = 1.0 - inv
     measured = height * valid
     ch = [measured / self.cfg.height_scale, inv]
+    if self.cfg.off_centre_input:
+      ch.append(suspect.to(height.dtype))
     for name in self.cfg.cell_inputs:
       x = cell_inputs[name].to(height.dtype).reshape(*height.shape, CELL_INPUTS[name])  # [B, NX, NY, C]
       scale = cell_input_scale(name, self.cfg.height_scale)

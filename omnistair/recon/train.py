@@ -70,6 +70,8 @@ class TrainConfig:
   """Take cells whose returns lie off-centre as unmeasured (``NetConfig.max_cell_offset``, cells)."""
   off_centre_beside_holes: bool = True
   """``NetConfig.off_centre_beside_holes``: the rule also takes off-centre cells beside holes."""
+  off_centre_input: bool = False
+  """``NetConfig.off_centre_input``: mark the rule's cells in an input channel instead of emptying them."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -78,7 +80,8 @@ class TrainConfig:
 
 def net_config_for(cfg: TrainConfig) -> NetConfig:
   net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
-                            max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes)
+                            max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes,
+                            off_centre_input=cfg.off_centre_input)
   if cfg.width is not None:
     w = cfg.width
     ch = (w, 2 * w, 4 * w, 8 * w)

@@ -71,6 +71,8 @@ def test_recon_train_rejects_a_negative_support_radius(tmp_path, capsys):
   assert "--ema-decay must lie in (0, 1)" in capsys.readouterr().err
   assert main(["recon", "train", "--data", str(tmp_path), "--max-cell-offset", "0"]) == 2
   assert "--max-cell-offset must be a positive number of cells" in capsys.readouterr().err
+  assert main(["recon", "train", "--data", str(tmp_path), "--off-centre-input"]) == 2
+  assert "--off-centre-input needs --max-cell-offset" in capsys.readouterr().err
 
 
 def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):

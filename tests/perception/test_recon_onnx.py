@@ -195,6 +195,22 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
     r.run(raw, inv)
 
 
+def test_a_model_that_marks_off_centre_cells_in_an_input_runs_at_parity(tmp_path, real_frames, train_and_export):
+  from omnistair.recon.train import load_checkpoint, predict
+
+  def add(fr):
+    off = np.random.default_rng(1).uniform(-0.4, 0.4, fr.raw.shape + (2,))
+    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
+
+  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add, width=8, max_cell_offset=0.25,
+                                           off_centre_input=True)
+  raw, inv, _, cells = real_frames
+  r = ReconRunner(path, num_threads=1)
+  assert r.cell_inputs == ("cell_offset",) and json.loads(r.metadata["omnistair.net_config"])["off_centre_input"]
+  th, _ = predict(load_checkpoint(ckpt)[0], raw, inv, cells)
+  assert np.abs(r.run(raw, inv, cells).height - th).max() <= 1e-4
+
+
 def test_bad_model_files_name_the_problem(tmp_path, exported):
   with pytest.raises(ReconModelError, match="not found"):
     ReconRunner(tmp_path / "missing.onnx")

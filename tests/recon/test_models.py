@@ -158,6 +158,18 @@ def test_off_centre_cells_are_those_beside_a_hole_or_a_step():
 
 
 @pytest.mark.parametrize("make", [egau_config, baseline_config])
+def test_with_off_centre_input_the_rule_marks_cells_in_a_third_channel_and_keeps_their_heights(make):
+  model = build_model(make(8, max_cell_offset=0.25, off_centre_input=True)).eval()
+  assert model.cfg.runtime_inputs == ("cell_offset",) and model.encoder.blocks[0][0].in_channels == 3
+  h, inv, off, want = _off_centre_case()
+  x, measured = model._inputs(h, inv, {"cell_offset": off})  # [B, 3, NX, NY]
+  assert torch.equal(x[:, 2], want.float()) and torch.equal(x[:, 1], inv.float())
+  assert torch.equal(measured, h * ~inv) and x[0, 0, 5, 5] == 0.0 and x[0, 0, 14, 3] == 0.15 / model.cfg.height_scale
+  with pytest.raises(ValueError, match="off_centre_input needs max_cell_offset"):
+    build_model(make(8, off_centre_input=True))
+
+
+@pytest.mark.parametrize("make", [egau_config, baseline_config])
 def test_a_network_with_max_cell_offset_fills_off_centre_cells_like_holes(make):
   model = build_model(make(8, max_cell_offset=0.25)).eval()
   assert model.cfg.runtime_inputs == ("cell_offset",) and model.encoder.blocks[0][0].in_channels == 2
