@@ -77,6 +77,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     json_out: print JSON instead of text.
   """
   from omnistair.io.ros2 import read_bag
+  from omnistair.perception.rolling_map import RollingMapCfg
   from omnistair.replay import ReplayCfg, replay
 
   runner = None
@@ -89,7 +90,9 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
       print(f"reconstruction skipped: {e}")
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)
-  cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height)
+  quadrants = runner is not None and "sub_cells" in runner.cell_inputs  # only a network taking them needs that pass
+  cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height,
+                  map=RollingMapCfg(cell_quadrants=quadrants))
   gen = replay(events, cfg, reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
   frames = []
   while True:

@@ -226,7 +226,7 @@ def quadrant_heights(h, px, py, cx, cy, value, out, tmp):  # pragma: no cover - 
 @njit(cache=True, nogil=True)
 def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
               bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_per_cell,
-              mode, level_gap):  # pragma: no cover
+              mode, level_gap, quadrants):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
   Cell statistic (``mode``): the median, the highest, or the nearest level (:func:`level_statistic`)
@@ -242,7 +242,8 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   near 0. ``sub_cells`` [nx, ny, 2, 2, 2] gives the cell's 2 x 2 quadrants
   (:func:`quadrant_heights`: each quadrant's median height minus the cell's height, and whether it
   holds points), 0 in invalid cells: a riser inside the cell shows as quadrants a riser apart, a
-  cell seen only on one side as empty quadrants on the other.
+  cell seen only on one side as empty quadrants on the other; all 0 unless ``quadrants`` (the pass
+  costs about a third of the extraction and only networks taking ``sub_cells`` need it).
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
@@ -310,7 +311,8 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         continue
       height_range[i, j] = v[0, :n].max() - v[0, :n].min()
       height[i, j], mx, my = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
-      quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], sub_cells[i, j], scratch)
+      if quadrants:
+        quadrant_heights(v[0, :n], v[1, :n], v[2, :n], cx, cy, height[i, j], sub_cells[i, j], scratch)
       offset[i, j, 0] = (mx - cx) / res
       offset[i, j, 1] = (my - cy) / res
       invalid[i, j] = False

@@ -134,8 +134,9 @@ class ReconRunner:
   @staticmethod
   def _check_cell_input(name: str, x, map_shape: tuple[int, ...]) -> np.ndarray:
     if x is None:
+      hint = "; RollingMapCfg(cell_quadrants=True) makes the rolling map give it" if name == "sub_cells" else ""
       raise ReconInputError(f"this model takes the cell input {name!r} (LocalMap.info[{name!r}] of the rolling "
-                            "map); none was given")
+                            f"map); none was given{hint}")
     a = np.asarray(x)
     want = map_shape + CELL_INPUT_SHAPES[name]
     if a.shape != want:

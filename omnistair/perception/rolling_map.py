@@ -88,6 +88,10 @@ class RollingMapCfg(FrameInputCfg):
   """'level' (default), 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
   level_gap: float = 0.03
   """'level' statistic: a jump above this between sorted heights starts a new level (m)."""
+  cell_quadrants: bool = False
+  """Also give each cell's 2 x 2 quadrants at extraction (``LocalMap.info['sub_cells']``), for networks
+  that take them and for data generation (which turns it on); off, the 50 Hz path skips that pass and
+  the info has no ``sub_cells``."""
 
   def __post_init__(self):
     if self.cell_statistic not in CELL_STATISTICS:
@@ -256,9 +260,9 @@ class RollingMap:
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap)
-    return LocalMap(height, invalid, float(t),
-                    {"status": "ok", "version": snap.version, "snapshot_t": snap.t,
-                     "n_points": int(snap.xyz.shape[0]), "confidence": conf.astype(np.float32),
-                     "height_range": height_range, "cell_offset": offset,
-                     "sub_cells": sub_cells})
+      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap, c.cell_quadrants)
+    info = {"status": "ok", "version": snap.version, "snapshot_t": snap.t, "n_points": int(snap.xyz.shape[0]),
+            "confidence": conf.astype(np.float32), "height_range": height_range, "cell_offset": offset}
+    if c.cell_quadrants:
+      info["sub_cells"] = sub_cells
+    return LocalMap(height, invalid, float(t), info)

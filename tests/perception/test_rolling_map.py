@@ -308,8 +308,11 @@ def test_unknown_cell_statistic_is_a_clear_error():
   with pytest.raises(ValueError, match="cell_statistic"):
     RollingMapCfg(cell_statistic="mean")
 
+QUADRANTS = RollingMapCfg(cell_quadrants=True)
+
+
 def test_sub_cells_give_each_quadrants_height_off_the_cell_and_whether_it_was_seen():
-  m = RollingMap()
+  m = RollingMap(QUADRANTS)
   for k in range(3):
     m.fuse(plane_points(lambda x, y: np.full_like(x, 0.1), seed=k), SENSOR, BASE, 0.1 * (k + 1))
   sub = m.extract(frame_at(), 0.3).info["sub_cells"]
@@ -319,7 +322,7 @@ def test_sub_cells_give_each_quadrants_height_off_the_cell_and_whether_it_was_se
   assert sub[..., 1].mean() > 0.95 and set(np.unique(sub[..., 1])) <= {0.0, 1.0}
   # returns at one spot a quarter cell forward and right of the centre of the cell [0.20, 0.25) x
   # [0.00, 0.05): only its front-right quadrant (x half 1, y half 0) holds points; 0 in every other cell
-  m2 = RollingMap()
+  m2 = RollingMap(QUADRANTS)
   m2.fuse(np.tile([0.2375, 0.0125, 0.1], (10, 1)), SENSOR, BASE, 0.1)
   lm = m2.extract(frame_at(), 0.1)
   i = int(np.flatnonzero(np.isclose(GRID.x_centers(), 0.225))[0])
@@ -330,7 +333,7 @@ def test_sub_cells_give_each_quadrants_height_off_the_cell_and_whether_it_was_se
   assert (np.delete(lm.info["sub_cells"].reshape(-1, 8), i * GRID.ny + j, 0) == 0).all()
   # a 0.15 m riser on the centre line of the row of cells at x = 0.225: the front quadrants read
   # 0.15 m above the rear ones, whichever tread the cell's height was taken from; the other rows are flat
-  m3 = RollingMap()
+  m3 = RollingMap(QUADRANTS)
   step = lambda x, y: np.where(x >= 0.225, 0.15, 0.0)
   for k in range(3):
     m3.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
@@ -339,3 +342,16 @@ def test_sub_cells_give_each_quadrants_height_off_the_cell_and_whether_it_was_se
   np.testing.assert_allclose(s3[i, :, 1, :, 0] - s3[i, :, 0, :, 0], 0.15, atol=1e-5)
   np.testing.assert_allclose(lm3.height[i][:, None] + s3[i, :, 0, :, 0], 0.0, atol=1e-5)
   np.testing.assert_allclose(np.delete(s3[..., 0], i, 0), 0.0, atol=1e-6)
+
+
+def test_without_cell_quadrants_the_extraction_gives_the_same_map_and_no_sub_cells():
+  on, off = RollingMap(QUADRANTS), RollingMap()
+  step = lambda x, y: np.where(x >= 0.225, 0.15, 0.0)
+  for k in range(3):
+    for m in (on, off):
+      m.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
+  a, b = on.extract(frame_at(), 0.3), off.extract(frame_at(), 0.3)
+  assert "sub_cells" in a.info and "sub_cells" not in b.info
+  assert np.array_equal(a.height, b.height) and np.array_equal(a.invalid, b.invalid)
+  for key in ("height_range", "cell_offset", "confidence"):
+    assert np.array_equal(a.info[key], b.info[key])

@@ -92,6 +92,9 @@ def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
   assert lev.height_range.shape == lev.raw.shape and (lev.height_range[lev.invalid] == 0).all()
   assert 0.1 < lev.height_range.max() < 0.2 and np.median(lev.height_range[~lev.invalid]) < 0.02
   assert not np.array_equal(med.raw, lev.raw)  # cells crossed by a riser read differently
+  # datasets hold the quadrants, which the runtime's rolling map skips by default
+  for fr in (lev, run_job(job, "pipeline", True)):  # with and without a cell statistic given
+    assert fr.sub_cells is not None and fr.sub_cells[..., 1].max() == 1.0
   assert _cfg(tmp_path, source="pipeline", cell_statistic="level").resolved_cell_statistic() == "level"
   assert _cfg(tmp_path, source="pipeline").resolved_cell_statistic() in ("median", "level")
   assert _cfg(tmp_path).resolved_cell_statistic() is None  # synthetic frames have no map
