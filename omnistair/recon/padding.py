@@ -74,13 +74,13 @@ def _remap_inputs(weight: np.ndarray, layout: list[tuple[int, int]] | None) -> n
   return out
 
 
-def _spatial_sizes(graph) -> dict[str, tuple[int, int]]:
-  """(H, W) of the 4-D tensors whose shape the export recorded with static spatial sizes."""
+def _static_dims(graph, axes: slice) -> dict[str, tuple[int, ...]]:
+  """The ``axes`` of each 4-D tensor whose shape the export recorded with those sizes static."""
   out = {}
-  for v in list(graph.value_info) + list(graph.output):
+  for v in list(graph.value_info) + list(graph.input) + list(graph.output):
     dims = v.type.tensor_type.shape.dim
-    if len(dims) == 4 and all(d.HasField("dim_value") for d in dims[2:]):
-      out[v.name] = (dims[2].dim_value, dims[3].dim_value)
+    if len(dims) == 4 and all(d.HasField("dim_value") for d in dims[axes]):
+      out[v.name] = tuple(d.dim_value for d in dims[axes])
   return out
 
 
@@ -91,7 +91,7 @@ def integer_resize_scales(proto) -> int:
   from onnx import numpy_helper
 
   graph = proto.graph
-  sizes = _spatial_sizes(graph)
+  sizes = _static_dims(graph, slice(2, 4))
   changed = 0
   for node in graph.node:
     if node.op_type != "Resize" or len(node.input) < 4 or not node.input[3]:
@@ -119,14 +119,16 @@ def pad_channels(proto, multiple: int = 16) -> int:
   inits = {t.name: t for t in graph.initializer}
   consumers = _consumers(graph)
   outputs = {o.name for o in graph.output}
+  channels = _static_dims(graph, slice(1, 2))
   layout: dict[str, list[tuple[int, int]]] = {}
-  widened = 0
+  widened, weights_done = 0, set()
   for node in graph.node:
     padded_in = [name for name in node.input if name in layout]
     if node.op_type == "Conv":
-      if node.input[1] not in inits or _attr(node, "group", 1) != 1:
+      if node.input[1] not in inits or _attr(node, "group", 1) != 1 or node.input[1] in weights_done:
         raise ValueError(f"cannot pad conv {node.name!r}: its weights must be initializers of a float model "
-                         "(pad before quantizing) and its group 1")
+                         "(pad before quantizing), used by it alone, and its group 1")
+      weights_done.add(node.input[1])
       w = _remap_inputs(numpy_helper.to_array(inits[node.input[1]]), layout.get(node.input[0]))
       n_out = w.shape[0]
       if _feeds_convs_only(node.output[0], consumers, outputs):
@@ -143,9 +145,11 @@ def pad_channels(proto, multiple: int = 16) -> int:
     elif node.op_type in PASS_THROUGH and node.input[0] in layout:
       layout[node.output[0]] = layout[node.input[0]]
     elif node.op_type == "Concat" and padded_in:
-      if _attr(node, "axis") != 1 or len(padded_in) != len(node.input):
-        raise ValueError(f"cannot pad: concat {node.name!r} joins padded and unpadded tensors")
-      layout[node.output[0]] = [piece for name in node.input for piece in layout[name]]
+      unknown = [name for name in node.input if name not in layout and name not in channels]
+      if _attr(node, "axis") != 1 or unknown:
+        raise ValueError(f"cannot pad: concat {node.name!r} joins padded tensors with {unknown} of unknown width")
+      layout[node.output[0]] = [piece for name in node.input
+                                for piece in (layout[name] if name in layout else [(channels[name][0],) * 2])]
     elif padded_in and node.op_type != "Shape":
       raise ValueError(f"cannot pad: {node.op_type} {node.name!r} takes the padded tensor {padded_in[0]!r}")
   return widened

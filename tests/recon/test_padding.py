@@ -58,6 +58,18 @@ def test_a_hidden_conv_is_widened_and_the_next_conv_reads_each_concat_piece_wher
   assert {p.key: p.value for p in padded.metadata_props}[PADDING_KEY] == "8"
 
 
+def test_a_concat_with_an_unpadded_tensor_of_known_width_keeps_that_piece_as_it_is():
+  # x (3 channels, from the graph input's shape) joined to Conv A's 5 padded to 8: Conv B reads [8 + 3]
+  nodes = [helper.make_node("Conv", ["x", "wa"], ["a"]), helper.make_node("Relu", ["a"], ["r"]),
+           helper.make_node("Concat", ["r", "x"], ["c"], axis=1), helper.make_node("Conv", ["c", "wb"], ["y"])]
+  model = _graph(nodes, {"wa": _weights(5, 3, 1, 1), "wb": _weights(2, 8, 1, 1, seed=1)}, 2)
+  padded, counts = pad_for_cpu(model, 8)
+  w_b = {t.name: numpy_helper.to_array(t) for t in padded.graph.initializer}["wb"]
+  assert counts["convs_widened"] == 1 and w_b.shape == (2, 11, 1, 1)
+  feeds = {"x": _weights(1, 3, 6, 4, seed=3)}
+  np.testing.assert_allclose(_run(padded, feeds)[0], _run(model, feeds)[0], atol=1e-5)
+
+
 def test_a_conv_whose_output_reaches_another_op_keeps_its_width():
   nodes = [helper.make_node("Conv", ["x", "wa"], ["a"]), helper.make_node("Relu", ["a"], ["r"]),
            helper.make_node("Add", ["r", "r"], ["s"]), helper.make_node("Conv", ["s", "wb"], ["y"])]
@@ -66,10 +78,13 @@ def test_a_conv_whose_output_reaches_another_op_keeps_its_width():
   assert counts["convs_widened"] == 0 and _conv_widths(padded) == [5, 2]
 
 
-def test_a_grouped_conv_is_refused_with_its_name():
+def test_a_grouped_conv_or_a_shared_weight_is_refused_with_the_conv_named():
   nodes = [helper.make_node("Conv", ["x", "wa"], ["y"], group=3, name="grouped")]
   with pytest.raises(ValueError, match="grouped"):
     pad_for_cpu(_graph(nodes, {"wa": _weights(6, 1, 1, 1)}, 6), 8)
+  nodes = [helper.make_node("Conv", ["x", "w"], ["a"]), helper.make_node("Conv", ["a", "w"], ["y"], name="again")]
+  with pytest.raises(ValueError, match="again"):
+    pad_for_cpu(_graph(nodes, {"w": _weights(3, 3, 1, 1)}, 3), 8)
 
 
 @pytest.mark.parametrize("model", ["egau", "baseline"])
