@@ -374,13 +374,19 @@ def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
 def bench_model(path: str | None, iters: int = 500, warmup: int = 50) -> dict:
   import os
 
+  import onnx
+
   from omnistair.perception.recon_onnx import ReconRunner
+  from omnistair.recon.padding import PADDING_KEY, conv_macs
 
   one = ReconRunner(path, num_threads=1)
   allt = ReconRunner(path, num_threads=0)
   a = _latency(one, iters, warmup)
   b = _latency(allt, iters, warmup)
+  macs = conv_macs(onnx.load(str(one.path)))
   return {"model": str(one.path), "params": one.params, "providers": one.providers, "cpu_count": os.cpu_count(),
+          "channel_multiple": int(one.metadata.get(PADDING_KEY, 1)), "conv_macs": macs,
+          "gmacs_per_s_1thread": None if macs is None else macs / a["median"] / 1e6,
           "latency_ms_median_1thread": a["median"], "latency_ms_p99_1thread": a["p99"],
           "latency_ms_median_allthreads": b["median"], "latency_ms_p99_allthreads": b["p99"],
           "target_ms": TARGET_LATENCY_MS, "meets_target_1thread": a["median"] <= TARGET_LATENCY_MS,
@@ -408,7 +414,9 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
     print(_json.dumps(res, indent=1))
   else:
     for r in [res] + [res[k] for k, _ in variants if k in res]:
-      print(f"{r['model']}: {r['params']} params; batch 1: 1 thread median {r['latency_ms_median_1thread']:.3f} ms "
+      work = "" if r["conv_macs"] is None else (f"{r['conv_macs'] / 1e6:.1f} M conv multiply-adds (channels padded to "
+                                                 f"{r['channel_multiple']}), {r['gmacs_per_s_1thread']:.1f} G/s on 1 thread; ")
+      print(f"{r['model']}: {r['params']} params; {work}batch 1: 1 thread median {r['latency_ms_median_1thread']:.3f} ms "
             f"p99 {r['latency_ms_p99_1thread']:.3f} ms; all threads median {r['latency_ms_median_allthreads']:.3f} ms "
             f"p99 {r['latency_ms_p99_allthreads']:.3f} ms; target {r['target_ms']} ms on one core: "
             + ("met" if r["meets_target_1thread"] else f"missed by {r['over_target_ms_1thread']:.3f} ms"))

@@ -105,4 +105,8 @@ def test_bench_recon_json_keys_and_shipped_variants():
       assert r[k] > 0, k
     assert r["meets_target_1thread"] == (r["latency_ms_median_1thread"] <= r["target_ms"])
     assert r["params"] > 1_000_000
+    # the shipped files are padded: more multiply-adds than the trained widths' (2.79 M params: 95.3 M)
+    assert r["channel_multiple"] == 16 and r["conv_macs"] > 30e6
+    assert abs(r["gmacs_per_s_1thread"] - r["conv_macs"] / r["latency_ms_median_1thread"] / 1e6) < 1e-6
+  assert doc["conv_macs"] > 95_291_664
   assert set(shipped) <= set(doc)

@@ -12,7 +12,9 @@ from omnistair.cli.main import main
 from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, ReconRunner
 from omnistair.recon.dataset import load_split
 from omnistair.recon.export import export_onnx
-from omnistair.recon.padding import PADDING_KEY, pad_for_cpu
+from omnistair.recon.models import count_macs
+from omnistair.recon.padding import PADDING_KEY, conv_macs, pad_for_cpu
+from omnistair.recon.train import load_checkpoint
 
 
 def _conv_widths(proto) -> list[int]:
@@ -100,6 +102,8 @@ def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_mu
   assert {p.key: p.value for p in padded.metadata_props}[PADDING_KEY] == "16"
   resizes = [n for n in padded.graph.node if n.op_type == "Resize"]
   assert sum(len(n.input) == 3 for n in resizes) == len(resizes) * 2 // 3  # 14 x 10 -> 28 x 20 and 7 x 5 -> 14 x 10
+  torch_model, _ = load_checkpoint(ckpt)
+  assert conv_macs(plain) == count_macs(torch_model) < conv_macs(padded)  # the zero channels cost multiply-adds
   fr = load_split(synthetic_data, "test", 40)
   a, b = ReconRunner(plain_path).run(fr.raw, fr.invalid), ReconRunner(padded_path).run(fr.raw, fr.invalid)
   assert np.abs(a.height - b.height).max() <= 1e-5 and np.abs(a.edge_prob - b.edge_prob).max() <= 1e-5
