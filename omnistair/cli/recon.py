@@ -417,8 +417,9 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
       work = "" if r["conv_macs"] is None else (
         f"{r['conv_macs'] / 1e6:.1f} M conv multiply-adds (channels padded to {r['channel_multiple']}), "
         f"{r['gmacs_per_s_1thread']:.1f} G/s on 1 thread; ")
-      print(f"{r['model']}: {r['params']} params; {work}batch 1: 1 thread median {r['latency_ms_median_1thread']:.3f} ms "
-            f"p99 {r['latency_ms_p99_1thread']:.3f} ms; all threads median {r['latency_ms_median_allthreads']:.3f} ms "
+      print(f"{r['model']}: {r['params']} params; {work}batch 1: "
+            f"1 thread median {r['latency_ms_median_1thread']:.3f} ms p99 {r['latency_ms_p99_1thread']:.3f} ms; "
+            f"all threads median {r['latency_ms_median_allthreads']:.3f} ms "
             f"p99 {r['latency_ms_p99_allthreads']:.3f} ms; target {r['target_ms']} ms on one core: "
             + ("met" if r["meets_target_1thread"] else f"missed by {r['over_target_ms_1thread']:.3f} ms"))
   return 0
