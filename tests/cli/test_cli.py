@@ -90,7 +90,11 @@ def test_data_generate_rejects_a_non_positive_warmup(tmp_path, capsys):
 
 
 def test_recon_eval_prints_the_edge_class_and_region_tables(synthetic_data, capsys):
-  assert main(["recon", "eval", "--data", str(synthetic_data), "--split", "heldout"]) == 0
+  from omnistair.perception.recon_onnx import SHIPPED_LIGHT_MODEL
+
+  # the synthetic frames have no cell offsets, which the shipped full model takes; the light model does not
+  assert main(["recon", "eval", "--data", str(synthetic_data), "--split", "heldout",
+               "--onnx", str(SHIPPED_LIGHT_MODEL)]) == 0
   out = capsys.readouterr().out
   assert "heldout: egau E-MAE per edge class" in out and "heldout: egau G-MSE per region" in out
   assert all(f"| {k} |" in out for k in ("ascending-upper-measured", "descending-lower-unmeasured",

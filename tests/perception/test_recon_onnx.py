@@ -9,7 +9,8 @@ import pytest
 
 from omnistair.grid import GRID, NX, NY
 from omnistair.perception.local_map import LocalMap
-from omnistair.perception.recon_onnx import (SHIPPED_MODEL, ReconInputError, ReconModelError, ReconRunner)
+from omnistair.perception.recon_onnx import (SHIPPED_LIGHT_MODEL, SHIPPED_MODEL, ReconInputError, ReconModelError,
+                                              ReconRunner)
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +161,7 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   with pytest.raises(ReconInputError, match="'height_range' contains 1 NaN/inf"):
     r.run(raw, inv, {**cells, "height_range": bad})
   # a model without cell inputs ignores those given
-  plain = ReconRunner(SHIPPED_MODEL, num_threads=1)
+  plain = ReconRunner(SHIPPED_LIGHT_MODEL, num_threads=1)
   assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
@@ -238,18 +239,18 @@ def test_bad_model_files_name_the_problem(tmp_path, exported):
     ReconRunner(other_grid)
 
 
-@pytest.mark.parametrize("name,params", [("egau.onnx", 2791947), ("egau_light.onnx", 1058442)])
+@pytest.mark.parametrize("name,params", [("egau.onnx", 2792181), ("egau_light.onnx", 1058442)])
 def test_shipped_models_load_and_beat_telea_on_real_frames(name, params, real_frames):
   from omnistair.perception.metrics import map_metrics
   from omnistair.perception.recon_onnx import ASSETS
   from omnistair.recon.references import telea_inpaint
 
-  raw, inv, gt, _ = real_frames
+  raw, inv, gt, cells = real_frames
   r = ReconRunner(ASSETS / name, num_threads=1)
-  assert r.params == params
+  assert r.params == params and r.cell_inputs == (("cell_offset",) if name == "egau.onnx" else ())
   training = json.loads(r.metadata["omnistair.training"])
   assert training["loss_terms"] == ["h", "e", "r", "s", "g"] and training["steps_done"] > 0
-  out = r.run(raw, inv)
+  out = r.run(raw, inv, cells)
   assert np.isfinite(out.height).all() and ((out.edge_prob >= 0) & (out.edge_prob <= 1)).all()
   net = map_metrics(out.height, gt)
   telea = map_metrics(telea_inpaint(raw, inv), gt)

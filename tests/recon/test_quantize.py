@@ -1,11 +1,12 @@
-"""Int8 quantization of the shipped EGAU: runs in the same runner, stays close to float, keeps full-resolution convs float."""
+"""Int8 quantization of a shipped EGAU (the light one, which takes no cell inputs): runs in the same runner, stays close to float, keeps full-resolution convs float."""
 
 import json
 
 import numpy as np
 import pytest
 
-from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconModelError, ReconRunner
+from omnistair.perception.recon_onnx import SHIPPED_LIGHT_MODEL as SHIPPED_MODEL
+from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
 from omnistair.recon.dataset import FrameArrays, load_split
 from omnistair.recon.quantize import QUANT_KEY, quantize_onnx
 
