@@ -26,9 +26,9 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   from rich.progress import Progress
   from rich.table import Table
 
+  from omnistair.perception.rolling_map import RollingMapCfg
   from omnistair.sim.courses import demo_course, demo_route
   from omnistair.sim.evaluation import MapAccumulator
-  from omnistair.perception.rolling_map import RollingMapCfg
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
   from omnistair.terrain.spec import load_terrain
   from omnistair import viz

@@ -243,7 +243,7 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   (:func:`quadrant_heights`: each quadrant's median height minus the cell's height, and whether it
   holds points), 0 in invalid cells: a riser inside the cell shows as quadrants a riser apart, a
   cell seen only on one side as empty quadrants on the other; all 0 unless ``quadrants`` (the pass
-  costs about a third of the extraction and only networks taking ``sub_cells`` need it).
+  costs about a sixth of the extraction and only networks taking ``sub_cells`` need it).
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
