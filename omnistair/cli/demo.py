@@ -55,9 +55,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       recon = ReconRunner(recon_model, num_threads=1)
     except ReconModelError as e:
       console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
-  quadrants = recon is not None and "sub_cells" in recon.cell_inputs  # only a network taking them needs that pass
-  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline, map=RollingMapCfg(cell_quadrants=quadrants)),
-                   seed=seed)
+  map_cfg = RollingMapCfg() if recon is None else recon.map_cfg()
+  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline, map=map_cfg), seed=seed)
   names = [s.name for s in route.segments]
   starts = np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
   phase_mid = (starts[:-1] + starts[1:]) / 2  # one figure per phase, at its midpoint

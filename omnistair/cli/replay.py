@@ -90,9 +90,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
       print(f"reconstruction skipped: {e}")
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)
-  quadrants = runner is not None and "sub_cells" in runner.cell_inputs  # only a network taking them needs that pass
   cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height,
-                  map=RollingMapCfg(cell_quadrants=quadrants))
+                  map=RollingMapCfg() if runner is None else runner.map_cfg())
   gen = replay(events, cfg, reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
   frames = []
   while True:

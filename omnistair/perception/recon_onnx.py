@@ -14,6 +14,7 @@ sets onnxruntime's intra-op threads (0: onnxruntime's default, all cores).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy as np
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap, network_cell_inputs
+from omnistair.perception.rolling_map import RollingMapCfg
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
@@ -161,6 +163,10 @@ class ReconRunner:
       feeds[name] = self._check_cell_input(name, (cell_inputs or {}).get(name), np.shape(height))
     out_h, out_e = self.session.run(None, feeds)
     return Reconstruction(out_h[0], out_e[0]) if single else Reconstruction(out_h, out_e)
+
+  def map_cfg(self, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:
+    """``cfg`` with the quadrant pass on only if this model takes ``sub_cells``."""
+    return dataclasses.replace(cfg, cell_quadrants="sub_cells" in self.cell_inputs)
 
   def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
     """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map (its

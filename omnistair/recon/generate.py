@@ -237,7 +237,7 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
     from omnistair.perception.rolling_map import RollingMapCfg
     from omnistair.sim.pipeline import PipelineCfg
 
-    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic, cell_quadrants=True))
+    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic))
   raws, invs, gts, ts = [], [], [], []
   optional = {f: [] for f in OPTIONAL_FIELDS}
   for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion, **kw):

@@ -270,7 +270,8 @@ def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motio
   """
   from omnistair.sim.motion import random_route
 
-  cfg = cfg or PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_quadrants=True))
+  cfg = cfg or PipelineCfg(with_baseline=False)
+  cfg = dataclasses.replace(cfg, map=dataclasses.replace(cfg.map, cell_quadrants=True))  # samples hold sub_cells
   sim = MappingSim(spec, cfg, seed=seed, lidar_cfg=lidar_cfg, odom_cfg=odom_cfg)
   rng = np.random.default_rng([seed, 1])
   # Same float expression as before walk-ins existed, so cold-start data stays byte-identical.

@@ -133,6 +133,7 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   th, te = predict(model, raw, inv, cells)
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("height_range", "cell_offset", "sub_cells")
+  assert r.map_cfg().cell_quadrants  # the rolling map must give it the quadrants
   assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset",
                                                      "sub_cells"]
   out = r.run(raw, inv, cells)
@@ -162,6 +163,7 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
     r.run(raw, inv, {**cells, "height_range": bad})
   # a model without cell inputs ignores those given
   plain = ReconRunner(SHIPPED_LIGHT_MODEL, num_threads=1)
+  assert not plain.map_cfg().cell_quadrants
   assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
