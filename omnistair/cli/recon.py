@@ -290,7 +290,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   from omnistair.grid import GRID
   from omnistair.perception.local_map import zero_cell_inputs
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
-  from omnistair.recon.padding import pad_for_cpu
+  from omnistair.recon.padding import pad_for_cpu, save_onnx
 
   out = out or onnx
   try:
@@ -299,9 +299,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   except (ReconModelError, ValueError) as e:
     print(f"omnistair recon pad: {e}", file=sys.stderr)
     return 2
-  tmp = Path(out).with_suffix(".tmp")
-  onnx_lib.save_model(proto, str(tmp))
-  tmp.replace(out)
+  save_onnx(proto, out)
   rng = np.random.default_rng(0)
   inv = rng.random((check_frames, *GRID.shape)) < rng.random((check_frames, 1, 1))
   h = np.where(inv, 0.0, rng.normal(scale=0.1, size=inv.shape)).astype(np.float32)

@@ -15,7 +15,7 @@ from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
-from omnistair.recon.padding import PADDING_KEY, pad_for_cpu
+from omnistair.recon.padding import PADDING_KEY, pad_for_cpu, save_onnx
 from omnistair.recon.train import load_checkpoint
 
 
@@ -90,7 +90,5 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18, channe
   if channel_multiple > 1:
     proto, _ = pad_for_cpu(proto, channel_multiple)
     meta[PADDING_KEY] = str(channel_multiple)
-  tmp = out.with_suffix(".tmp")
-  onnx.save_model(proto, str(tmp), save_as_external_data=False)
-  tmp.replace(out)
+  save_onnx(proto, out)
   return meta

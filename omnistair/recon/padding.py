@@ -17,6 +17,7 @@ width.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +26,16 @@ PASS_THROUGH = ("Relu", "MaxPool", "Resize")
 
 PADDING_KEY = "omnistair.channel_multiple"
 """ONNX metadata key: the multiple the hidden channels were padded to (absent: not padded)."""
+
+
+def save_onnx(proto, out) -> None:
+  """Write ``proto`` to ``out`` as one file (weights embedded), through a temporary file so a reader
+  never sees half of it."""
+  import onnx
+
+  tmp = Path(out).with_suffix(".tmp")
+  onnx.save_model(proto, str(tmp), save_as_external_data=False)
+  tmp.replace(out)
 
 
 def _attr(node, name: str, default=None):

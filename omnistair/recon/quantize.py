@@ -22,6 +22,7 @@ import numpy as np
 from omnistair.grid import GRID
 from omnistair.perception.recon_onnx import INPUT_NAMES, ReconModelError, ReconRunner
 from omnistair.recon.dataset import FrameArrays
+from omnistair.recon.padding import save_onnx
 
 QUANT_KEY = "omnistair.quantization"
 
@@ -92,7 +93,5 @@ def quantize_onnx(src: str | Path, out: str | Path, calib: FrameArrays, frames: 
           "float_convs": keep_float}
   entry = proto.metadata_props.add()
   entry.key, entry.value = QUANT_KEY, json.dumps(info)
-  tmp_out = out.with_suffix(".tmp")
-  onnx.save_model(proto, str(tmp_out), save_as_external_data=False)
-  tmp_out.replace(out)
+  save_onnx(proto, out)
   return info
