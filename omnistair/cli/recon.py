@@ -306,7 +306,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   cells = zero_cell_inputs(src.cell_inputs, (check_frames,))
   a, b = src.run(h, inv, cells), ReconRunner(out).run(h, inv, cells)
   print(f"wrote {out}: {counts['convs_widened']} convs widened to a multiple of {multiple}, "
-        f"{counts['resizes_with_scales']} resizes given constant scales")
+        f"{counts['resizes_with_scales']} resizes given constant scales, {counts['nodes_dropped']} unused nodes dropped")
   print(_json.dumps({"frames": check_frames, "max_abs_height_diff_m": float(np.abs(a.height - b.height).max()),
                      "max_abs_edge_prob_diff": float(np.abs(a.edge_prob - b.edge_prob).max())}))
   return 0

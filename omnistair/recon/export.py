@@ -15,7 +15,7 @@ from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_INPUT_SHAPES, zero_cell_inputs
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
-from omnistair.recon.padding import PADDING_KEY, pad_for_cpu, save_onnx
+from omnistair.recon.padding import PADDING_KEY, pad_for_cpu, save_onnx, simplify_resizes
 from omnistair.recon.train import load_checkpoint
 
 
@@ -62,7 +62,8 @@ def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
 def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18, channel_multiple: int = 16) -> dict:
   """Write ``out`` (one file, weights embedded); returns its metadata. With ``channel_multiple`` > 1
   the hidden channels are zero-padded to that multiple (:func:`~omnistair.recon.padding.pad_for_cpu`:
-  same outputs, onnxruntime's blocked x86 kernels; 1 keeps the trained widths)."""
+  same outputs, onnxruntime's blocked x86 kernels; 1 keeps the trained widths); either way its Resizes
+  get constant scales or sizes (:func:`~omnistair.recon.padding.simplify_resizes`)."""
   import onnx
 
   model, ck = load_checkpoint(checkpoint)
@@ -90,5 +91,7 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18, channe
   if channel_multiple > 1:
     proto, _ = pad_for_cpu(proto, channel_multiple)
     meta[PADDING_KEY] = str(channel_multiple)
+  else:
+    simplify_resizes(proto)
   save_onnx(proto, out)
   return meta

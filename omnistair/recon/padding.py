@@ -95,27 +95,74 @@ def _static_dims(graph, axes: slice) -> dict[str, tuple[int, ...]]:
   return out
 
 
-def integer_resize_scales(proto) -> int:
-  """Give each Resize that the export sized from its input's shape, and that scales both spatial axes by
-  a whole number, those constant scales instead (onnxruntime runs only such a Resize in the NCHWc layout;
-  the result is the same); returns how many were changed. Needs the export's recorded shapes."""
+def _size_from_shape_concat(node, made_by: dict, inits: dict) -> tuple[int, ...] | None:
+  """The constant spatial size of a Resize the export sized as ``Concat(Shape(input)[0:2], [H, W])``."""
+  from onnx import numpy_helper
+
+  cat = made_by.get(node.input[3])
+  if cat is None or cat.op_type != "Concat" or len(cat.input) != 2 or cat.input[1] not in inits:
+    return None
+  shape = made_by.get(cat.input[0])
+  if shape is None or shape.op_type != "Shape" or shape.input[0] != node.input[0] or _attr(shape, "start", 0) != 0 \
+          or _attr(shape, "end") != 2:
+    return None
+  return tuple(int(v) for v in numpy_helper.to_array(inits[cat.input[1]]))
+
+
+def _scale(n_in: int, n_out: int) -> np.float32:
+  """The float32 factor that turns ``n_in`` into ``n_out`` (floor(n_in * s) = n_out) whether the product is
+  taken in float32 or float64 (5 / 3 rounds down in float32, so it is raised by an ulp)."""
+  s = np.float32(n_out / n_in)
+  while min(np.floor(np.float32(n_in) * s), np.floor(n_in * np.float64(s))) < n_out:
+    s = np.nextafter(s, np.float32(np.inf))
+  return s
+
+
+def constant_resize_scales(proto) -> int:
+  """Give each Resize that the export sized from its input's shape constant scales instead (the same
+  output size; onnxruntime then runs no shape arithmetic for it per frame, and a whole-number one in the
+  NCHWc layout); returns how many were changed. Needs the input's recorded shape."""
   from onnx import numpy_helper
 
   graph = proto.graph
   sizes = _static_dims(graph, slice(2, 4))
+  made_by = {o: n for n in graph.node for o in n.output}
+  inits = {t.name: t for t in graph.initializer}
   changed = 0
   for node in graph.node:
     if node.op_type != "Resize" or len(node.input) < 4 or not node.input[3]:
       continue
-    a, b = sizes.get(node.input[0]), sizes.get(node.output[0])
-    if a is None or b is None or any(o % i for i, o in zip(a, b)):
+    a = sizes.get(node.input[0])
+    b = sizes.get(node.output[0]) or _size_from_shape_concat(node, made_by, inits)
+    if a is None or b is None or len(b) != 2:
       continue
     name = f"{node.output[0]}_scales"
-    graph.initializer.append(numpy_helper.from_array(np.array([1, 1, b[0] // a[0], b[1] // a[1]], np.float32), name))
+    scales = np.array([1, 1, _scale(a[0], b[0]), _scale(a[1], b[1])], np.float32)
+    graph.initializer.append(numpy_helper.from_array(scales, name))
     del node.input[2:]
     node.input.append(name)
     changed += 1
   return changed
+
+
+def drop_unused_nodes(proto) -> int:
+  """Remove the nodes (and initializers) no graph output depends on, e.g. the shape arithmetic a Resize
+  given constant scales or sizes no longer reads (onnxruntime would run them every frame); returns how
+  many nodes were removed."""
+  graph = proto.graph
+  needed = {o.name for o in graph.output}
+  kept = []
+  for node in reversed(list(graph.node)):  # the graph is in topological order
+    if any(o in needed for o in node.output):
+      kept.append(node)
+      needed.update(i for i in node.input if i)
+  dropped = len(graph.node) - len(kept)
+  del graph.node[:]
+  graph.node.extend(reversed(kept))
+  inits = [t for t in graph.initializer if t.name in needed]
+  del graph.initializer[:]
+  graph.initializer.extend(inits)
+  return dropped
 
 
 def pad_channels(proto, multiple: int = 16) -> int:
@@ -166,14 +213,20 @@ def pad_channels(proto, multiple: int = 16) -> int:
   return widened
 
 
+def simplify_resizes(proto) -> dict[str, int]:
+  """Constant Resize scales (:func:`constant_resize_scales`) and the shape arithmetic they made unused
+  removed (:func:`drop_unused_nodes`), in place; returns the counts."""
+  return {"resizes_with_scales": constant_resize_scales(proto), "nodes_dropped": drop_unused_nodes(proto)}
+
+
 def pad_for_cpu(proto, multiple: int = 16) -> tuple[object, dict[str, int]]:
-  """(new ModelProto, counts) of ``proto`` with whole-number Resizes given constant scales
-  (:func:`integer_resize_scales`) and its hidden channels padded to ``multiple`` (:func:`pad_channels`);
-  its metadata gains :data:`PADDING_KEY`. Same outputs up to float rounding."""
+  """(new ModelProto, counts) of ``proto`` with its Resizes simplified (:func:`simplify_resizes`) and its
+  hidden channels padded to ``multiple`` (:func:`pad_channels`); its metadata gains :data:`PADDING_KEY`.
+  Same outputs up to float rounding."""
   import onnx
 
   proto = onnx.ModelProto.FromString(proto.SerializeToString())
-  counts = {"resizes_with_scales": integer_resize_scales(proto), "convs_widened": pad_channels(proto, multiple)}
+  counts = simplify_resizes(proto) | {"convs_widened": pad_channels(proto, multiple)}
   del proto.graph.value_info[:]  # channel counts changed: infer the shapes again
   proto = onnx.shape_inference.infer_shapes(proto)
   entry = next((p for p in proto.metadata_props if p.key == PADDING_KEY), None) or proto.metadata_props.add()

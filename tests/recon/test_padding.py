@@ -13,7 +13,7 @@ from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, ReconRunner
 from omnistair.recon.dataset import load_split
 from omnistair.recon.export import export_onnx
 from omnistair.recon.models import count_macs
-from omnistair.recon.padding import PADDING_KEY, conv_macs, pad_for_cpu
+from omnistair.recon.padding import PADDING_KEY, _scale, conv_macs, pad_for_cpu, simplify_resizes
 from omnistair.recon.train import load_checkpoint
 
 
@@ -89,6 +89,47 @@ def test_a_grouped_conv_or_a_shared_weight_is_refused_with_the_conv_named():
     pad_for_cpu(_graph(nodes, {"w": _weights(3, 3, 1, 1)}, 3), 8)
 
 
+def test_a_resize_sized_from_its_input_gets_constant_scales_and_its_shape_arithmetic_is_dropped():
+  # y = Resize(x) to 7 x 5 (not a whole-number scale of 6 x 4), sized as the export writes it:
+  # Concat(Shape(x)[0:2], [7, 5]); an unused Shape of x besides
+  nodes = [helper.make_node("Shape", ["x"], ["nc"], start=0, end=2),
+           helper.make_node("Concat", ["nc", "hw"], ["sz"], axis=0),
+           helper.make_node("Resize", ["x", "", "", "sz"], ["y"], mode="linear"),
+           helper.make_node("Shape", ["x"], ["unused"])]
+  model = _graph(nodes, {"hw": np.array([7, 5], np.int64), "spare": np.zeros(3, np.float32)}, 3)
+  simple = onnx.ModelProto.FromString(model.SerializeToString())
+  counts = simplify_resizes(simple)
+  assert counts == {"resizes_with_scales": 1, "nodes_dropped": 3}
+  assert [n.op_type for n in simple.graph.node] == ["Resize"]
+  scales = numpy_helper.to_array(simple.graph.initializer[0])
+  assert len(simple.graph.initializer) == 1 and scales[3] == 1.25  # the unused initializers went
+  assert int(np.float32(6) * scales[2]) == 7 and abs(scales[2] - 7 / 6) < 1e-6
+  onnx.checker.check_model(simple)
+  feeds = {"x": _weights(1, 3, 6, 4, seed=3)}
+  out = _run(simple, feeds)[0]
+  assert out.shape == (1, 3, 7, 5)
+  np.testing.assert_allclose(out, _run(model, feeds)[0], atol=1e-6)
+
+
+def test_a_3_to_5_resize_gets_a_scale_raised_until_float32_gives_5():
+  s = _scale(3, 5)
+  assert np.floor(3 * np.float64(np.float32(5 / 3))) == 4  # the float32 nearest 5 / 3, taken in float64
+  assert s > np.float32(5 / 3) and np.floor(3 * np.float64(s)) == 5 and s - 5 / 3 < 1e-6
+  assert _scale(4, 8) == 2 and _scale(4, 7) == np.float32(1.75)
+
+
+def test_a_resize_whose_sizes_do_not_come_from_its_own_input_is_left_alone():
+  # sizes from the shape of another tensor (z) must not be taken as constant
+  z = helper.make_tensor_value_info("z", TensorProto.FLOAT, [1, 3, None, None])
+  nodes = [helper.make_node("Shape", ["z"], ["nc"], start=0, end=2),
+           helper.make_node("Concat", ["nc", "hw"], ["sz"], axis=0),
+           helper.make_node("Resize", ["x", "", "", "sz"], ["y"], mode="linear")]
+  model = _graph(nodes, {"hw": np.array([7, 5], np.int64)}, 3)
+  model.graph.input.append(z)
+  counts = simplify_resizes(model)
+  assert counts == {"resizes_with_scales": 0, "nodes_dropped": 0} and len(model.graph.node) == 3
+
+
 @pytest.mark.parametrize("model", ["egau", "baseline"])
 def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_multiple_of_16(
     synthetic_data, train_and_export, tmp_path, model):
@@ -101,7 +142,8 @@ def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_mu
   assert all(w % 16 == 0 for w in _conv_widths(padded) if w > 1)  # only the 1-channel heads stay
   assert {p.key: p.value for p in padded.metadata_props}[PADDING_KEY] == "16"
   resizes = [n for n in padded.graph.node if n.op_type == "Resize"]
-  assert sum(len(n.input) == 3 for n in resizes) == len(resizes) * 2 // 3  # 14 x 10 -> 28 x 20 and 7 x 5 -> 14 x 10
+  assert resizes and all(len(n.input) == 3 for n in resizes)  # constant scales, 4 x 3 -> 7 x 5 too
+  assert not any(n.op_type == "Shape" and "sparse_height" not in n.input for n in padded.graph.node)
   torch_model, _ = load_checkpoint(ckpt)
   assert conv_macs(plain) == count_macs(torch_model) < conv_macs(padded)  # the zero channels cost multiply-adds
   fr = load_split(synthetic_data, "test", 40)
@@ -119,6 +161,7 @@ def test_recon_pad_widens_an_unpadded_file_once_and_refuses_an_int8_model(synthe
   assert int(lines[0].split(": ")[1].split()[0]) > 0  # "wrote FILE: N convs widened ..."
   assert json.loads(lines[1])["max_abs_height_diff_m"] <= 1e-5
   assert main(["recon", "pad", "--onnx", str(tmp_path / "p.onnx"), "--out", str(tmp_path / "pp.onnx")]) == 0
-  assert capsys.readouterr().out.startswith(f"wrote {tmp_path / 'pp.onnx'}: 0 convs widened")
+  assert capsys.readouterr().out.startswith(f"wrote {tmp_path / 'pp.onnx'}: 0 convs widened to a multiple of 16, "
+                                            "0 resizes given constant scales, 0 unused")
   assert main(["recon", "pad", "--onnx", str(SHIPPED_INT8_MODEL), "--out", str(tmp_path / "q.onnx")]) == 2
   assert "float model" in capsys.readouterr().err
