@@ -275,8 +275,9 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
 
 def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int = 64) -> int:
   """Zero-pad the hidden channels of a float reconstruction ONNX (one the export wrote without
-  padding, e.g. an older shipped file) to a multiple of the x86 SIMD block; prints what changed and
-  the largest output difference on random maps.
+  padding, e.g. an older shipped file) to a multiple of the x86 SIMD block, and give its Resizes constant
+  scales (the shape arithmetic they read dropped); prints what changed and the largest output difference
+  on random maps.
 
   Args:
     onnx: float ONNX file.
@@ -287,7 +288,6 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   import numpy as np
   import onnx as onnx_lib
 
-  from omnistair.grid import GRID
   from omnistair.perception.local_map import zero_cell_inputs
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
   from omnistair.recon.padding import pad_for_cpu, save_onnx
@@ -300,9 +300,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
     print(f"omnistair recon pad: {e}", file=sys.stderr)
     return 2
   save_onnx(proto, out)
-  rng = np.random.default_rng(0)
-  inv = rng.random((check_frames, *GRID.shape)) < rng.random((check_frames, 1, 1))
-  h = np.where(inv, 0.0, rng.normal(scale=0.1, size=inv.shape)).astype(np.float32)
+  h, inv = random_sparse_maps(check_frames)
   cells = zero_cell_inputs(src.cell_inputs, (check_frames,))
   a, b = src.run(h, inv, cells), ReconRunner(out).run(h, inv, cells)
   print(f"wrote {out}: {counts['convs_widened']} convs widened to a multiple of {multiple}, "
@@ -349,15 +347,24 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   return 0
 
 
-def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
+def random_sparse_maps(frames: int, seed: int = 0):
+  """(height [F, NX, NY] m, invalid [F, NX, NY]) of random maps for checks and timing: each frame's share
+  of holes drawn in [0, 1), N(0, 0.1 m) heights elsewhere."""
   import numpy as np
 
   from omnistair.grid import GRID
+
+  rng = np.random.default_rng(seed)
+  inv = rng.random((frames, *GRID.shape)) < rng.random((frames, 1, 1))
+  return np.where(inv, 0.0, rng.normal(scale=0.1, size=inv.shape)).astype(np.float32), inv
+
+
+def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
+  import numpy as np
+
   from omnistair.perception.local_map import zero_cell_inputs
 
-  rng = np.random.default_rng(0)
-  inv = rng.random(GRID.shape) < 0.6
-  h = np.where(inv, 0.0, rng.normal(scale=0.1, size=GRID.shape)).astype(np.float32)
+  h, inv = (a[0] for a in random_sparse_maps(1))
   cells = zero_cell_inputs(runner.cell_inputs)
   for _ in range(warmup):
     runner.run(h, inv, cells)
