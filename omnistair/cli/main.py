@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "recon eval": ("omnistair.cli.recon:evaluate", "Table II metrics of a checkpoint and references"),
   "recon export": ("omnistair.cli.recon:export", "single-file ONNX export"),
   "recon pad": ("omnistair.cli.recon:pad", "pad an ONNX model's channels for onnxruntime's fast x86 kernels"),
+  "recon profile": ("omnistair.cli.recon:profile", "per-op and per-resolution time of an ONNX model, one thread"),
   "recon quantize": ("omnistair.cli.recon:quantize", "int8 copy of an ONNX model, calibrated on training frames"),
   "recon ablation": ("omnistair.cli.recon:ablation", "the five rows of Table II"),
   "recon compare": ("omnistair.cli.recon:compare", "paired terrain bootstrap of models' Table II metrics"),

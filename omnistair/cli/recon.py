@@ -290,6 +290,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
 
   from omnistair.perception.local_map import zero_cell_inputs
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
+  from omnistair.perception.recon_profile import random_sparse_maps
   from omnistair.recon.padding import pad_for_cpu, save_onnx
 
   out = out or onnx
@@ -304,7 +305,8 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   cells = zero_cell_inputs(src.cell_inputs, (check_frames,))
   a, b = src.run(h, inv, cells), ReconRunner(out).run(h, inv, cells)
   print(f"wrote {out}: {counts['convs_widened']} convs widened to a multiple of {multiple}, "
-        f"{counts['resizes_with_scales']} resizes given constant scales, {counts['nodes_dropped']} unused nodes dropped")
+        f"{counts['resizes_with_scales']} resizes given constant scales, "
+        f"{counts['nodes_dropped']} unused nodes dropped")
   print(_json.dumps({"frames": check_frames, "max_abs_height_diff_m": float(np.abs(a.height - b.height).max()),
                      "max_abs_edge_prob_diff": float(np.abs(a.edge_prob - b.edge_prob).max())}))
   return 0
@@ -347,22 +349,11 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   return 0
 
 
-def random_sparse_maps(frames: int, seed: int = 0):
-  """(height [F, NX, NY] m, invalid [F, NX, NY]) of random maps for checks and timing: each frame's share
-  of holes drawn in [0, 1), N(0, 0.1 m) heights elsewhere."""
-  import numpy as np
-
-  from omnistair.grid import GRID
-
-  rng = np.random.default_rng(seed)
-  inv = rng.random((frames, *GRID.shape)) < rng.random((frames, 1, 1))
-  return np.where(inv, 0.0, rng.normal(scale=0.1, size=inv.shape)).astype(np.float32), inv
-
-
 def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
   import numpy as np
 
   from omnistair.perception.local_map import zero_cell_inputs
+  from omnistair.perception.recon_profile import random_sparse_maps
 
   h, inv = (a[0] for a in random_sparse_maps(1))
   cells = zero_cell_inputs(runner.cell_inputs)
@@ -427,6 +418,36 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
             f"all threads median {r['latency_ms_median_allthreads']:.3f} ms "
             f"p99 {r['latency_ms_p99_allthreads']:.3f} ms; target {r['target_ms']} ms on one core: "
             + ("met" if r["meets_target_1thread"] else f"missed by {r['over_target_ms_1thread']:.3f} ms"))
+  return 0
+
+
+def profile(onnx: str | None = None, runs: int = 200, warmup: int = 20, json: bool = False) -> int:
+  """Where a reconstruction ONNX spends its time on one thread (onnxruntime's per-node profile): time per
+  op type, and per resolution level the convolutions' multiply-adds, weights, time and rate.
+
+  Args:
+    onnx: ONNX file (default: the shipped omnistair/assets/egau.onnx).
+    runs: profiled runs (batch 1).
+    warmup: runs left out first.
+    json: print JSON.
+  """
+  from omnistair.perception.recon_onnx import ReconModelError
+  from omnistair.perception.recon_profile import profile_recon
+
+  try:
+    res = profile_recon(onnx, runs, warmup)
+  except (ReconModelError, ValueError) as e:
+    print(f"omnistair recon profile: {e}", file=sys.stderr)
+    return 2
+  if json:
+    print(_json.dumps(res, indent=1))
+    return 0
+  print(f"{res['model']}: {res['runs']} runs on 1 thread, median {res['run_us_median']:.0f} us with profiling")
+  for lv in res["conv_levels"]:
+    work = "" if lv["macs"] is None else (f"{lv['macs'] / 1e6:.1f} M multiply-adds, "
+                                          f"{lv['weights'] / 1e3:.0f} k weights, {lv['gmacs_per_s']:.1f} G/s, ")
+    print(f"  convs at {lv['size'][0]} x {lv['size'][1]}: {lv['nodes']} nodes, {work}{lv['us_per_run']:.0f} us")
+  print("  per op type (us per run): " + ", ".join(f"{k} {v:.0f}" for k, v in res["ops_us_per_run"].items()))
   return 0
 
 

@@ -60,7 +60,8 @@ def default_providers() -> list[str]:
 class ReconRunner:
   """Runs a reconstruction ONNX file on 28 x 20 maps."""
 
-  def __init__(self, path: str | Path | None = None, num_threads: int = 0, providers: list[str] | None = None):
+  def __init__(self, path: str | Path | None = None, num_threads: int = 0, providers: list[str] | None = None,
+               profile_prefix: str | None = None):
     import onnxruntime as ort
 
     self.path = Path(path) if path is not None else SHIPPED_MODEL
@@ -73,6 +74,9 @@ class ReconRunner:
     so.inter_op_num_threads = 1
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.log_severity_level = 3
+    if profile_prefix is not None:  # onnxruntime's per-node profile (perception.recon_profile)
+      so.enable_profiling = True
+      so.profile_file_prefix = profile_prefix
     try:
       self.session = ort.InferenceSession(str(self.path), so, providers=providers or default_providers())
     except Exception as e:  # onnxruntime raises its own InvalidProtobuf / Fail types
