@@ -63,7 +63,7 @@ def export_onnx(checkpoint: str | Path, out: str | Path, opset: int = 18, channe
   """Write ``out`` (one file, weights embedded); returns its metadata. With ``channel_multiple`` > 1
   the hidden channels are zero-padded to that multiple (:func:`~omnistair.recon.padding.pad_for_cpu`:
   same outputs, onnxruntime's blocked x86 kernels; 1 keeps the trained widths); either way its Resizes
-  get constant scales or sizes (:func:`~omnistair.recon.padding.simplify_resizes`)."""
+  get constant scales (:func:`~omnistair.recon.padding.simplify_resizes`)."""
   import onnx
 
   model, ck = load_checkpoint(checkpoint)

@@ -116,3 +116,14 @@ def test_bench_recon_json_keys_and_shipped_variants():
     assert abs(r["gmacs_per_s_1thread"] - r["conv_macs"] / r["latency_ms_median_1thread"] / 1e6) < 1e-6
   assert doc["conv_macs"] > 95_291_664
   assert set(shipped) <= set(doc)
+
+
+def test_recon_profile_cli_json_and_a_missing_file(capsys, tmp_path):
+  from omnistair.perception.recon_onnx import SHIPPED_LIGHT_MODEL
+
+  assert main(["recon", "profile", "--onnx", str(SHIPPED_LIGHT_MODEL), "--runs", "3", "--warmup", "1",
+               "--json"]) == 0
+  doc = json.loads(capsys.readouterr().out)
+  assert {"model", "runs", "run_us_median", "ops_us_per_run", "conv_levels"} <= doc.keys()
+  assert main(["recon", "profile", "--onnx", str(tmp_path / "none.onnx")]) == 2
+  assert "not found" in capsys.readouterr().err

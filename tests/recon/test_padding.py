@@ -9,7 +9,9 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from omnistair.cli.main import main
-from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, ReconRunner
+from omnistair.grid import GRID
+from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MODEL, ReconRunner
+from omnistair.perception.recon_profile import profile_recon
 from omnistair.recon.dataset import load_split
 from omnistair.recon.export import export_onnx
 from omnistair.recon.models import count_macs
@@ -165,3 +167,14 @@ def test_recon_pad_widens_an_unpadded_file_once_and_refuses_an_int8_model(synthe
                                             "0 resizes given constant scales, 0 unused")
   assert main(["recon", "pad", "--onnx", str(SHIPPED_INT8_MODEL), "--out", str(tmp_path / "q.onnx")]) == 2
   assert "float model" in capsys.readouterr().err
+
+
+def test_the_light_model_profile_covers_all_its_convolutions_on_the_four_levels():
+  res = profile_recon(SHIPPED_LIGHT_MODEL, runs=5, warmup=2)
+  proto = onnx.load(str(SHIPPED_LIGHT_MODEL))
+  levels = res["conv_levels"]
+  assert [tuple(lv["size"]) for lv in levels] == [(28, 20), (14, 10), (7, 5), (4, 3)]
+  assert sum(lv["nodes"] for lv in levels) == sum(n.op_type == "Conv" for n in proto.graph.node)
+  # as onnxruntime runs them: its blocked kernels widen each 1-channel head (16 inputs) to 16 outputs
+  assert sum(lv["macs"] for lv in levels) == conv_macs(proto) + 2 * 15 * 16 * GRID.nx * GRID.ny
+  assert res["runs"] == 5 and res["ops_us_per_run"]["Conv"] > 0
