@@ -336,8 +336,8 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   except (ReconModelError, DatasetError, ValueError) as e:
     print(f"omnistair recon quantize: {e}", file=sys.stderr)
     return 2
-  print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_convs'])} full-resolution convs "
-        f"and pools kept float; calibrated on {info['calibration']['frames']} train frames)")
+  print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_nodes'])} full-resolution convs, "
+        f"pools and concats kept float; calibrated on {info['calibration']['frames']} train frames)")
   fr = load_splits(data, "test", check_frames)
   if len(fr):
     c = fr.cell_inputs()

@@ -4,7 +4,9 @@ Weights are int8 per output channel, activations uint8 with percentile calibrati
 a dataset's ``train`` split (the runtime's own inputs). The convolutions at the full 28 x 20
 resolution (the first encoder layer, the last decoder level of both streams and the two heads)
 stay float: quantising them roughens the flat ground, and they are cheap (at most 26 channels;
-docs/recon.md gives the measured trade-off). The output uses only standard ONNX
+docs/recon.md gives the measured trade-off). So do the channel concats at full resolution, the
+first of which stacks the network's input: 8 bits would round the input heights to millimetres
+(kept float, the int8 model's mean difference from the float one is a third of what it was). The output uses only standard ONNX
 ops (QuantizeLinear / DequantizeLinear around float Conv), so :class:`ReconRunner` runs it as
 any other model, and its metadata keeps the source's entries plus ``omnistair.quantization``.
 """
@@ -28,13 +30,14 @@ QUANT_KEY = "omnistair.quantization"
 
 
 def full_resolution_nodes(model) -> list[str]:
-  """Names of the Conv and MaxPool nodes of an ONNX model (shapes inferred) whose output is [B, C, NX, NY]:
-  the convolutions at full resolution, and the 3 x 3 pools of the off-centre rule
-  (``models.off_centre_cells``), whose inputs hold a large stand-in for infinity that 8 bits cannot keep."""
+  """Names of the Conv, MaxPool and Concat nodes of an ONNX model (shapes inferred) whose output is
+  [B, C, NX, NY]: the convolutions at full resolution, the concats that feed them (among them the input
+  stack), and the 3 x 3 pools of the off-centre rule (``models.off_centre_cells``), whose inputs hold a
+  large stand-in for infinity that 8 bits cannot keep."""
   vi = {v.name: v for v in list(model.graph.value_info) + list(model.graph.output)}
   names = []
   for node in model.graph.node:
-    if node.op_type not in ("Conv", "MaxPool"):
+    if node.op_type not in ("Conv", "MaxPool", "Concat"):
       continue
     t = vi.get(node.output[0])
     dims = [d.dim_value for d in t.type.tensor_type.shape.dim] if t is not None else []
@@ -90,7 +93,7 @@ def quantize_onnx(src: str | Path, out: str | Path, calib: FrameArrays, frames: 
   info = {"scheme": "onnxruntime static QDQ: int8 per-channel weights, uint8 activations, percentile calibration",
           "source": Path(src).name, "calibration": {"data": data, "split": "train", "frames": int(len(idx)),
                                                      "seed": int(seed)},
-          "float_convs": keep_float}
+          "float_nodes": keep_float}
   entry = proto.metadata_props.add()
   entry.key, entry.value = QUANT_KEY, json.dumps(info)
   save_onnx(proto, out)

@@ -1,4 +1,4 @@
-"""Int8 quantization of a shipped EGAU (the light one, which takes no cell inputs): runs in the same runner, stays close to float, keeps full-resolution convs float."""
+"""Int8 quantization of a shipped EGAU (the light one, which takes no cell inputs): runs in the same runner, stays close to float, keeps full-resolution convs and concats float."""
 
 import json
 
@@ -39,8 +39,13 @@ def test_full_resolution_convs_stay_float(int8_model):
   produced_by = {o: n.op_type for n in m.graph.node for o in n.output}
   convs = [n for n in m.graph.node if n.op_type == "Conv"]
   float_convs = {n.name for n in convs if produced_by.get(n.input[1]) != "DequantizeLinear"}
-  assert float_convs == set(info["float_convs"])
+  assert float_convs == {n.name for n in convs if n.name in info["float_nodes"]}
   assert len(float_convs) == 9 and len(convs) - len(float_convs) == 21  # the 28 x 20 level: 2 + 5 + 2 heads
+  # the full-resolution concats (the input stack, the two streams' last levels) give float outputs
+  quantized = {n.input[0] for n in m.graph.node if n.op_type == "QuantizeLinear"}
+  concats = [n for n in m.graph.node if n.op_type == "Concat" and n.name in info["float_nodes"]]
+  assert len(concats) == 3 and not any(n.output[0] in quantized for n in concats)
+  assert any(n.op_type == "Concat" and n.output[0] in quantized for n in m.graph.node)  # coarser ones are int8
 
 
 def test_bad_sources_and_calibration_are_clear_errors(int8_model, synthetic_data, tmp_path):
@@ -89,7 +94,7 @@ def test_the_off_centre_rule_stays_float_in_an_int8_model(synthetic_data, tmp_pa
   m = onnx.load(str(tmp_path / "q.onnx"))
   produced_by = {o: n.op_type for n in m.graph.node for o in n.output}
   pools = [n for n in m.graph.node if n.op_type == "MaxPool"]
-  rule = [n.name for n in pools if n.name in info["float_convs"]]
+  rule = [n.name for n in pools if n.name in info["float_nodes"]]
   assert len(rule) == 3  # the 3 x 3 pools of off_centre_cells: heights high, heights low, holes
   assert all(produced_by.get(n.input[0]) != "DequantizeLinear" for n in pools if n.name in rule)
   fr = load_split(data, "test")
