@@ -1,4 +1,5 @@
-"""Int8 quantization of a shipped EGAU (the light one, which takes no cell inputs): runs in the same runner, stays close to float, keeps full-resolution convs and concats float."""
+"""Int8 quantization of a shipped EGAU (the light one, which takes no cell inputs): runs in the same
+runner, stays close to float, keeps full-resolution convs and concats float."""
 
 import json
 
