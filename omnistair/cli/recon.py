@@ -288,9 +288,8 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   import numpy as np
   import onnx as onnx_lib
 
-  from omnistair.perception.local_map import zero_cell_inputs
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
-  from omnistair.perception.recon_profile import random_sparse_maps
+  from omnistair.perception.recon_profile import random_inputs
   from omnistair.recon.padding import pad_for_cpu, save_onnx
 
   out = out or onnx
@@ -301,8 +300,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
     print(f"omnistair recon pad: {e}", file=sys.stderr)
     return 2
   save_onnx(proto, out)
-  h, inv = random_sparse_maps(check_frames)
-  cells = zero_cell_inputs(src.cell_inputs, (check_frames,))
+  h, inv, cells = random_inputs(src.cell_inputs, check_frames)
   a, b = src.run(h, inv, cells), ReconRunner(out).run(h, inv, cells)
   print(f"wrote {out}: {counts['convs_widened']} convs widened to a multiple of {multiple}, "
         f"{counts['resizes_with_scales']} resizes given constant scales, "
@@ -352,11 +350,9 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
 def _latency(runner, iters: int, warmup: int) -> dict[str, float]:
   import numpy as np
 
-  from omnistair.perception.local_map import zero_cell_inputs
-  from omnistair.perception.recon_profile import random_sparse_maps
+  from omnistair.perception.recon_profile import random_inputs
 
-  h, inv = (a[0] for a in random_sparse_maps(1))
-  cells = zero_cell_inputs(runner.cell_inputs)
+  h, inv, cells = random_inputs(runner.cell_inputs)
   for _ in range(warmup):
     runner.run(h, inv, cells)
   ts = np.empty(iters)

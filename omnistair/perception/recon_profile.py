@@ -31,6 +31,16 @@ def random_sparse_maps(frames: int, seed: int = 0) -> tuple[np.ndarray, np.ndarr
   return np.where(inv, 0.0, rng.normal(scale=0.1, size=inv.shape)).astype(np.float32), inv
 
 
+def random_inputs(cell_inputs: tuple[str, ...], frames: int | None = None,
+                  seed: int = 0) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+  """(height, invalid, cell inputs) to run a model taking ``cell_inputs`` on: :func:`random_sparse_maps`
+  with all-zero cell inputs; one [NX, NY] map when ``frames`` is None, else [F, NX, NY]."""
+  h, inv = random_sparse_maps(1 if frames is None else frames, seed)
+  if frames is None:
+    return h[0], inv[0], zero_cell_inputs(cell_inputs)
+  return h, inv, zero_cell_inputs(cell_inputs, (frames,))
+
+
 def _dims(shapes: list[dict]) -> list[list[int]]:
   return [next(iter(s.values())) for s in shapes]
 
@@ -83,8 +93,7 @@ def profile_recon(path: str | Path | None = None, runs: int = 200, warmup: int =
 
   with tempfile.TemporaryDirectory() as tmp:
     runner = ReconRunner(path, num_threads=1, profile_prefix=str(Path(tmp) / "ort"))
-    h, inv = (a[0] for a in random_sparse_maps(1))
-    cells = zero_cell_inputs(runner.cell_inputs)
+    h, inv, cells = random_inputs(runner.cell_inputs)
     for _ in range(runs + warmup):
       runner.run(h, inv, cells)
     events = json.loads(Path(runner.session.end_profiling()).read_text())

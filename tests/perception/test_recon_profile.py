@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from omnistair.grid import GRID
-from omnistair.perception.recon_profile import random_sparse_maps, summarize_profile
+from omnistair.perception.recon_profile import random_inputs, random_sparse_maps, summarize_profile
 
 
 def _node(op: str, ts: int, dur: int, ins: list, outs: list) -> dict:
@@ -35,3 +35,12 @@ def test_random_sparse_maps_hold_zero_in_their_holes_and_differ_in_hole_share():
   h, inv = random_sparse_maps(16)
   assert h.shape == inv.shape == (16, *GRID.shape) and h.dtype == np.float32
   assert (h[inv] == 0).all() and np.ptp(inv.mean(axis=(1, 2))) > 0.3
+
+
+def test_random_inputs_give_one_map_or_a_batch_with_zero_cell_inputs_of_the_matching_shape():
+  h, inv, cells = random_inputs(("cell_offset",))
+  assert h.shape == inv.shape == GRID.shape and cells["cell_offset"].shape == (*GRID.shape, 2)
+  h, inv, cells = random_inputs(("cell_offset",), 3)
+  assert h.shape == (3, *GRID.shape) and cells["cell_offset"].shape == (3, *GRID.shape, 2)
+  assert not cells["cell_offset"].any() and random_inputs((), 3)[2] == {}
+  np.testing.assert_array_equal(h, random_sparse_maps(3)[0])
