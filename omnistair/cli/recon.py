@@ -150,7 +150,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
 
 
 def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, off_centre_beside_holes: bool = True,
-          json: bool = False) -> int:
+          ceiling_margin: float | None = 0.03, json: bool = False) -> int:
   """How well each per-cell input of a dataset tells the measured lower edge cells the raw map reads
   more than 5 cm high from the upper edge cells it reads right (AUC; 0.5 is chance), and how often
   measured flat cells have empty quadrants.
@@ -161,13 +161,15 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
     max_cell_offset: also say which share of each group a network trained with this
       --max-cell-offset takes as unmeasured (needs cell_offset in the data).
     off_centre_beside_holes: as in `recon train`: the rule also takes off-centre cells beside holes.
+    ceiling_margin: also say which share of each group reads more than this (m) above the lowest ray
+      that passed over the cell (needs ray_ceiling in the data: `data generate --ray-ceilings`).
     json: print JSON instead of Markdown.
   """
   from omnistair.recon.cell_diagnostics import cell_input_separation
   from omnistair.recon.dataset import load_splits
 
   fr = load_splits(data, split)
-  res = cell_input_separation(fr, max_cell_offset, off_centre_beside_holes)
+  res = cell_input_separation(fr, max_cell_offset, off_centre_beside_holes, ceiling_margin)
   if json:
     print(_json.dumps(res, indent=1))
     return 0
@@ -177,18 +179,22 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
   print("| cell input | score | AUC |")
   print("|---|---|---|")
   what = {"cell_offset": "return centroid's offset uphill", "height_range": "height range",
-          "sub_cells": "share of downhill quadrants empty"}
+          "sub_cells": "share of downhill quadrants empty", "ray_ceiling": "height above the lowest ray over the cell"}
   for k, v in res["auc"].items():
     print(f"| {k} | {what[k]} | {v:.3f} |")
   if "flat_empty_quadrants" in res:
     shares = " / ".join(f"{v:.3f}" for v in res["flat_empty_quadrants"])
     print(f"\nmeasured flat cells with 0 / 1 / 2 / 3 / 4 empty quadrants: {shares}")
-  if "off_centre" in res:
-    o = res["off_centre"]
-    rule = f"--max-cell-offset {max_cell_offset}" + ("" if off_centre_beside_holes else " --no-off-centre-beside-holes")
-    print(f"\n{rule} takes as unmeasured: {o['wrong_lower']:.3f} of the lower cells read "
-          f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
-          f"{o['measured']:.4f} of all measured cells")
+  rules = {"off_centre": f"--max-cell-offset {max_cell_offset}" + (
+    "" if off_centre_beside_holes else " --no-off-centre-beside-holes"),
+           "above_ceiling": f"a height more than {ceiling_margin} m above the lowest ray"}
+  for key, rule in rules.items():
+    if key in res:
+      o = res[key]
+      verb = "takes as unmeasured" if key == "off_centre" else "holds"
+      print(f"\n{rule} {verb}: {o['wrong_lower']:.3f} of the lower cells read "
+            f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
+            f"{o['measured']:.4f} of all measured cells")
   return 0
 
 

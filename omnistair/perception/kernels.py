@@ -12,8 +12,9 @@ EMPTY_KEY = np.iinfo(np.int64).min
 
 @njit(cache=True, nogil=True)
 def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
-                res, merge_dz, max_n, t_expired):  # pragma: no cover - compiled
-  """Validate and insert odometry-frame points [N, 3] into the rolling column grid (one pass).
+                res, merge_dz, max_n, t_expired, col_ceil_t):  # pragma: no cover - compiled
+  """Validate and insert odometry-frame points [N, 3] into the rolling column grid (one pass); a
+  recycled column also forgets its ray ceiling (``col_ceil_t``, :func:`carve_rays`).
 
   Returns (n_nonfinite, n_out_of_range, n_outside_window).
   """
@@ -44,6 +45,7 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
     if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:  # the column held another place: recycle
       col_gx[ix, iy] = gx
       col_gy[ix, iy] = gy
+      col_ceil_t[ix, iy] = -np.inf
       for k in range(k_slots):
         slot_t[ix, iy, k] = -np.inf
         slot_n[ix, iy, k] = 0
@@ -139,6 +141,142 @@ def expire_rows(row0, nrows, slot_t, t_expired):  # pragma: no cover - compiled
         else:
           live += 1
   return live
+
+
+NO_CEILING = 100.0
+"""Ray ceiling of a place no ray has passed over (m, finite so that networks and ONNX can take it)."""
+
+
+@njit(cache=True, nogil=True)
+def _slab(o, u, lo, hi):  # pragma: no cover - compiled
+  """The interval of d >= 0 with lo <= o + d u <= hi (empty as (1, 0))."""
+  if abs(u) < 1e-12:
+    return (0.0, np.inf) if lo <= o <= hi else (1.0, 0.0)
+  a, b = (lo - o) / u, (hi - o) / u
+  return (min(a, b), max(a, b))
+
+
+@njit(cache=True, nogil=True)
+def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t, slot_n, col_ceil, col_ceil_t,
+               res, bx, by, half_side, step, skip, t_expired):  # pragma: no cover - compiled
+  """Record, per storage column, the lowest height at which a ray passed over it (the column's ray ceiling).
+
+  Each valid return of ``pts`` [N, 3] (the points :func:`fuse_points` accepts) is a ray from ``origin``;
+  it is sampled every ``step`` m of horizontal distance inside the square of half-side ``half_side``
+  around the base (bx, by), up to ``skip`` m short of the return (so range noise does not put the ray
+  under the surface it hit). A column takes the ray's height there when that is lower than its live
+  ceiling or its ceiling is older than ``t_expired``; a column keyed to another place is recycled as
+  :func:`fuse_points` does. Returns the number of samples written.
+  """
+  w = col_gx.shape[0]
+  half = w // 2
+  k_slots = slot_t.shape[2]
+  ox, oy, oz = origin[0], origin[1], origin[2]
+  written = 0
+  for p in range(pts.shape[0]):
+    x = float(pts[p, 0])
+    y = float(pts[p, 1])
+    z = float(pts[p, 2])
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+      continue
+    r2 = (x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2
+    if r2 < min_r2 or r2 > max_r2:
+      continue
+    length = math.hypot(x - ox, y - oy)
+    if length <= skip:
+      continue
+    ux = (x - ox) / length
+    uy = (y - oy) / length
+    a0, a1 = _slab(ox, ux, bx - half_side, bx + half_side)
+    b0, b1 = _slab(oy, uy, by - half_side, by + half_side)
+    d0 = max(0.0, a0, b0)
+    d1 = min(length - skip, a1, b1)
+    if d1 < d0:
+      continue
+    slope = (z - oz) / length
+    for q in range(int(math.ceil(d0 / step)), int(math.floor(d1 / step)) + 1):
+      d = q * step
+      gx = int(math.floor((ox + d * ux) / res))
+      gy = int(math.floor((oy + d * uy) / res))
+      if gx < cgx - half or gx >= cgx - half + w or gy < cgy - half or gy >= cgy - half + w:
+        continue
+      ix = gx % w
+      iy = gy % w
+      if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
+        col_gx[ix, iy] = gx
+        col_gy[ix, iy] = gy
+        col_ceil_t[ix, iy] = -np.inf
+        for k in range(k_slots):
+          slot_t[ix, iy, k] = -np.inf
+          slot_n[ix, iy, k] = 0
+      h = oz + d * slope
+      if col_ceil_t[ix, iy] <= t_expired or h < col_ceil[ix, iy]:
+        col_ceil[ix, iy] = h
+        col_ceil_t[ix, iy] = t
+      written += 1
+  return written
+
+
+@njit(cache=True, nogil=True)
+def gather_ceilings(cgx, cgy, bx, by, col_gx, col_gy, col_ceil, col_ceil_t, res, radius,
+                    t_expired):  # pragma: no cover - compiled
+  """Live column ceilings within ``radius`` of the base: (xyz [C, 3] float32 (column centre, ceiling),
+  t [C] float64 (when each was set))."""
+  w = col_gx.shape[0]
+  half = w // 2
+  span = int(math.ceil(radius / res)) + 1
+  gx0 = max(cgx - half, int(math.floor(bx / res)) - span)
+  gx1 = min(cgx - half + w, int(math.floor(bx / res)) + span + 1)
+  gy0 = max(cgy - half, int(math.floor(by / res)) - span)
+  gy1 = min(cgy - half + w, int(math.floor(by / res)) + span + 1)
+  cap = max(0, gx1 - gx0) * max(0, gy1 - gy0)
+  xyz = np.empty((cap, 3), np.float32)
+  tc = np.empty(cap, np.float64)
+  m = 0
+  r2 = radius * radius
+  for gx in range(gx0, gx1):
+    ix = gx % w
+    for gy in range(gy0, gy1):
+      iy = gy % w
+      if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy or col_ceil_t[ix, iy] <= t_expired:
+        continue
+      cx = (gx + 0.5) * res
+      cy = (gy + 0.5) * res
+      if (cx - bx) ** 2 + (cy - by) ** 2 > r2:
+        continue
+      xyz[m, 0] = cx
+      xyz[m, 1] = cy
+      xyz[m, 2] = col_ceil[ix, iy]
+      tc[m] = col_ceil_t[ix, iy]
+      m += 1
+  return xyz[:m].copy(), tc[:m].copy()
+
+
+@njit(cache=True, nogil=True)
+def rasterize_ceilings(xyz, tc, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf, nx, ny, res, x_min,
+                       y_min):  # pragma: no cover - compiled
+  """[nx, ny, 2, 2] float32: per cell quadrant (index 1 = front / left half, as in :func:`quadrant_heights`)
+  the lowest live column ceiling whose centre falls in it, relative to the foot frame (m);
+  :data:`NO_CEILING` where none. A ceiling is live while exp(-age / tau) >= ``min_conf``."""
+  out = np.full((nx, ny, 2, 2), NO_CEILING, np.float32)
+  max_age = tau * math.log(1.0 / min_conf)
+  for p in range(xyz.shape[0]):
+    if t - tc[p] > max_age:
+      continue
+    lx = cos_yaw * (xyz[p, 0] - fx) + sin_yaw * (xyz[p, 1] - fy)
+    ly = -sin_yaw * (xyz[p, 0] - fx) + cos_yaw * (xyz[p, 1] - fy)
+    fi = (lx - x_min) / res
+    fj = (ly - y_min) / res
+    if fi < 0 or fi >= nx or fj < 0 or fj >= ny:
+      continue
+    i = int(fi)
+    j = int(fj)
+    a = 1 if fi - i >= 0.5 else 0
+    b = 1 if fj - j >= 0.5 else 0
+    h = xyz[p, 2] - fz
+    if h < out[i, j, a, b]:
+      out[i, j, a, b] = h
+  return out
 
 
 STAT_MEDIAN, STAT_MAX, STAT_LEVEL = 0, 1, 2

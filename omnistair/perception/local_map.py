@@ -12,6 +12,10 @@ CELL_INPUT_SHAPES = {"height_range": (), "cell_offset": (2,), "sub_cells": (2, 2
 """Per-cell arrays of a rolling-map ``LocalMap.info`` that a reconstruction network may take, with
 their shapes after [NX, NY]: ``height_range`` (m), ``cell_offset`` (cells) and ``sub_cells`` (per
 2 x 2 quadrant [x half, y half]: height minus the cell's (m), holds points 0/1); 0 in invalid cells."""
+CELL_ARRAY_SHAPES = {**CELL_INPUT_SHAPES, "ray_ceiling": (2, 2)}
+"""Every per-cell array a rolling map may give and a dataset may store: the network inputs and
+``ray_ceiling`` (per quadrant, the lowest height a ray passed over it at, in the foot frame (m);
+``kernels.NO_CEILING`` where none, also in invalid cells), which only the diagnostics read."""
 
 
 def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None) -> tuple[str, ...]:

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -92,6 +92,16 @@ class RollingMapCfg(FrameInputCfg):
   """Also give each cell's 2 x 2 quadrants at extraction (``LocalMap.info['sub_cells']``), for networks
   that take them and for data generation (which turns it on); off, the 50 Hz path skips that pass and
   the info has no ``sub_cells``."""
+  ray_ceilings: bool = False
+  """Also record where the rays passed (:func:`~omnistair.perception.kernels.carve_rays`: per storage
+  column the lowest height a ray passed over it at) and give each cell quadrant's lowest ceiling at
+  extraction (``LocalMap.info['ray_ceiling']``): an upper bound on the ground there, also where no return
+  landed. Off, fusion skips the ray pass and the info has no ``ray_ceiling``."""
+  ceiling_step: float = 0.0125
+  """Horizontal spacing of the ray samples (m; half a storage column)."""
+  ceiling_skip: float = 0.05
+  """Rays are not sampled within this horizontal distance of their return (m), so range noise
+  (1.5-2 cm) does not put a ray under the surface it hit."""
 
   def __post_init__(self):
     if self.cell_statistic not in CELL_STATISTICS:
@@ -109,6 +119,9 @@ class MapSnapshot:
   t: float
   base_pos: np.ndarray  # [3]
   version: int
+  ceil_xyz: np.ndarray = field(default_factory=lambda: np.empty((0, 3), np.float32))  # [C, 3] float32, live
+  # column ray ceilings (centre x, y, height)
+  ceil_t: np.ndarray = field(default_factory=lambda: np.empty(0))  # [C] float64, when each ceiling was set
 
   def confidence(self, t: float, tau: float) -> np.ndarray:
     """Confidence of every point at time t, [M]."""
@@ -136,12 +149,14 @@ class RollingMap:
     self._slot_xyz = np.zeros((w, w, k, 3), np.float32)
     self._slot_t = np.full((w, w, k), -np.inf)
     self._slot_n = np.zeros((w, w, k), np.int16)
+    self._col_ceil = np.zeros((w, w), np.float32)
+    self._col_ceil_t = np.full((w, w), -np.inf)
     self._lock = threading.Lock()
     self._snapshot: MapSnapshot | None = None
     self._last_t = -math.inf
     self._last_base: np.ndarray | None = None
     self._expire_row = 0
-    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS}
+    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS + ("ray_samples",)}
 
   @property
   def max_age(self) -> float:
@@ -154,15 +169,17 @@ class RollingMap:
 
   def memory_bytes(self) -> int:
     """Bytes held by the map storage and the current snapshot."""
-    arrays = (self._col_gx, self._col_gy, self._slot_xyz, self._slot_t, self._slot_n)
+    arrays = (self._col_gx, self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, self._col_ceil,
+              self._col_ceil_t)
     snap = self._snapshot
-    extra = 0 if snap is None else sum(a.nbytes for a in (snap.xyz, snap.t_obs, snap.count, snap.protected))
+    extra = 0 if snap is None else sum(a.nbytes for a in (snap.xyz, snap.t_obs, snap.count, snap.protected,
+                                                          snap.ceil_xyz, snap.ceil_t))
     return int(sum(a.nbytes for a in arrays) + extra)
 
   def warmup(self) -> None:
     """Compile (or load from the on-disk cache) every kernel on a throwaway map, so the first real
     fusion and extraction run at full speed."""
-    scratch = RollingMap(RollingMapCfg(window_size=1.0), self.grid)
+    scratch = RollingMap(RollingMapCfg(window_size=1.0, ray_ceilings=True), self.grid)
     pts = np.array([[0.1, 0.1, 0.0], [0.1, 0.1, 0.0]])
     for t, dtype in ((1.0, np.float32), (2.0, np.float64)):
       scratch.fuse(pts.astype(dtype), np.array([0.0, 0.0, 1.0]), np.zeros(3), t)
@@ -178,6 +195,7 @@ class RollingMap:
     self._col_gy.fill(kernels.EMPTY_KEY)
     self._slot_t.fill(-np.inf)
     self._slot_n.fill(0)
+    self._col_ceil_t.fill(-np.inf)
     self._snapshot = None
     self._last_base = None
 
@@ -211,7 +229,13 @@ class RollingMap:
     t_exp = t - self.max_age
     n_bad, n_range, n_out = kernels.fuse_points(
       pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
-      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp)
+      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp,
+      self._col_ceil_t)
+    if c.ray_ceilings:
+      st["ray_samples"] += kernels.carve_rays(
+        pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx, self._col_gy, self._slot_t,
+        self._slot_n, self._col_ceil, self._col_ceil_t, res, base[0], base[1], c.snapshot_radius,
+        c.ceiling_step, c.ceiling_skip, t_exp)
     st["dropped_nonfinite"] += n_bad
     st["dropped_range"] += n_range
     st["dropped_outside"] += n_out
@@ -233,10 +257,16 @@ class RollingMap:
       cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._slot_xyz,
       self._slot_t, self._slot_n, c.column_resolution, c.snapshot_radius, t_exp,
       c.protect_radius, c.protect_depth)
-    for a in (xyz, t_obs, cnt, prot):
+    if c.ray_ceilings:
+      ceil_xyz, ceil_t = kernels.gather_ceilings(cgx, cgy, base[0], base[1], self._col_gx, self._col_gy,
+                                                 self._col_ceil, self._col_ceil_t, c.column_resolution,
+                                                 c.snapshot_radius, t_exp)
+    else:
+      ceil_xyz, ceil_t = np.empty((0, 3), np.float32), np.empty(0)
+    for a in (xyz, t_obs, cnt, prot, ceil_xyz, ceil_t):
       a.setflags(write=False)
     version = 0 if self._snapshot is None else self._snapshot.version + 1
-    self._snapshot = MapSnapshot(xyz, t_obs, cnt, prot, t, base.copy(), version)  # atomic swap
+    self._snapshot = MapSnapshot(xyz, t_obs, cnt, prot, t, base.copy(), version, ceil_xyz, ceil_t)  # atomic swap
 
   # ---------------------------------------------------------------- extraction (>= 50 Hz)
   def extract(self, frame: FootFrame, t: float, base_pos: np.ndarray | None = None) -> LocalMap:
@@ -265,4 +295,8 @@ class RollingMap:
             "confidence": conf.astype(np.float32), "height_range": height_range, "cell_offset": offset}
     if c.cell_quadrants:
       info["sub_cells"] = sub_cells
+    if c.ray_ceilings:
+      info["ray_ceiling"] = kernels.rasterize_ceilings(
+        snap.ceil_xyz, snap.ceil_t, frame.x, frame.y, frame.z, math.cos(frame.yaw), math.sin(frame.yaw), float(t),
+        c.tau, c.min_confidence, g.nx, g.ny, g.resolution, g.x_min, g.y_min)
     return LocalMap(height, invalid, float(t), info)

@@ -43,7 +43,8 @@ def _uphill(gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def cell_scores(fr: FrameArrays) -> dict[str, np.ndarray]:
   """Per-cell scores [N, NX, NY] of the cell inputs ``fr`` holds, each higher where a cell should be
   lower than it reads: ``cell_offset``: the return centroid's offset uphill (cells); ``height_range``:
-  the range (m); ``sub_cells``: the share of the cell's downhill quadrants without points."""
+  the range (m); ``sub_cells``: the share of the cell's downhill quadrants without points;
+  ``ray_ceiling``: the height above the lowest ray that passed over the cell (m, :func:`lowest_ray`)."""
   ux, uy = _uphill(fr.gt)
   out = {}
   if fr.cell_offset is not None:
@@ -56,7 +57,15 @@ def cell_scores(fr: FrameArrays) -> dict[str, np.ndarray]:
     down = dot < 0
     empty = fr.sub_cells[..., 1] < 0.5
     out["sub_cells"] = (down & empty).sum((-1, -2)) / np.maximum(down.sum((-1, -2)), 1)
+  if fr.ray_ceiling is not None:
+    out["ray_ceiling"] = fr.raw - lowest_ray(fr.ray_ceiling)
   return out
+
+
+def lowest_ray(ray_ceiling: np.ndarray) -> np.ndarray:
+  """[N, NX, NY]: the lowest of a cell's quadrant ray ceilings ``ray_ceiling`` [N, NX, NY, 2, 2] (m): a cell
+  whose returns all come from an upper tread reads above it when a ray passed low over its unseen part."""
+  return ray_ceiling.min((-1, -2))
 
 
 def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_offset: float,
@@ -69,26 +78,35 @@ def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_o
 
   far = off_centre_cells(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.cell_offset),
                          max_cell_offset, beside_holes).numpy()
-  return {k: float(far[m].mean()) if m.any() else float("nan") for k, m in groups.items()}
+  return _shares(far, groups)
 
 
-def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None, beside_holes: bool = True) -> dict:
+def _shares(mask: np.ndarray, groups: dict[str, np.ndarray]) -> dict[str, float]:
+  return {k: float(mask[m].mean()) if m.any() else float("nan") for k, m in groups.items()}
+
+
+def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None, beside_holes: bool = True,
+                          ceiling_margin: float | None = None) -> dict:
   """{"wrong_lower": cells, "right_upper": cells, "auc": {input: AUC}, "flat_empty_quadrants": share of
   measured flat cells with 0..4 empty quadrants (when the data has ``sub_cells``), "off_centre": share of
   the wrong lower, right upper, measured flat and all measured cells that ``max_cell_offset`` (beside
   holes too or only beside steps: ``beside_holes``) takes as unmeasured (when given and the data has
-  ``cell_offset``)}."""
+  ``cell_offset``), "above_ceiling": the share of each that reads more than ``ceiling_margin`` above the
+  lowest ray over it (when given and the data has ``ray_ceiling``)}."""
   cls = edge_classes(fr.gt, fr.invalid)
   lower = cls["ascending-lower-measured"] | cls["descending-lower-measured"]
   upper = cls["ascending-upper-measured"] | cls["descending-upper-measured"]
   err = fr.raw - fr.gt
   wrong, right = lower & (err > WRONG), upper & (np.abs(err) < WRONG)
+  scores = cell_scores(fr)
   res = {"wrong_lower": int(wrong.sum()), "right_upper": int(right.sum()),
-         "auc": {k: auc(s[wrong], s[right]) for k, s in cell_scores(fr).items()}}
+         "auc": {k: auc(s[wrong], s[right]) for k, s in scores.items()}}
   flat = edge_flat_masks(fr.gt)[1] & ~fr.invalid
+  groups = {"wrong_lower": wrong, "right_upper": right, "flat": flat, "measured": ~fr.invalid}
   if max_cell_offset is not None and fr.cell_offset is not None:
-    res["off_centre"] = off_centre_shares(fr, {"wrong_lower": wrong, "right_upper": right, "flat": flat,
-                                               "measured": ~fr.invalid}, max_cell_offset, beside_holes)
+    res["off_centre"] = off_centre_shares(fr, groups, max_cell_offset, beside_holes)
+  if ceiling_margin is not None and fr.ray_ceiling is not None:
+    res["above_ceiling"] = _shares(~fr.invalid & (scores["ray_ceiling"] > ceiling_margin), groups)
   if fr.sub_cells is not None:
     n_empty = (fr.sub_cells[..., 1] < 0.5).sum((-1, -2))[flat]
     res["flat_empty_quadrants"] = [float((n_empty == k).mean()) if len(n_empty) else float("nan") for k in range(5)]

@@ -15,7 +15,9 @@ Layout of a dataset directory::
 * ``cell_offset`` float32 [N, NX, NY, 2], optional: the xy centroid of the returns the statistic
   chose, relative to the cell centre, in cells (``LocalMap.info["cell_offset"]``), 0 in invalid cells;
 * ``sub_cells`` float32 [N, NX, NY, 2, 2, 2], optional: each cell's 2 x 2 quadrants (median height
-  minus the cell's height, holds points 0/1; ``LocalMap.info["sub_cells"]``), 0 in invalid cells.
+  minus the cell's height, holds points 0/1; ``LocalMap.info["sub_cells"]``), 0 in invalid cells;
+* ``ray_ceiling`` float32 [N, NX, NY, 2, 2], optional: per quadrant the lowest height (foot frame) at
+  which a ray passed over it (``LocalMap.info["ray_ceiling"]``), ``kernels.NO_CEILING`` where none.
 
 A split has an optional array only if every shard has it.
 
@@ -37,12 +39,12 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES
+from omnistair.perception.local_map import CELL_ARRAY_SHAPES
 
 SPLITS = ("train", "val", "test", "heldout")
 ARRAY_FIELDS = ("raw", "invalid", "gt", "edge", "terrain", "t")
-OPTIONAL_FIELDS = tuple(CELL_INPUT_SHAPES)
-"""The optional per-cell arrays, shaped [N, NX, NY] + ``CELL_INPUT_SHAPES[name]``."""
+OPTIONAL_FIELDS = tuple(CELL_ARRAY_SHAPES)
+"""The optional per-cell arrays, shaped [N, NX, NY] + ``CELL_ARRAY_SHAPES[name]``."""
 FORMAT_VERSION = 1
 
 
@@ -63,6 +65,7 @@ class FrameArrays:
   height_range: np.ndarray | None = None
   cell_offset: np.ndarray | None = None
   sub_cells: np.ndarray | None = None
+  ray_ceiling: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.raw.shape[0])
@@ -128,7 +131,7 @@ def read_shard(path: Path, cell_inputs: tuple[str, ...] | None = None) -> FrameA
   if fr.raw.shape[1:] != GRID.shape or fr.gt.shape != fr.raw.shape or fr.invalid.shape != fr.raw.shape:
     raise DatasetError(f"{path}: arrays must be [N, {GRID.nx}, {GRID.ny}], got raw {fr.raw.shape}")
   for f, a in fr.cell_inputs().items():
-    want = fr.raw.shape + CELL_INPUT_SHAPES[f]
+    want = fr.raw.shape + CELL_ARRAY_SHAPES[f]
     if a.shape != want:
       raise DatasetError(f"{path}: {f} must have shape {want}, got {a.shape}")
   return fr

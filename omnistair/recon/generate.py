@@ -80,6 +80,9 @@ class GenerateConfig:
   noiseless: bool = False
   """Pipeline source: no range noise and a perfect pose (``sim.pipeline.noiseless_sensing``; ray drop
   and occlusion kept), to measure what the rasterization and the sensor's view alone leave."""
+  ray_ceilings: bool = False
+  """Pipeline source: also store each cell quadrant's ray ceiling (``ray_ceiling``, ``RollingMapCfg.ray_ceilings``;
+  16 bytes per cell and frame, and about 3 s more per terrain; read only by ``recon cells``)."""
 
   splits: tuple[str, ...] | None = None
   """Generate only the terrains of these splits (None: all). The plan is unchanged, so e.g. the test
@@ -92,6 +95,8 @@ class GenerateConfig:
       raise ValueError(f"splits must be a non-empty subset of {','.join(SPLITS)}; got {self.splits!r}")
     if self.noiseless and self.source != "pipeline":
       raise ValueError(f"noiseless needs the pipeline source (the {self.source} source has no sensor)")
+    if self.ray_ceilings and self.source != "pipeline":
+      raise ValueError(f"ray_ceilings needs the pipeline source (the {self.source} source has no sensor)")
 
   def resolved_warmup(self) -> float:
     """The warm-up in seconds: ``warmup``, else :data:`STEADY_STATE_WARMUP` with a walk-in and the
@@ -221,7 +226,8 @@ def _source(name: str) -> Callable:
 
 
 def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
-            walk_in: bool = False, warmup: float | None = None, noiseless: bool = False) -> FrameArrays:
+            walk_in: bool = False, warmup: float | None = None, noiseless: bool = False,
+            ray_ceilings: bool = False) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
@@ -233,11 +239,12 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
     from omnistair.sim.pipeline import noiseless_sensing
 
     kw["lidar_cfg"], kw["odom_cfg"] = noiseless_sensing()
-  if cell_statistic is not None:
+  if source == "pipeline" and (cell_statistic is not None or ray_ceilings):
     from omnistair.perception.rolling_map import RollingMapCfg
     from omnistair.sim.pipeline import PipelineCfg
 
-    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic))
+    stat = {} if cell_statistic is None else {"cell_statistic": cell_statistic}
+    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(ray_ceilings=ray_ceilings, **stat))
   raws, invs, gts, ts = [], [], [], []
   optional = {f: [] for f in OPTIONAL_FIELDS}
   for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion, **kw):
@@ -254,8 +261,13 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
   if not (np.isfinite(raw).all() and np.isfinite(gt).all()):
     raise RuntimeError(f"terrain {job.index}: source {source} produced NaN/inf heights")
   edge, _ = edge_flat_masks(gt)
-  kept = {f: _zero_invalid(np.stack(got), inv) for f, got in optional.items() if all(a is not None for a in got)}
+  kept = {f: np.stack(got).astype(np.float32) if f in KEPT_IN_INVALID_CELLS else _zero_invalid(np.stack(got), inv)
+          for f, got in optional.items() if all(a is not None for a in got)}
   return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32), **kept)
+
+
+KEPT_IN_INVALID_CELLS = ("ray_ceiling",)
+"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return)."""
 
 
 def _zero_invalid(a: np.ndarray, inv: np.ndarray) -> np.ndarray:
@@ -309,7 +321,8 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
   stat, warmup = cfg.resolved_cell_statistic(), cfg.resolved_warmup()
-  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup, cfg.noiseless) for j in jobs]
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup, cfg.noiseless, cfg.ray_ceilings)
+          for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None

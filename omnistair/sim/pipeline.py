@@ -22,7 +22,7 @@ from typing import Iterator
 import numpy as np
 
 from omnistair.perception.frames import FootFrame, quat_to_mat, rpy_to_quat
-from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap
+from omnistair.perception.local_map import CELL_ARRAY_SHAPES, LocalMap
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg, sensor_to_odom
 from omnistair.sim.motion import Route, Segment, sample_route
 from omnistair.terrain.ground_truth import ground_truth_map
@@ -202,6 +202,7 @@ class FrameSample:
   height_range: np.ndarray | None = None  # [NX, NY] float32, height range of each cell's returns (0 where invalid)
   cell_offset: np.ndarray | None = None  # [NX, NY, 2] float32, chosen returns' centroid off the cell centre (cells)
   sub_cells: np.ndarray | None = None  # [NX, NY, 2, 2, 2] float32, quadrant heights off the cell's (m), occupancy
+  ray_ceiling: np.ndarray | None = None  # [NX, NY, 2, 2] float32, lowest ray over each quadrant (m), NO_CEILING if none
 
 
 def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float, float], float]:
@@ -300,7 +301,7 @@ def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motio
     yield FrameSample(lm.height.copy(), lm.invalid.copy(), step.gt, step.t,
                       {"seed": seed, "segment": step.segment, "terrain": spec.name, "route_ok": ok,
                        "base_pos": step.base_pos.tolist(), "yaw": step.frame_true.yaw},
-                      **{k: lm.info.get(k) for k in CELL_INPUT_SHAPES})
+                      **{k: lm.info.get(k) for k in CELL_ARRAY_SHAPES})
     produced += 1
     if produced >= n_frames:
       return

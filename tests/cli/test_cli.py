@@ -10,7 +10,8 @@ from omnistair.cli.main import COMMANDS, main, resolve
 
 
 def run(*args, timeout=600):
-  r = subprocess.run([sys.executable, "-m", "omnistair.cli.main", *args], capture_output=True, text=True, timeout=timeout)
+  r = subprocess.run([sys.executable, "-m", "omnistair.cli.main", *args], capture_output=True, text=True,
+                     timeout=timeout)
   assert r.returncode == 0, r.stderr[-3000:]
   return r.stdout
 

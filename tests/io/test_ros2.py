@@ -21,9 +21,10 @@ def test_pointcloud2_round_trip_and_livox_like_layout():
                  "offsets": [0, 4, 8, 12, 16, 17, 18], "itemsize": 26})
   buf = np.zeros(100, dt)
   buf["x"], buf["y"], buf["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
-  msg = ts["sensor_msgs/msg/PointCloud2"](header=ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="livox"),
-                                          height=1, width=100, fields=fields, is_bigendian=False, point_step=26,
-                                          row_step=2600, data=buf.view(np.uint8).reshape(-1), is_dense=True)
+  header = ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="livox")
+  msg = ts["sensor_msgs/msg/PointCloud2"](header=header, height=1, width=100, fields=fields, is_bigendian=False,
+                                          point_step=26, row_step=2600, data=buf.view(np.uint8).reshape(-1),
+                                          is_dense=True)
   np.testing.assert_array_equal(pointcloud2_to_xyz(msg), pts)
   bad = ts["sensor_msgs/msg/PointCloud2"](header=msg.header, height=1, width=100, fields=fields[3:], is_bigendian=False,
                                           point_step=26, row_step=2600, data=msg.data, is_dense=True)

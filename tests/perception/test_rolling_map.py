@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from omnistair.grid import GRID
+from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 
@@ -355,3 +356,76 @@ def test_without_cell_quadrants_the_extraction_gives_the_same_map_and_no_sub_cel
   assert np.array_equal(a.height, b.height) and np.array_equal(a.invalid, b.invalid)
   for key in ("height_range", "cell_offset", "confidence"):
     assert np.array_equal(a.info[key], b.info[key])
+
+
+CEILINGS = RollingMapCfg(ray_ceilings=True)
+
+
+def _cell_quadrant(x, y):
+  """(i, j, x half, y half) of the quadrant holding a foot-frame point (x, y)."""
+  fi, fj = (x - GRID.x_min) / GRID.resolution, (y - GRID.y_min) / GRID.resolution
+  i, j = int(fi), int(fj)
+  return i, j, int(fi - i >= 0.5), int(fj - j >= 0.5)
+
+
+def test_ray_ceilings_are_the_height_of_the_rays_over_each_quadrant():
+  # one return at (1.0, 0, 0) seen from (0.00625, 0, 1.2) (half a ray step behind x = 0, so that no sample
+  # falls on a column border): the ray is sampled every 1.25 cm at x = 0.00625 + 0.0125 k, and at
+  # distance d it is 1.2 (1 - d / 0.99375) m high. The column x in [0.5, 0.525) takes its lowest sample,
+  # at x = 0.51875 (d = 0.5125), and the quadrant holding it reads that height (the map 0.3 m ahead, to
+  # see x up to 1.0 m).
+  origin = np.array([0.00625, 0.0, 1.2])
+  m = RollingMap(CEILINGS)
+  m.fuse(np.array([[1.0, 0.0, 0.0]]), origin, BASE, 0.1)
+  ceil = m.extract(frame_at(0.3), 0.1).info["ray_ceiling"]
+  assert ceil.dtype == np.float32 and ceil.shape == GRID.shape + (2, 2)
+  i, j, a, b = _cell_quadrant(0.51 - 0.3, 0.01)
+  assert ceil[i, j, a, b] == pytest.approx(1.2 * (1 - 0.5125 / 0.99375), abs=1e-5)
+  # nothing within ceiling_skip (5 cm) of the return, nothing off the ray
+  i, j, a, b = _cell_quadrant(0.97 - 0.3, 0.01)
+  assert ceil[i, j, a, b] == kernels.NO_CEILING
+  assert (ceil[:, :j] == kernels.NO_CEILING).all() and (ceil[:, j + 1:] == kernels.NO_CEILING).all()
+  assert (ceil[:, j, :, 1] == kernels.NO_CEILING).all()
+  # the heights fall along the ray, and a ray that passes lower replaces them; a higher one does not
+  row = ceil[:, j, :, 0].reshape(-1)
+  row = row[row < kernels.NO_CEILING]
+  assert len(row) > 30 and (np.diff(row) < 0).all()
+  m.fuse(np.array([[1.0, 0.0, -0.5]]), origin, BASE, 0.2)  # through the same columns, 0.5 m lower at the end
+  m.fuse(np.array([[1.0, 0.0, 0.5]]), origin, BASE, 0.3)
+  lower = m.extract(frame_at(0.3), 0.3).info["ray_ceiling"]
+  i, j, a, b = _cell_quadrant(0.51 - 0.3, 0.01)
+  assert lower[i, j, a, b] == pytest.approx(1.2 - 1.7 * 0.5125 / 0.99375, abs=1e-5)
+
+
+def test_ray_ceilings_expire_with_the_points_and_off_the_map_has_none():
+  m = RollingMap(CEILINGS)
+  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  ceil = m.extract(frame_at(), 0.1).info["ray_ceiling"]
+  seen = ceil < kernels.NO_CEILING
+  # rays over a plane at z = 0 pass above it (>= 0 up to noise-free rounding) and cover most quadrants
+  assert seen.mean() > 0.9 and ceil[seen].min() >= 0.0
+  later = m.max_age + 0.2
+  m.fuse(np.empty((0, 3)), SENSOR, BASE, later)
+  assert (m.extract(frame_at(), later).info["ray_ceiling"] == kernels.NO_CEILING).all()
+  off = RollingMap()
+  off.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  lm = off.extract(frame_at(), 0.1)
+  assert "ray_ceiling" not in lm.info and off.stats["ray_samples"] == 0 and m.stats["ray_samples"] > 0
+  on_lm = RollingMap(CEILINGS)
+  on_lm.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  a = on_lm.extract(frame_at(), 0.1)
+  assert np.array_equal(a.height, lm.height) and np.array_equal(a.invalid, lm.invalid)
+
+
+def test_a_recycled_column_forgets_its_ray_ceiling():
+  cfg = RollingMapCfg(ray_ceilings=True, window_size=2.0, teleport_distance=5.0)  # no re-anchoring
+  m = RollingMap(cfg)
+  m.fuse(np.array([[1.0, 0.01, 0.0]]), SENSOR, BASE, 0.1)
+  # the window is 2 m: a point 2 m further on lands in the same storage column as x = 0.5 did
+  # (80 columns), which it recycles; the ceiling at x = 0.5 must not reappear at x = 2.5
+  shift = np.array([2.0, 0.0, 0.0])
+  m.fuse(np.array([[2.5125, 0.01, 0.3]]), SENSOR + shift, BASE + shift, 0.2)
+  lm = m.extract(FootFrame(2.0, 0.0, 0.0, 0.0), 0.2, BASE + shift)
+  i, j, a, b = _cell_quadrant(0.5125, 0.01)
+  assert lm.info["ray_ceiling"][i, j, a, b] == kernels.NO_CEILING
+  assert not lm.invalid[i, j] and lm.height[i, j] == pytest.approx(0.3, abs=1e-6)

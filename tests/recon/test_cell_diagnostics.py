@@ -63,6 +63,22 @@ def test_the_off_centre_rule_takes_the_lower_row_read_high_as_unmeasured():
   assert cell_input_separation(fr, 0.25, beside_holes=False)["off_centre"]["wrong_lower"] == 0.0
 
 
+def test_a_cell_above_the_rays_that_passed_over_it_scores_high():
+  fr, row = _step_frame()
+  assert "above_ceiling" not in cell_input_separation(fr, None, ceiling_margin=0.03)  # no ray_ceiling in the data
+  # rays 0.10 m above every cell's ground truth, but over the rear quadrants of the row read high they
+  # passed at 0.05 m: 0.10 m below its reading
+  ceil = np.broadcast_to(fr.gt[..., None, None] + 0.10, fr.gt.shape + (2, 2)).astype(np.float32).copy()
+  ceil[0, row, :, 0, :] = 0.05
+  fr.ray_ceiling = ceil
+  res = cell_input_separation(fr, None, ceiling_margin=0.03)
+  assert res["auc"]["ray_ceiling"] == 1.0
+  a = res["above_ceiling"]
+  assert a["wrong_lower"] == 1.0 and a["right_upper"] == 0.0 and a["flat"] == 0.0
+  assert a["measured"] == pytest.approx(1 / GRID.nx)
+  assert cell_input_separation(fr, None, ceiling_margin=0.12)["above_ceiling"]["wrong_lower"] == 0.0
+
+
 def test_recon_cells_command(synthetic_data, tmp_path, capsys):
   from omnistair.cli.main import main
 

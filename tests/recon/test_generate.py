@@ -181,6 +181,26 @@ def test_noiseless_sensing_reads_a_floor_exactly(tmp_path):
     _cfg(tmp_path, noiseless=True)
 
 
+def test_ray_ceilings_are_stored_on_request_and_lie_above_a_floor(tmp_path):
+  from omnistair.perception.kernels import NO_CEILING
+  from omnistair.recon.generate import TerrainJob, run_job
+  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+
+  # flat floor, motion seed 1, 2.5 s walk-in (part of the map unseen), perfect sensor and pose: the
+  # rays pass above the floor everywhere they pass, also over cells that hold no return
+  job = TerrainJob(0, "train", "flat", 0, 1, 1, terrain_to_dict(TerrainSpec((), name="flat")))
+  plain = run_job(job, "pipeline", True, "level", True, 2.5, True)
+  rays = run_job(job, "pipeline", True, "level", True, 2.5, True, True)
+  assert plain.ray_ceiling is None and rays.ray_ceiling.shape == rays.raw.shape + (2, 2)
+  assert np.array_equal(plain.raw, rays.raw) and np.array_equal(plain.invalid, rays.invalid)  # the map unchanged
+  seen = rays.ray_ceiling < NO_CEILING
+  assert seen.any() and (rays.ray_ceiling[seen] > -1e-4).all()  # floor at 0 in the foot frame
+  unmeasured = np.broadcast_to(rays.invalid[..., None, None], seen.shape)
+  assert (seen & unmeasured).any()  # kept where the cell holds no return
+  with pytest.raises(ValueError, match="ray_ceilings needs the pipeline source"):
+    _cfg(tmp_path, ray_ceilings=True)
+
+
 def test_shards_keep_the_height_range_when_every_part_has_it(tmp_path):
   from omnistair.recon.dataset import FrameArrays, write_shard
 
@@ -205,6 +225,7 @@ def test_shards_keep_the_height_range_when_every_part_has_it(tmp_path):
   assert set(read_shard(tmp_path / "o.npz").cell_inputs()) == {"height_range", "cell_offset"}
   only = read_shard(tmp_path / "o.npz", ("cell_offset",))  # a training run loads only what its network takes
   assert set(only.cell_inputs()) == {"cell_offset"} and read_shard(tmp_path / "o.npz", ()).cell_inputs() == {}
-  write_shard(tmp_path / "bad2.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, None, off[..., 0]))
+  write_shard(tmp_path / "bad2.npz",
+              FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, None, off[..., 0]))
   with pytest.raises(DatasetError, match=r"cell_offset must have shape \(\d+, 28, 20, 2\)"):
     read_shard(tmp_path / "bad2.npz")

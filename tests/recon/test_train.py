@@ -152,7 +152,8 @@ def test_training_with_cell_inputs(synthetic_data, tmp_path):
   assert h1.shape == fr.raw.shape and not (h1 == h2).all()
   with pytest.raises(ValueError, match="takes the cell input 'height_range'"):
     pred(fr.raw, fr.invalid)
-  export_onnx(s["checkpoint"], tmp_path / "m.onnx")  # the ONNX file takes them as named inputs (parity: tests/perception)
+  export_onnx(s["checkpoint"], tmp_path / "m.onnx")  # the ONNX file takes them as named inputs (parity:
+  # tests/perception)
   from omnistair.perception.recon_onnx import ReconRunner
   assert ReconRunner(tmp_path / "m.onnx").cell_inputs == both
   with pytest.raises(ValueError, match="cell_inputs must be distinct names"):

@@ -36,9 +36,12 @@ def test_slope_and_box():
 
 
 @pytest.mark.parametrize("feat,msg", [
-  ({"type": "stairs", "origin": [0, 0], "width": 1, "treads": [0.3], "risers": [0.1, 0.1]}, "feature 0 (stairs): fields 'treads' and 'risers'"),
-  ({"type": "stairs", "origin": [0, 0], "width": -1, "treads": [0.3], "risers": [0.1]}, "feature 0 (stairs): field 'width'"),
-  ({"type": "stairs", "origin": [0], "width": 1, "treads": [0.3], "risers": [0.1]}, "feature 0 (stairs): field 'origin'"),
+  ({"type": "stairs", "origin": [0, 0], "width": 1, "treads": [0.3], "risers": [0.1, 0.1]},
+   "feature 0 (stairs): fields 'treads' and 'risers'"),
+  ({"type": "stairs", "origin": [0, 0], "width": -1, "treads": [0.3], "risers": [0.1]},
+   "feature 0 (stairs): field 'width'"),
+  ({"type": "stairs", "origin": [0], "width": 1, "treads": [0.3], "risers": [0.1]},
+   "feature 0 (stairs): field 'origin'"),
   ({"type": "slope", "origin": [0, 0], "length": 1, "width": 1}, "feature 0 (slope): missing field 'angle'"),
   ({"type": "box", "center": [0, 0], "size": [1, 1], "height": "tall"}, "feature 0 (box): field 'height'"),
   ({"type": "ramp"}, "feature 0: field 'type'"),
