@@ -76,7 +76,8 @@ def _time_map(make_map, frames: list[RecordedFrame], extract_with_base: bool) ->
   return out
 
 
-def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, json_out: JsonFlag = False) -> int:
+def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, ray_ceilings: bool = False,
+            json_out: JsonFlag = False) -> int:
   """Per-frame fusion and extraction time of the rolling map and the probabilistic baseline, one thread.
 
   Args:
@@ -84,19 +85,22 @@ def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, json_
     seed: simulation seed.
     cell_quadrants: time the extraction with each cell's quadrants too (RollingMapCfg.cell_quadrants,
       as for data generation or a network taking sub_cells).
+    ray_ceilings: time fusion and extraction with the rays' ceilings too (RollingMapCfg.ray_ceilings,
+      as for `data generate --ray-ceilings`).
     json_out: print JSON instead of a table.
   """
   from omnistair.perception.prob_map import ProbElevationMap
   from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 
   rec = record_frames(frames, seed)
-  ours = _time_map(lambda: RollingMap(RollingMapCfg(cell_quadrants=cell_quadrants)), rec, True)
+  cfg = RollingMapCfg(cell_quadrants=cell_quadrants, ray_ceilings=ray_ceilings)
+  ours = _time_map(lambda: RollingMap(cfg), rec, True)
   base = _time_map(ProbElevationMap, rec, False)
   # A real frame returns about half of its 24,000 rays (sky, range, drop, self-filter); two
   # consecutive frames merged and cut at 24,000 points give the "24k-point frame" figures.
   merged = [dataclasses.replace(a, points=np.vstack([a.points, b.points])[:24_000])
             for a, b in zip(rec[::2], rec[1::2])]
-  ours24 = _time_map(RollingMap, merged, True)
+  ours24 = _time_map(lambda: RollingMap(cfg), merged, True)
   base24 = _time_map(ProbElevationMap, merged, False)
   result = dict(ours)
   result.update({f"baseline_{k}": v for k, v in base.items()})
@@ -106,6 +110,7 @@ def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, json_
     result[f"{prefix}points_per_frame_24k"] = r["points_per_frame"]
   result["frames"] = len(rec)
   result["cell_quadrants"] = cell_quadrants
+  result["ray_ceilings"] = ray_ceilings
   result["targets"] = {"fusion_ms_median_24k": 2.0, "points_per_s": 1e7, "extract_ms_median": 0.5}
   result["targets_met"] = {"fusion_24k": ours24["fusion_ms_median"] <= 2.0,
                            "points_per_s_10M": ours["points_per_s"] >= 1e7,
