@@ -26,7 +26,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   from rich.progress import Progress
   from rich.table import Table
 
-  from omnistair.perception.rolling_map import RollingMapCfg
+  from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
   from omnistair.sim.courses import demo_course, demo_route
   from omnistair.sim.evaluation import MapAccumulator
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
@@ -49,14 +49,11 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     route = stairs_traversals(flights[0])["forward_up"]
   recon = None
   if reconstruct:
-    from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
-
     try:
       recon = ReconRunner(recon_model, num_threads=1)
     except ReconModelError as e:
       console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
-  map_cfg = RollingMapCfg() if recon is None else recon.map_cfg()
-  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline, map=map_cfg), seed=seed)
+  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline, map=rolling_map_cfg(recon)), seed=seed)
   names = [s.name for s in route.segments]
   starts = np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
   phase_mid = (starts[:-1] + starts[1:]) / 2  # one figure per phase, at its midpoint

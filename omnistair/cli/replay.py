@@ -77,13 +77,11 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     json_out: print JSON instead of text.
   """
   from omnistair.io.ros2 import read_bag
-  from omnistair.perception.rolling_map import RollingMapCfg
+  from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
   from omnistair.replay import ReplayCfg, replay
 
   runner = None
   if reconstruct:
-    from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
-
     try:
       runner = ReconRunner(recon_model, num_threads=1)
     except ReconModelError as e:
@@ -91,7 +89,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)
   cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height,
-                  map=RollingMapCfg() if runner is None else runner.map_cfg())
+                  map=rolling_map_cfg(runner))
   gen = replay(events, cfg, reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
   frames = []
   while True:

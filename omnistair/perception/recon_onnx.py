@@ -178,3 +178,9 @@ class ReconRunner:
     r = self.run(local_map.height, local_map.invalid, local_map.info)
     info = dict(local_map.info, reconstructed=True, model=self.path.name)
     return LocalMap(r.height, np.zeros(GRID.shape, bool), local_map.t, info), r.edge_prob
+
+
+def rolling_map_cfg(runner: ReconRunner | None, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:
+  """The rolling-map config for a pipeline that feeds ``runner`` (:meth:`ReconRunner.map_cfg`), ``cfg`` as
+  it is without one."""
+  return cfg if runner is None else runner.map_cfg(cfg)

@@ -10,7 +10,8 @@ import pytest
 from omnistair.grid import GRID, NX, NY
 from omnistair.perception.local_map import LocalMap
 from omnistair.perception.recon_onnx import (SHIPPED_LIGHT_MODEL, SHIPPED_MODEL, ReconInputError, ReconModelError,
-                                              ReconRunner)
+                                              ReconRunner, rolling_map_cfg)
+from omnistair.perception.rolling_map import RollingMapCfg
 
 
 @pytest.fixture(scope="module")
@@ -134,6 +135,8 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("height_range", "cell_offset", "sub_cells")
   assert r.map_cfg().cell_quadrants  # the rolling map must give it the quadrants
+  assert rolling_map_cfg(r, RollingMapCfg(tau=2.0)) == RollingMapCfg(tau=2.0, cell_quadrants=True)
+  assert rolling_map_cfg(None, RollingMapCfg(tau=2.0)) == RollingMapCfg(tau=2.0)  # no network: as given
   assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset",
                                                      "sub_cells"]
   out = r.run(raw, inv, cells)
