@@ -27,8 +27,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
           eval_every: int = 250, cell_inputs: str = "", max_cell_offset: float | None = None,
-          off_centre_beside_holes: bool = True, off_centre_input: bool = False, resume: bool = False,
-          progress: bool = True) -> int:
+          off_centre_beside_holes: bool = True, off_centre_input: bool = False, ceiling_margin: float | None = None,
+          resume: bool = False, progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
   Args:
@@ -68,6 +68,9 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       a step (--no-off-centre-beside-holes spares the flat cells beside the holes of sparse maps).
     off_centre_input: with --max-cell-offset, keep those cells measured and mark them in one more
       0/1 input channel instead (the network decides whether to trust them).
+    ceiling_margin: mark, in one more 0/1 input channel, the measured cells that read more than this
+      (m) above the lowest ray that passed over them (needs ray_ceiling in the data: `data generate
+      --ray-ceilings`; the exported file takes it as an input and the rolling map must record the rays).
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
@@ -81,6 +84,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       raise ValueError(f"--max-cell-offset must be a positive number of cells, got {max_cell_offset}")
     if off_centre_input and max_cell_offset is None:
       raise ValueError("--off-centre-input needs --max-cell-offset (the rule whose cells it marks)")
+    if ceiling_margin is not None and not ceiling_margin >= 0:
+      raise ValueError(f"--ceiling-margin must be a height >= 0 (m), got {ceiling_margin}")
   except ValueError as e:
     print(f"omnistair recon train: {e}", file=sys.stderr)
     return 2
@@ -90,7 +95,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
                     cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset,
                     off_centre_beside_holes=off_centre_beside_holes, off_centre_input=off_centre_input,
-                    resume=resume, progress=progress)
+                    ceiling_margin=ceiling_margin, resume=resume, progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:
@@ -161,8 +166,9 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
     max_cell_offset: also say which share of each group a network trained with this
       --max-cell-offset takes as unmeasured (needs cell_offset in the data).
     off_centre_beside_holes: as in `recon train`: the rule also takes off-centre cells beside holes.
-    ceiling_margin: also say which share of each group reads more than this (m) above the lowest ray
-      that passed over the cell (needs ray_ceiling in the data: `data generate --ray-ceilings`).
+    ceiling_margin: also say which share of each group a network trained with this --ceiling-margin
+      marks (reads more than this (m) above the lowest ray that passed over the cell; needs
+      ray_ceiling in the data: `data generate --ray-ceilings`).
     json: print JSON instead of Markdown.
   """
   from omnistair.recon.cell_diagnostics import cell_input_separation
@@ -187,11 +193,11 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
     print(f"\nmeasured flat cells with 0 / 1 / 2 / 3 / 4 empty quadrants: {shares}")
   rules = {"off_centre": f"--max-cell-offset {max_cell_offset}" + (
     "" if off_centre_beside_holes else " --no-off-centre-beside-holes"),
-           "above_ceiling": f"a height more than {ceiling_margin} m above the lowest ray"}
+           "above_ceiling": f"--ceiling-margin {ceiling_margin}"}
   for key, rule in rules.items():
     if key in res:
       o = res[key]
-      verb = "takes as unmeasured" if key == "off_centre" else "holds"
+      verb = "takes as unmeasured" if key == "off_centre" else "marks"
       print(f"\n{rule} {verb}: {o['wrong_lower']:.3f} of the lower cells read "
             f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
             f"{o['measured']:.4f} of all measured cells")

@@ -218,10 +218,11 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
 
 
 @njit(cache=True, nogil=True)
-def gather_ceilings(cgx, cgy, bx, by, col_gx, col_gy, col_ceil, col_ceil_t, res, radius,
-                    t_expired):  # pragma: no cover - compiled
+def gather_ceilings(cgx, cgy, bx, by, bz, t, col_gx, col_gy, col_ceil, col_ceil_t, res, radius,
+                    t_expired, protect_r, protect_depth):  # pragma: no cover - compiled
   """Live column ceilings within ``radius`` of the base: (xyz [C, 3] float32 (column centre, ceiling),
-  t [C] float64 (when each was set))."""
+  t [C] float64 (when each was set)). A ceiling inside the protection zone (as :func:`gather_snapshot`'s
+  points) is locked: its time is set to ``t``, so it lives as long as the points under the robot."""
   w = col_gx.shape[0]
   half = w // 2
   span = int(math.ceil(radius / res)) + 1
@@ -234,6 +235,7 @@ def gather_ceilings(cgx, cgy, bx, by, col_gx, col_gy, col_ceil, col_ceil_t, res,
   tc = np.empty(cap, np.float64)
   m = 0
   r2 = radius * radius
+  p2 = protect_r * protect_r
   for gx in range(gx0, gx1):
     ix = gx % w
     for gy in range(gy0, gy1):
@@ -242,8 +244,12 @@ def gather_ceilings(cgx, cgy, bx, by, col_gx, col_gy, col_ceil, col_ceil_t, res,
         continue
       cx = (gx + 0.5) * res
       cy = (gy + 0.5) * res
-      if (cx - bx) ** 2 + (cy - by) ** 2 > r2:
+      d2 = (cx - bx) ** 2 + (cy - by) ** 2
+      if d2 > r2:
         continue
+      z = col_ceil[ix, iy]
+      if d2 <= p2 and z <= bz and z >= bz - protect_depth:
+        col_ceil_t[ix, iy] = t  # locked with the points under the robot
       xyz[m, 0] = cx
       xyz[m, 1] = cy
       xyz[m, 2] = col_ceil[ix, iy]

@@ -15,20 +15,24 @@ their shapes after [NX, NY]: ``height_range`` (m), ``cell_offset`` (cells) and `
 CELL_ARRAY_SHAPES = {**CELL_INPUT_SHAPES, "ray_ceiling": (2, 2)}
 """Every per-cell array a rolling map may give and a dataset may store: the network inputs and
 ``ray_ceiling`` (per quadrant, the lowest height a ray passed over it at, in the foot frame (m);
-``kernels.NO_CEILING`` where none, also in invalid cells), which only the diagnostics read."""
+``kernels.NO_CEILING`` where none, also in invalid cells), which a network reads only through its
+ceiling rule (``NetConfig.ceiling_margin``)."""
 
 
-def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None) -> tuple[str, ...]:
+def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None,
+                        ceiling_margin: float | None = None) -> tuple[str, ...]:
   """The ``LocalMap.info`` arrays a reconstruction network needs at every call: its ``cell_inputs``,
-  and ``cell_offset`` when it takes off-centre cells as unmeasured (``max_cell_offset``)."""
+  ``cell_offset`` when it takes off-centre cells as unmeasured (``max_cell_offset``), and ``ray_ceiling``
+  when it marks the cells that read above the rays (``ceiling_margin``)."""
   names = tuple(cell_inputs)
-  return names + ("cell_offset",) if max_cell_offset is not None and "cell_offset" not in names else names
+  rules = (("cell_offset", max_cell_offset), ("ray_ceiling", ceiling_margin))
+  return names + tuple(n for n, v in rules if v is not None and n not in names)
 
 
 def zero_cell_inputs(names, lead: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
-  """All-zero float32 cell inputs ``lead + [NX, NY] + CELL_INPUT_SHAPES[name]`` for ``names`` (examples
+  """All-zero float32 cell inputs ``lead + [NX, NY] + CELL_ARRAY_SHAPES[name]`` for ``names`` (examples
   for export, latency benches and MAC counts)."""
-  return {n: np.zeros(lead + GRID.shape + CELL_INPUT_SHAPES[n], np.float32) for n in names}
+  return {n: np.zeros(lead + GRID.shape + CELL_ARRAY_SHAPES[n], np.float32) for n in names}
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES, LocalMap, network_cell_inputs
+from omnistair.perception.local_map import CELL_ARRAY_SHAPES, LocalMap, network_cell_inputs
 from omnistair.perception.rolling_map import RollingMapCfg
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
@@ -91,11 +91,11 @@ class ReconRunner:
       raise ReconModelError(f"{self.path}: model grid {grid} differs from omnistair.grid.GRID {want}")
     try:
       net = json.loads(meta.get("omnistair.net_config", "{}"))
-      cells = network_cell_inputs(net.get("cell_inputs", ()), net.get("max_cell_offset"))
+      cells = network_cell_inputs(net.get("cell_inputs", ()), net.get("max_cell_offset"), net.get("ceiling_margin"))
     except (json.JSONDecodeError, TypeError, AttributeError) as e:
       raise ReconModelError(f"{self.path}: malformed omnistair.net_config metadata ({e})") from e
-    if any(c not in CELL_INPUT_SHAPES for c in cells):
-      raise ReconModelError(f"{self.path}: unknown cell inputs {list(cells)}, known {list(CELL_INPUT_SHAPES)}")
+    if any(c not in CELL_ARRAY_SHAPES for c in cells):
+      raise ReconModelError(f"{self.path}: unknown cell inputs {list(cells)}, known {list(CELL_ARRAY_SHAPES)}")
     self.cell_inputs = cells
     """The per-cell inputs the model takes besides map and mask (names of ``LocalMap.info`` arrays)."""
     ins = [i.name for i in self.session.get_inputs()]
@@ -140,14 +140,15 @@ class ReconRunner:
   @staticmethod
   def _check_cell_input(name: str, x, map_shape: tuple[int, ...]) -> np.ndarray:
     if x is None:
-      hint = "; RollingMapCfg(cell_quadrants=True) makes the rolling map give it" if name == "sub_cells" else ""
+      flag = {"sub_cells": "cell_quadrants", "ray_ceiling": "ray_ceilings"}.get(name)
+      hint = f"; RollingMapCfg({flag}=True) makes the rolling map give it" if flag else ""
       raise ReconInputError(f"this model takes the cell input {name!r} (LocalMap.info[{name!r}] of the rolling "
                             f"map); none was given{hint}")
     a = np.asarray(x)
-    want = map_shape + CELL_INPUT_SHAPES[name]
+    want = map_shape + CELL_ARRAY_SHAPES[name]
     if a.shape != want:
       raise ReconInputError(f"cell input {name!r} must be {list(want)} (the map's shape + "
-                            f"{list(CELL_INPUT_SHAPES[name])}), got {list(a.shape)}")
+                            f"{list(CELL_ARRAY_SHAPES[name])}), got {list(a.shape)}")
     if a.dtype not in (np.float32, np.float64):
       raise ReconInputError(f"cell input {name!r} dtype must be float32 (or float64), got {a.dtype}")
     bad = ~np.isfinite(a)
@@ -159,7 +160,7 @@ class ReconRunner:
   def run(self, height: np.ndarray, invalid: np.ndarray,
           cell_inputs: dict[str, np.ndarray] | None = None) -> Reconstruction:
     """Reconstruct one map [NX, NY] or a batch [B, NX, NY]; ``cell_inputs`` by name, shaped like the map
-    (+ ``CELL_INPUT_SHAPES[name]``), are needed for the ones the model takes (:attr:`cell_inputs`) and
+    (+ ``CELL_ARRAY_SHAPES[name]``), are needed for the ones the model takes (:attr:`cell_inputs`) and
     ignored otherwise."""
     h, m, single = self._check(height, invalid)
     feeds = {"sparse_height": h, "invalid": m}
@@ -169,8 +170,10 @@ class ReconRunner:
     return Reconstruction(out_h[0], out_e[0]) if single else Reconstruction(out_h, out_e)
 
   def map_cfg(self, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:
-    """``cfg`` with the quadrant pass on only if this model takes ``sub_cells``."""
-    return dataclasses.replace(cfg, cell_quadrants="sub_cells" in self.cell_inputs)
+    """``cfg`` with the quadrant pass on only if this model takes ``sub_cells``, the ray pass only if it takes
+    ``ray_ceiling``."""
+    return dataclasses.replace(cfg, cell_quadrants="sub_cells" in self.cell_inputs,
+                               ray_ceilings="ray_ceiling" in self.cell_inputs)
 
   def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
     """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map (its

@@ -96,7 +96,8 @@ class RollingMapCfg(FrameInputCfg):
   """Also record where the rays passed (:func:`~omnistair.perception.kernels.carve_rays`: per storage
   column the lowest height a ray passed over it at) and give each cell quadrant's lowest ceiling at
   extraction (``LocalMap.info['ray_ceiling']``): an upper bound on the ground there, also where no return
-  landed. Off, fusion skips the ray pass and the info has no ``ray_ceiling``."""
+  landed. Ceilings decay as points do, and inside the protection zone they are locked as its points are.
+  Off, fusion skips the ray pass and the info has no ``ray_ceiling``."""
   ceiling_step: float = 0.0125
   """Horizontal spacing of the ray samples (m; half a storage column)."""
   ceiling_skip: float = 0.05
@@ -258,9 +259,9 @@ class RollingMap:
       self._slot_t, self._slot_n, c.column_resolution, c.snapshot_radius, t_exp,
       c.protect_radius, c.protect_depth)
     if c.ray_ceilings:
-      ceil_xyz, ceil_t = kernels.gather_ceilings(cgx, cgy, base[0], base[1], self._col_gx, self._col_gy,
-                                                 self._col_ceil, self._col_ceil_t, c.column_resolution,
-                                                 c.snapshot_radius, t_exp)
+      ceil_xyz, ceil_t = kernels.gather_ceilings(
+        cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._col_ceil, self._col_ceil_t,
+        c.column_resolution, c.snapshot_radius, t_exp, c.protect_radius, c.protect_depth)
     else:
       ceil_xyz, ceil_t = np.empty((0, 3), np.float32), np.empty(0)
     for a in (xyz, t_obs, cnt, prot, ceil_xyz, ceil_t):

@@ -81,6 +81,18 @@ def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_o
   return _shares(far, groups)
 
 
+def above_ceiling_shares(fr: FrameArrays, groups: dict[str, np.ndarray], margin: float) -> dict[str, float]:
+  """{group: share of its cells that a network with ``ceiling_margin`` marks}
+  (:func:`omnistair.recon.models.above_lowest_ray`)."""
+  import torch
+
+  from omnistair.recon.models import above_lowest_ray
+
+  above = above_lowest_ray(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.ray_ceiling),
+                           margin).numpy()
+  return _shares(above, groups)
+
+
 def _shares(mask: np.ndarray, groups: dict[str, np.ndarray]) -> dict[str, float]:
   return {k: float(mask[m].mean()) if m.any() else float("nan") for k, m in groups.items()}
 
@@ -106,7 +118,7 @@ def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None,
   if max_cell_offset is not None and fr.cell_offset is not None:
     res["off_centre"] = off_centre_shares(fr, groups, max_cell_offset, beside_holes)
   if ceiling_margin is not None and fr.ray_ceiling is not None:
-    res["above_ceiling"] = _shares(~fr.invalid & (scores["ray_ceiling"] > ceiling_margin), groups)
+    res["above_ceiling"] = above_ceiling_shares(fr, groups, ceiling_margin)
   if fr.sub_cells is not None:
     n_empty = (fr.sub_cells[..., 1] < 0.5).sum((-1, -2))[flat]
     res["flat_empty_quadrants"] = [float((n_empty == k).mean()) if len(n_empty) else float("nan") for k in range(5)]

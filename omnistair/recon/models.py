@@ -70,6 +70,15 @@ def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.
   return far & ~invalid & beside
 
 
+def above_lowest_ray(height: torch.Tensor, invalid: torch.Tensor, ray_ceiling: torch.Tensor,
+                     margin: float) -> torch.Tensor:
+  """Measured cells [B, NX, NY] that read more than ``margin`` (m) above the lowest ray that passed over
+  one of their quadrants (``ray_ceiling`` [B, NX, NY, 2, 2], foot frame): a ray went below the reading
+  there, so part of the cell is lower than its returns say (a lower cell holding a sliver of the upper
+  tread; on the upper side of a nosing, range noise)."""
+  return ~invalid & (height > ray_ceiling.amin((-1, -2)) + margin)
+
+
 def cell_input_scale(name: str, height_scale: float) -> tuple[float, ...]:
   """Per-channel factor of a cell input into the network: metres / ``height_scale``, a cell offset in
   [-0.5, 0.5] cells times 2, a quadrant's 0/1 occupancy as is."""
@@ -112,11 +121,15 @@ class NetConfig:
   """With ``max_cell_offset``: keep the off-centre cells measured and mark them in one more 0/1 input
   channel instead, so the network itself decides whether to trust them (the rule as a hint, not a
   verdict: beside the gaps of a sparse map most of them are right)."""
+  ceiling_margin: float | None = None
+  """Mark, in one more 0/1 input channel, the measured cells that read more than this (m) above the
+  lowest ray that passed over them (:func:`above_lowest_ray`; a hint as ``off_centre_input``); the
+  network then needs ``ray_ceiling`` at every call. None: off."""
 
   @property
   def runtime_inputs(self) -> tuple[str, ...]:
     """The cell inputs it needs at every call (:func:`~omnistair.perception.local_map.network_cell_inputs`)."""
-    return network_cell_inputs(self.cell_inputs, self.max_cell_offset)
+    return network_cell_inputs(self.cell_inputs, self.max_cell_offset, self.ceiling_margin)
 
 
 def egau_config(width: int = 26, **kw) -> NetConfig:
@@ -204,7 +217,10 @@ class _ReconNet(nn.Module):
     self.cfg = cfg
     if cfg.off_centre_input and cfg.max_cell_offset is None:
       raise ValueError("off_centre_input needs max_cell_offset (the rule whose cells it marks)")
-    n_in = 2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs) + int(cfg.off_centre_input)
+    if cfg.ceiling_margin is not None and not cfg.ceiling_margin >= 0.0:
+      raise ValueError(f"ceiling_margin must be a height >= 0 (m) or None, got {cfg.ceiling_margin}")
+    n_in = 2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs) + int(cfg.off_centre_input) + int(
+      cfg.ceiling_margin is not None)
     self.encoder = Encoder(n_in, cfg.encoder_channels)
 
   def _inputs(self, height: torch.Tensor, invalid: torch.Tensor,
@@ -225,6 +241,9 @@ class _ReconNet(nn.Module):
     ch = [measured / self.cfg.height_scale, inv]
     if self.cfg.off_centre_input:
       ch.append(suspect.to(height.dtype))
+    if self.cfg.ceiling_margin is not None:
+      ceiling = cell_inputs["ray_ceiling"].to(height.dtype)  # [B, NX, NY, 2, 2]
+      ch.append(above_lowest_ray(height, invalid, ceiling, self.cfg.ceiling_margin).to(height.dtype))
     for name in self.cfg.cell_inputs:
       x = cell_inputs[name].to(height.dtype).reshape(*height.shape, CELL_INPUTS[name])  # [B, NX, NY, C]
       scale = cell_input_scale(name, self.cfg.height_scale)
@@ -308,6 +327,8 @@ def mirror_cell_input(name: str, x: torch.Tensor) -> torch.Tensor:
     return x.flip(-2) * x.new_tensor([1.0, -1.0])
   if name == "sub_cells":
     return x.flip(-4, -2)  # [B, NX, NY, 2 (x half), 2 (y half), 2]
+  if name == "ray_ceiling":
+    return x.flip(-3, -1)  # [B, NX, NY, 2 (x half), 2 (y half)]
   return x.flip(-1)
 
 

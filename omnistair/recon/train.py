@@ -72,6 +72,8 @@ class TrainConfig:
   """``NetConfig.off_centre_beside_holes``: the rule also takes off-centre cells beside holes."""
   off_centre_input: bool = False
   """``NetConfig.off_centre_input``: mark the rule's cells in an input channel instead of emptying them."""
+  ceiling_margin: float | None = None
+  """``NetConfig.ceiling_margin``: mark the cells that read this far above the lowest ray over them (m)."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -81,7 +83,7 @@ class TrainConfig:
 def net_config_for(cfg: TrainConfig) -> NetConfig:
   net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
                             max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes,
-                            off_centre_input=cfg.off_centre_input)
+                            off_centre_input=cfg.off_centre_input, ceiling_margin=cfg.ceiling_margin)
   if cfg.width is not None:
     w = cfg.width
     ch = (w, 2 * w, 4 * w, 8 * w)

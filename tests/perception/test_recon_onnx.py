@@ -170,6 +170,38 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
+@pytest.fixture(scope="module")
+def exported_ceiling(tmp_path_factory, train_and_export):
+  """A small EGAU marking the cells above the lowest ray (random ceilings in training), exported."""
+  rng = np.random.default_rng(1)
+
+  def add(fr):
+    fr.ray_ceiling = (fr.raw[..., None, None] + rng.uniform(-0.1, 0.3, fr.raw.shape + (2, 2))).astype(np.float32)
+
+  return _synthetic_train_and_export(tmp_path_factory.mktemp("onnx_ceiling"), train_and_export, add, width=8,
+                                     ceiling_margin=0.03)
+
+
+def test_a_model_marking_cells_above_the_rays_exports_at_parity_and_asks_for_them(exported_ceiling, real_frames):
+  from omnistair.perception.kernels import NO_CEILING
+  from omnistair.recon.train import load_checkpoint, predict
+
+  ckpt, path = exported_ceiling
+  raw, inv, _, _ = real_frames
+  ceil = raw[..., None, None] + np.random.default_rng(2).uniform(-0.1, 0.3, raw.shape + (2, 2))
+  ceil = np.where(np.random.default_rng(3).random(ceil.shape) < 0.2, NO_CEILING, ceil).astype(np.float32)
+  model, _ = load_checkpoint(ckpt)
+  th, te = predict(model, raw, inv, {"ray_ceiling": ceil})
+  r = ReconRunner(path, num_threads=1)
+  assert r.cell_inputs == ("ray_ceiling",) and r.map_cfg().ray_ceilings and not r.map_cfg().cell_quadrants
+  out = r.run(raw, inv, {"ray_ceiling": ceil})
+  assert np.abs(out.height - th).max() <= 1e-4 and np.abs(out.edge_prob - te).max() <= 1e-4
+  with pytest.raises(ReconInputError, match=r"'ray_ceiling'.*RollingMapCfg\(ray_ceilings=True\)"):
+    r.run(raw, inv)
+  with pytest.raises(ReconInputError, match=r"'ray_ceiling' must be \[12, 28, 20, 2, 2\]"):
+    r.run(raw, inv, {"ray_ceiling": ceil[..., 0]})
+
+
 @pytest.mark.parametrize("beside_holes", [True, False])
 def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames,
                                                                                    beside_holes, train_and_export):

@@ -429,3 +429,23 @@ def test_a_recycled_column_forgets_its_ray_ceiling():
   i, j, a, b = _cell_quadrant(0.5125, 0.01)
   assert lm.info["ray_ceiling"][i, j, a, b] == kernels.NO_CEILING
   assert not lm.invalid[i, j] and lm.height[i, j] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_ray_ceilings_under_the_robot_are_locked_with_its_points():
+  m = RollingMap(CEILINGS)
+  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
+  first = m.extract(frame_at(), 0.1).info["ray_ceiling"]
+  t = 0.1
+  while t < m.max_age + 1.0:  # no new returns for longer than a point lives, fusing at 2 Hz
+    t += 0.5
+    m.fuse(np.empty((0, 3)), SENSOR, BASE, t)
+  lm = m.extract(frame_at(), t)
+  ceil = lm.info["ray_ceiling"]
+  x, y = np.meshgrid(GRID.x_centers(), GRID.y_centers(), indexing="ij")
+  r = np.hypot(x, y)[..., None, None] * np.ones((1, 1, 2, 2))
+  inside, outside = r < 0.75 - 0.04, r > 0.75 + 0.04  # a quadrant's column lies within 3.6 cm of the cell centre
+  low = inside & (first <= BASE[2])  # in the zone: within 0.75 m of the base and below it (rays near the
+  # head pass above it)
+  assert low.sum() > 0.9 * inside.sum() and (ceil[low] == first[low]).all()
+  assert (ceil[outside] == kernels.NO_CEILING).all()
+  assert (~lm.invalid[r[..., 0, 0] < 0.7]).all() and lm.invalid[r[..., 0, 0] > 0.8].all()  # as the points

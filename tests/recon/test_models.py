@@ -194,3 +194,40 @@ def test_a_network_with_max_cell_offset_fills_off_centre_cells_like_holes(make):
     d = steps_only(h, inv, {"cell_offset": off})
     e = model(h, inv | beside_step, {"cell_offset": torch.zeros_like(off)})
   assert torch.equal(d[0], e[0]) and not torch.equal(d[0], a[0])
+
+
+@pytest.mark.parametrize("make", [egau_config, baseline_config])
+def test_with_ceiling_margin_the_cells_above_the_lowest_ray_are_marked_in_one_more_channel(make):
+  from omnistair.recon.models import above_lowest_ray
+
+  model = build_model(make(8, ceiling_margin=0.03)).eval()
+  assert model.cfg.runtime_inputs == ("ray_ceiling",) and model.encoder.blocks[0][0].in_channels == 3
+  # flat ground at 0.1 m, rays 0.2 m above it; over one quadrant of cell (5, 5) a ray passed at 0.05 m
+  # (5 cm under its reading: marked), over one of (6, 6) at 0.08 m (2 cm: within the margin), and over
+  # the unmeasured cell (7, 7) at 0 m (not a measured cell: not marked)
+  h = torch.full((1, NX, NY), 0.1)
+  inv = torch.zeros(1, NX, NY, dtype=torch.bool)
+  inv[0, 7, 7] = True
+  ceil = torch.full((1, NX, NY, 2, 2), 0.3)
+  ceil[0, 5, 5, 1, 0], ceil[0, 6, 6, 0, 1], ceil[0, 7, 7, 0, 0] = 0.05, 0.08, 0.0
+  want = torch.zeros(1, NX, NY, dtype=torch.bool)
+  want[0, 5, 5] = True
+  assert torch.equal(above_lowest_ray(h, inv, ceil, 0.03), want)
+  x, measured = model._inputs(h, inv, {"ray_ceiling": ceil})
+  assert torch.equal(x[:, 2], want.float()) and torch.equal(measured, h * ~inv)  # heights kept
+  with pytest.raises(ValueError, match="takes the cell input 'ray_ceiling'"):
+    model(h, inv)
+  with pytest.raises(ValueError, match="ceiling_margin must be a height"):
+    build_model(make(8, ceiling_margin=-0.01))
+  both = build_model(make(8, max_cell_offset=0.25, off_centre_input=True, ceiling_margin=0.03))
+  assert both.cfg.runtime_inputs == ("cell_offset", "ray_ceiling") and both.encoder.blocks[0][0].in_channels == 4
+
+
+def test_mirroring_ray_ceilings_flips_y_and_the_quadrants_sides():
+  from omnistair.recon.models import mirror_cell_input
+
+  c = torch.zeros(1, NX, NY, 2, 2)
+  c[0, 3, 0, 1, 0] = 0.15  # the rightmost cell of row 3: its front-right quadrant
+  m = mirror_cell_input("ray_ceiling", c)
+  assert m[0, 3, NY - 1, 1, 1] == pytest.approx(0.15) and float(m.sum()) == pytest.approx(0.15)
+
