@@ -158,13 +158,14 @@ def _slab(o, u, lo, hi):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t, slot_n, col_ceil, col_ceil_t,
-               res, bx, by, half_side, step, skip, t_expired):  # pragma: no cover - compiled
+               res, bx, by, bz, half_side, step, skip, t_expired):  # pragma: no cover - compiled
   """Record, per storage column, the lowest height at which a ray passed over it (the column's ray ceiling).
 
   Each valid return of ``pts`` [N, 3] (the points :func:`fuse_points` accepts) is a ray from ``origin``;
   it is sampled every ``step`` m of horizontal distance inside the square of half-side ``half_side``
-  around the base (bx, by), up to ``skip`` m short of the return (so range noise does not put the ray
-  under the surface it hit). A column takes the ray's height there when that is lower than its live
+  around the base (bx, by), where it is below the base (``bz``; higher up it bounds nothing the map
+  holds), up to ``skip`` m short of the return (so range noise does not put the ray under the surface
+  it hit). A column takes the ray's height there when that is lower than its live
   ceiling or its ceiling is older than ``t_expired``; a column keyed to another place is recycled as
   :func:`fuse_points` does. Returns the number of samples written.
   """
@@ -194,6 +195,12 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
     if d1 < d0:
       continue
     slope = (z - oz) / length
+    if oz >= bz:  # the part of the ray below the base
+      if slope >= 0.0:
+        continue
+      d0 = max(d0, (oz - bz) / -slope)
+    if d1 < d0:
+      continue
     for q in range(int(math.ceil(d0 / step)), int(math.floor(d1 / step)) + 1):
       d = q * step
       gx = int(math.floor((ox + d * ux) / res))

@@ -235,7 +235,7 @@ class RollingMap:
     if c.ray_ceilings:
       st["ray_samples"] += kernels.carve_rays(
         pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx, self._col_gy, self._slot_t,
-        self._slot_n, self._col_ceil, self._col_ceil_t, res, base[0], base[1], c.snapshot_radius,
+        self._slot_n, self._col_ceil, self._col_ceil_t, res, base[0], base[1], base[2], c.snapshot_radius,
         c.ceiling_step, c.ceiling_skip, t_exp)
     st["dropped_nonfinite"] += n_bad
     st["dropped_range"] += n_range

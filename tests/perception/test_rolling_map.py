@@ -386,10 +386,12 @@ def test_ray_ceilings_are_the_height_of_the_rays_over_each_quadrant():
   assert ceil[i, j, a, b] == kernels.NO_CEILING
   assert (ceil[:, :j] == kernels.NO_CEILING).all() and (ceil[:, j + 1:] == kernels.NO_CEILING).all()
   assert (ceil[:, j, :, 1] == kernels.NO_CEILING).all()
-  # the heights fall along the ray, and a ray that passes lower replaces them; a higher one does not
+  # the heights fall along the ray, which is sampled only below the base (z < 0.78 m: from d = 0.348 m on,
+  # 24 columns up to the 5 cm before the return), and a ray that passes lower replaces them; a higher one
+  # does not
   row = ceil[:, j, :, 0].reshape(-1)
   row = row[row < kernels.NO_CEILING]
-  assert len(row) > 30 and (np.diff(row) < 0).all()
+  assert len(row) == 24 and (np.diff(row) < 0).all() and row.max() < BASE[2]
   m.fuse(np.array([[1.0, 0.0, -0.5]]), origin, BASE, 0.2)  # through the same columns, 0.5 m lower at the end
   m.fuse(np.array([[1.0, 0.0, 0.5]]), origin, BASE, 0.3)
   lower = m.extract(frame_at(0.3), 0.3).info["ray_ceiling"]
