@@ -194,10 +194,11 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
   rules = {"off_centre": f"--max-cell-offset {max_cell_offset}" + (
     "" if off_centre_beside_holes else " --no-off-centre-beside-holes"),
            "above_ceiling": f"--ceiling-margin {ceiling_margin}"}
+  rules["either"] = f"{rules['off_centre']} or {rules['above_ceiling']}"
   for key, rule in rules.items():
     if key in res:
       o = res[key]
-      verb = "takes as unmeasured" if key == "off_centre" else "marks"
+      verb = {"off_centre": "takes as unmeasured", "above_ceiling": "marks"}.get(key, "picks")
       print(f"\n{rule} {verb}: {o['wrong_lower']:.3f} of the lower cells read "
             f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
             f"{o['measured']:.4f} of all measured cells")

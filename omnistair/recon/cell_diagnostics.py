@@ -68,29 +68,25 @@ def lowest_ray(ray_ceiling: np.ndarray) -> np.ndarray:
   return ray_ceiling.min((-1, -2))
 
 
-def off_centre_shares(fr: FrameArrays, groups: dict[str, np.ndarray], max_cell_offset: float,
-                      beside_holes: bool = True) -> dict[str, float]:
-  """{group: share of its cells that a network with ``max_cell_offset`` (and ``off_centre_beside_holes``)
-  takes as unmeasured} (:func:`omnistair.recon.models.off_centre_cells`)."""
+def off_centre_mask(fr: FrameArrays, max_cell_offset: float, beside_holes: bool = True) -> np.ndarray:
+  """[N, NX, NY]: the cells a network with ``max_cell_offset`` (and ``off_centre_beside_holes``) takes as
+  unmeasured (:func:`omnistair.recon.models.off_centre_cells`)."""
   import torch
 
   from omnistair.recon.models import off_centre_cells
 
-  far = off_centre_cells(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.cell_offset),
-                         max_cell_offset, beside_holes).numpy()
-  return _shares(far, groups)
+  return off_centre_cells(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.cell_offset),
+                          max_cell_offset, beside_holes).numpy()
 
 
-def above_ceiling_shares(fr: FrameArrays, groups: dict[str, np.ndarray], margin: float) -> dict[str, float]:
-  """{group: share of its cells that a network with ``ceiling_margin`` marks}
-  (:func:`omnistair.recon.models.above_lowest_ray`)."""
+def above_ceiling_mask(fr: FrameArrays, margin: float) -> np.ndarray:
+  """[N, NX, NY]: the cells a network with ``ceiling_margin`` marks (:func:`omnistair.recon.models.above_lowest_ray`)."""
   import torch
 
   from omnistair.recon.models import above_lowest_ray
 
-  above = above_lowest_ray(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.ray_ceiling),
-                           margin).numpy()
-  return _shares(above, groups)
+  return above_lowest_ray(torch.from_numpy(fr.raw), torch.from_numpy(fr.invalid), torch.from_numpy(fr.ray_ceiling),
+                          margin).numpy()
 
 
 def _shares(mask: np.ndarray, groups: dict[str, np.ndarray]) -> dict[str, float]:
@@ -103,8 +99,9 @@ def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None,
   measured flat cells with 0..4 empty quadrants (when the data has ``sub_cells``), "off_centre": share of
   the wrong lower, right upper, measured flat and all measured cells that ``max_cell_offset`` (beside
   holes too or only beside steps: ``beside_holes``) takes as unmeasured (when given and the data has
-  ``cell_offset``), "above_ceiling": the share of each that reads more than ``ceiling_margin`` above the
-  lowest ray over it (when given and the data has ``ray_ceiling``)}."""
+  ``cell_offset``), "above_ceiling": the share of each that a network with ``ceiling_margin`` marks (when
+  given and the data has ``ray_ceiling``), "either": the share that one rule or the other picks (with
+  both)}."""
   cls = edge_classes(fr.gt, fr.invalid)
   lower = cls["ascending-lower-measured"] | cls["descending-lower-measured"]
   upper = cls["ascending-upper-measured"] | cls["descending-upper-measured"]
@@ -115,10 +112,14 @@ def cell_input_separation(fr: FrameArrays, max_cell_offset: float | None = None,
          "auc": {k: auc(s[wrong], s[right]) for k, s in scores.items()}}
   flat = edge_flat_masks(fr.gt)[1] & ~fr.invalid
   groups = {"wrong_lower": wrong, "right_upper": right, "flat": flat, "measured": ~fr.invalid}
+  masks = {}
   if max_cell_offset is not None and fr.cell_offset is not None:
-    res["off_centre"] = off_centre_shares(fr, groups, max_cell_offset, beside_holes)
+    masks["off_centre"] = off_centre_mask(fr, max_cell_offset, beside_holes)
   if ceiling_margin is not None and fr.ray_ceiling is not None:
-    res["above_ceiling"] = above_ceiling_shares(fr, groups, ceiling_margin)
+    masks["above_ceiling"] = above_ceiling_mask(fr, ceiling_margin)
+  if len(masks) == 2:
+    masks["either"] = masks["off_centre"] | masks["above_ceiling"]
+  res.update({k: _shares(m, groups) for k, m in masks.items()})
   if fr.sub_cells is not None:
     n_empty = (fr.sub_cells[..., 1] < 0.5).sum((-1, -2))[flat]
     res["flat_empty_quadrants"] = [float((n_empty == k).mean()) if len(n_empty) else float("nan") for k in range(5)]

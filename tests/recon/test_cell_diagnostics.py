@@ -105,4 +105,6 @@ def test_recon_cells_command_says_which_rule(monkeypatch, capsys):
   assert "--max-cell-offset 0.25 takes as unmeasured: 1.000 of the lower" in out and "--ceiling-margin" not in out
   fr.ray_ceiling = np.full(fr.raw.shape + (2, 2), 0.05, np.float32)  # rays 10 cm under the row read high
   assert main(["recon", "cells", "--data", "x"]) == 0
-  assert "--ceiling-margin 0.03 marks: 1.000 of the lower" in capsys.readouterr().out
+  out = capsys.readouterr().out
+  assert "--ceiling-margin 0.03 marks: 1.000 of the lower" in out
+  assert "--max-cell-offset 0.25 or --ceiling-margin 0.03 picks: 1.000 of the lower" in out
