@@ -11,6 +11,19 @@ EMPTY_KEY = np.iinfo(np.int64).min
 
 
 @njit(cache=True, nogil=True)
+def _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n):  # pragma: no cover - compiled
+  """Key the storage column (ix, iy) to the place (gx, gy) unless it is keyed so: a column that held another
+  place forgets its points and its ray ceiling."""
+  if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
+    col_gx[ix, iy] = gx
+    col_gy[ix, iy] = gy
+    col_ceil_t[ix, iy] = -np.inf
+    for k in range(slot_t.shape[2]):
+      slot_t[ix, iy, k] = -np.inf
+      slot_n[ix, iy, k] = 0
+
+
+@njit(cache=True, nogil=True)
 def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
                 res, merge_dz, max_n, t_expired, col_ceil_t):  # pragma: no cover - compiled
   """Validate and insert odometry-frame points [N, 3] into the rolling column grid (one pass); a
@@ -42,13 +55,7 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
       continue
     ix = gx % w
     iy = gy % w
-    if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:  # the column held another place: recycle
-      col_gx[ix, iy] = gx
-      col_gy[ix, iy] = gy
-      col_ceil_t[ix, iy] = -np.inf
-      for k in range(k_slots):
-        slot_t[ix, iy, k] = -np.inf
-        slot_n[ix, iy, k] = 0
+    _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n)
     match = -1
     oldest = 0
     for k in range(k_slots):
@@ -171,7 +178,6 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
   """
   w = col_gx.shape[0]
   half = w // 2
-  k_slots = slot_t.shape[2]
   ox, oy, oz = origin[0], origin[1], origin[2]
   written = 0
   for p in range(pts.shape[0]):
@@ -209,13 +215,7 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
         continue
       ix = gx % w
       iy = gy % w
-      if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
-        col_gx[ix, iy] = gx
-        col_gy[ix, iy] = gy
-        col_ceil_t[ix, iy] = -np.inf
-        for k in range(k_slots):
-          slot_t[ix, iy, k] = -np.inf
-          slot_n[ix, iy, k] = 0
+      _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n)
       h = oz + d * slope
       if col_ceil_t[ix, iy] <= t_expired or h < col_ceil[ix, iy]:
         col_ceil[ix, iy] = h
