@@ -83,10 +83,14 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
 
 @njit(cache=True, nogil=True)
 def gather_snapshot(cgx, cgy, bx, by, bz, t, col_gx, col_gy, slot_xyz, slot_t, slot_n,
-                    res, radius, t_expired, protect_r, protect_depth):  # pragma: no cover
-  """Lock the protection zone and copy live slots within `radius` of the base into flat arrays.
+                    res, radius, t_expired, protect_r, protect_depth, col_ceil, col_ceil_t,
+                    ceilings):  # pragma: no cover
+  """Lock the protection zone and copy live slots within `radius` of the base into flat arrays, and with
+  ``ceilings`` the live ray ceilings of the columns whose centre lies within `radius` too (those in the
+  zone locked as its points: they live as long as the points under the robot).
 
-  Returns (xyz [M, 3] float32, t_obs [M] float64, n [M] int16, protected [M] bool).
+  Returns (xyz [M, 3] float32, t_obs [M] float64, n [M] int16, protected [M] bool, ceiling xyz [C, 3]
+  float32 (column centre, ceiling), ceiling t [C] float64); C = 0 without ``ceilings``.
   """
   w = col_gx.shape[0]
   k_slots = slot_t.shape[2]
@@ -101,7 +105,11 @@ def gather_snapshot(cgx, cgy, bx, by, bz, t, col_gx, col_gy, slot_xyz, slot_t, s
   tobs = np.empty(cap, np.float64)
   cnt = np.empty(cap, np.int16)
   prot = np.empty(cap, np.bool_)
+  n_cols = cap // k_slots if ceilings else 0
+  cxyz = np.empty((n_cols, 3), np.float32)
+  ct = np.empty(n_cols, np.float64)
   m = 0
+  mc = 0
   r2 = radius * radius
   p2 = protect_r * protect_r
   for gx in range(gx0, gx1):
@@ -110,6 +118,19 @@ def gather_snapshot(cgx, cgy, bx, by, bz, t, col_gx, col_gy, slot_xyz, slot_t, s
       iy = gy % w
       if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
         continue
+      if ceilings and col_ceil_t[ix, iy] > t_expired:
+        cx = (gx + 0.5) * res
+        cy = (gy + 0.5) * res
+        d2 = (cx - bx) ** 2 + (cy - by) ** 2
+        zc = col_ceil[ix, iy]
+        if d2 <= r2:
+          if d2 <= p2 and zc <= bz and zc >= bz - protect_depth:
+            col_ceil_t[ix, iy] = t  # locked with the points under the robot
+          cxyz[mc, 0] = cx
+          cxyz[mc, 1] = cy
+          cxyz[mc, 2] = zc
+          ct[mc] = col_ceil_t[ix, iy]
+          mc += 1
       for k in range(k_slots):
         tk = slot_t[ix, iy, k]
         if tk <= t_expired:
@@ -131,7 +152,7 @@ def gather_snapshot(cgx, cgy, bx, by, bz, t, col_gx, col_gy, slot_xyz, slot_t, s
         cnt[m] = slot_n[ix, iy, k]
         prot[m] = inside
         m += 1
-  return xyz[:m].copy(), tobs[:m].copy(), cnt[:m].copy(), prot[:m].copy()
+  return xyz[:m].copy(), tobs[:m].copy(), cnt[:m].copy(), prot[:m].copy(), cxyz[:mc].copy(), ct[:mc].copy()
 
 
 @njit(cache=True, nogil=True)
@@ -222,47 +243,6 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
         col_ceil_t[ix, iy] = t
       written += 1
   return written
-
-
-@njit(cache=True, nogil=True)
-def gather_ceilings(cgx, cgy, bx, by, bz, t, col_gx, col_gy, col_ceil, col_ceil_t, res, radius,
-                    t_expired, protect_r, protect_depth):  # pragma: no cover - compiled
-  """Live column ceilings within ``radius`` of the base: (xyz [C, 3] float32 (column centre, ceiling),
-  t [C] float64 (when each was set)). A ceiling inside the protection zone (as :func:`gather_snapshot`'s
-  points) is locked: its time is set to ``t``, so it lives as long as the points under the robot."""
-  w = col_gx.shape[0]
-  half = w // 2
-  span = int(math.ceil(radius / res)) + 1
-  gx0 = max(cgx - half, int(math.floor(bx / res)) - span)
-  gx1 = min(cgx - half + w, int(math.floor(bx / res)) + span + 1)
-  gy0 = max(cgy - half, int(math.floor(by / res)) - span)
-  gy1 = min(cgy - half + w, int(math.floor(by / res)) + span + 1)
-  cap = max(0, gx1 - gx0) * max(0, gy1 - gy0)
-  xyz = np.empty((cap, 3), np.float32)
-  tc = np.empty(cap, np.float64)
-  m = 0
-  r2 = radius * radius
-  p2 = protect_r * protect_r
-  for gx in range(gx0, gx1):
-    ix = gx % w
-    for gy in range(gy0, gy1):
-      iy = gy % w
-      if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy or col_ceil_t[ix, iy] <= t_expired:
-        continue
-      cx = (gx + 0.5) * res
-      cy = (gy + 0.5) * res
-      d2 = (cx - bx) ** 2 + (cy - by) ** 2
-      if d2 > r2:
-        continue
-      z = col_ceil[ix, iy]
-      if d2 <= p2 and z <= bz and z >= bz - protect_depth:
-        col_ceil_t[ix, iy] = t  # locked with the points under the robot
-      xyz[m, 0] = cx
-      xyz[m, 1] = cy
-      xyz[m, 2] = col_ceil[ix, iy]
-      tc[m] = col_ceil_t[ix, iy]
-      m += 1
-  return xyz[:m].copy(), tc[:m].copy()
 
 
 @njit(cache=True, nogil=True)

@@ -254,16 +254,10 @@ class RollingMap:
 
   def _publish(self, cgx, cgy, base, t, t_exp) -> None:
     c = self.cfg
-    xyz, t_obs, cnt, prot = kernels.gather_snapshot(
+    xyz, t_obs, cnt, prot, ceil_xyz, ceil_t = kernels.gather_snapshot(
       cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._slot_xyz,
       self._slot_t, self._slot_n, c.column_resolution, c.snapshot_radius, t_exp,
-      c.protect_radius, c.protect_depth)
-    if c.ray_ceilings:
-      ceil_xyz, ceil_t = kernels.gather_ceilings(
-        cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._col_ceil, self._col_ceil_t,
-        c.column_resolution, c.snapshot_radius, t_exp, c.protect_radius, c.protect_depth)
-    else:
-      ceil_xyz, ceil_t = np.empty((0, 3), np.float32), np.empty(0)
+      c.protect_radius, c.protect_depth, self._col_ceil, self._col_ceil_t, c.ray_ceilings)
     for a in (xyz, t_obs, cnt, prot, ceil_xyz, ceil_t):
       a.setflags(write=False)
     version = 0 if self._snapshot is None else self._snapshot.version + 1
