@@ -10,6 +10,19 @@ from numba import njit
 EMPTY_KEY = np.iinfo(np.int64).min
 
 
+RETURN_OK, RETURN_NONFINITE, RETURN_OUT_OF_RANGE = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def _check_return(x, y, z, origin, min_r2, max_r2):  # pragma: no cover - compiled
+  """:data:`RETURN_OK`, or why the return (x, y, z) is dropped: non-finite, or its squared distance to the
+  sensor ``origin`` outside [min_r2, max_r2]."""
+  if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+    return RETURN_NONFINITE
+  r2 = (x - origin[0]) ** 2 + (y - origin[1]) ** 2 + (z - origin[2]) ** 2
+  return RETURN_OUT_OF_RANGE if r2 < min_r2 or r2 > max_r2 else RETURN_OK
+
+
 @njit(cache=True, nogil=True)
 def _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n):  # pragma: no cover - compiled
   """Key the storage column (ix, iy) to the place (gx, gy) unless it is keyed so: a column that held another
@@ -41,12 +54,10 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
     x = float(pts[p, 0])
     y = float(pts[p, 1])
     z = float(pts[p, 2])
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-      nonfinite += 1
-      continue
-    r2 = (x - origin[0]) ** 2 + (y - origin[1]) ** 2 + (z - origin[2]) ** 2
-    if r2 < min_r2 or r2 > max_r2:
-      out_of_range += 1
+    why = _check_return(x, y, z, origin, min_r2, max_r2)
+    if why != RETURN_OK:
+      nonfinite += why == RETURN_NONFINITE
+      out_of_range += why == RETURN_OUT_OF_RANGE
       continue
     gx = int(math.floor(x / res))
     gy = int(math.floor(y / res))
@@ -205,10 +216,7 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
     x = float(pts[p, 0])
     y = float(pts[p, 1])
     z = float(pts[p, 2])
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-      continue
-    r2 = (x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2
-    if r2 < min_r2 or r2 > max_r2:
+    if _check_return(x, y, z, origin, min_r2, max_r2) != RETURN_OK:
       continue
     length = math.hypot(x - ox, y - oy)
     if length <= skip:
