@@ -13,7 +13,7 @@ EMPTY_KEY = np.iinfo(np.int64).min
 RETURN_OK, RETURN_NONFINITE, RETURN_OUT_OF_RANGE = 0, 1, 2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # a call per return otherwise costs more than its work
 def _check_return(x, y, z, origin, min_r2, max_r2):  # pragma: no cover - compiled
   """:data:`RETURN_OK`, or why the return (x, y, z) is dropped: non-finite, or its squared distance to the
   sensor ``origin`` outside [min_r2, max_r2]."""
@@ -24,16 +24,15 @@ def _check_return(x, y, z, origin, min_r2, max_r2):  # pragma: no cover - compil
 
 
 @njit(cache=True, nogil=True)
-def _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n):  # pragma: no cover - compiled
-  """Key the storage column (ix, iy) to the place (gx, gy) unless it is keyed so: a column that held another
-  place forgets its points and its ray ceiling."""
-  if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
-    col_gx[ix, iy] = gx
-    col_gy[ix, iy] = gy
-    col_ceil_t[ix, iy] = -np.inf
-    for k in range(slot_t.shape[2]):
-      slot_t[ix, iy, k] = -np.inf
-      slot_n[ix, iy, k] = 0
+def _recycle_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n):  # pragma: no cover - compiled
+  """Key the storage column (ix, iy), which held another place, to the place (gx, gy): it forgets its points
+  and its ray ceiling. (Called only then: the key test stays in the caller's loop, where it is fastest.)"""
+  col_gx[ix, iy] = gx
+  col_gy[ix, iy] = gy
+  col_ceil_t[ix, iy] = -np.inf
+  for k in range(slot_t.shape[2]):
+    slot_t[ix, iy, k] = -np.inf
+    slot_n[ix, iy, k] = 0
 
 
 @njit(cache=True, nogil=True)
@@ -66,7 +65,8 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
       continue
     ix = gx % w
     iy = gy % w
-    _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n)
+    if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:  # the column held another place: recycle
+      _recycle_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n)
     match = -1
     oldest = 0
     for k in range(k_slots):
@@ -186,7 +186,7 @@ NO_CEILING = 100.0
 """Ray ceiling of a place no ray has passed over (m, finite so that networks and ONNX can take it)."""
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # a call per point or sample otherwise costs more than its work
 def _slab(o, u, lo, hi):  # pragma: no cover - compiled
   """The interval of d >= 0 with lo <= o + d u <= hi (empty as (1, 0))."""
   if abs(u) < 1e-12:
@@ -244,7 +244,8 @@ def carve_rays(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_t,
         continue
       ix = gx % w
       iy = gy % w
-      _claim_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n)
+      if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:
+        _recycle_column(ix, iy, gx, gy, col_gx, col_gy, col_ceil_t, slot_t, slot_n)
       h = oz + d * slope
       if col_ceil_t[ix, iy] <= t_expired or h < col_ceil[ix, iy]:
         col_ceil[ix, iy] = h
