@@ -31,7 +31,7 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     noiseless: no range noise and a perfect pose (ray drop and occlusion kept), to measure what the
       rasterization and the sensor's view alone leave.
     ray_ceilings: also store each cell quadrant's ray ceiling (the lowest height a ray passed over it
-      at), which `recon cells` scores; no network takes it.
+      at), which `recon cells` scores and `recon train --ceiling-margin` needs.
     splits: generate only these splits, e.g. test,heldout (default: all); the terrains, routes and
       frames are those of the same splits of the full dataset.
     progress: show a progress bar.

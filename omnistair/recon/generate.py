@@ -82,7 +82,8 @@ class GenerateConfig:
   and occlusion kept), to measure what the rasterization and the sensor's view alone leave."""
   ray_ceilings: bool = False
   """Pipeline source: also store each cell quadrant's ray ceiling (``ray_ceiling``, ``RollingMapCfg.ray_ceilings``;
-  16 bytes per cell and frame, and about 3 s more per terrain; read only by ``recon cells``)."""
+  16 bytes per cell and frame, and about 3 s more per terrain; read by ``recon cells`` and by networks
+  trained with ``--ceiling-margin``)."""
 
   splits: tuple[str, ...] | None = None
   """Generate only the terrains of these splits (None: all). The plan is unchanged, so e.g. the test
