@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -120,9 +120,8 @@ class MapSnapshot:
   t: float
   base_pos: np.ndarray  # [3]
   version: int
-  ceil_xyz: np.ndarray = field(default_factory=lambda: np.empty((0, 3), np.float32))  # [C, 3] float32, live
-  # column ray ceilings (centre x, y, height)
-  ceil_t: np.ndarray = field(default_factory=lambda: np.empty(0))  # [C] float64, when each ceiling was set
+  ceil_xyz: np.ndarray  # [C, 3] float32, live column ray ceilings (centre x, y, height); C = 0 without the ray pass
+  ceil_t: np.ndarray  # [C] float64, when each ceiling was set
 
   def confidence(self, t: float, tau: float) -> np.ndarray:
     """Confidence of every point at time t, [M]."""
