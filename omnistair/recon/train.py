@@ -45,6 +45,10 @@ class TrainConfig:
   """egau, baseline or egau_light."""
   width: int | None = None
   """Override the base width (w, 2w, 4w, 8w) of the model."""
+  channels: tuple[int, ...] | None = None
+  """Override the width of every level, full resolution first (encoder and decoder alike; overrides
+  ``width``): e.g. (16, 48, 96, 224), the paper's parameter budget with fewer multiply-adds at full
+  resolution and widths that are multiples of 16 (:mod:`omnistair.recon.padding`)."""
   loss: LossConfig = field(default_factory=LossConfig)
   steps: int = 2000
   batch_size: int = 64
@@ -84,11 +88,14 @@ def net_config_for(cfg: TrainConfig) -> NetConfig:
   net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
                             max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes,
                             off_centre_input=cfg.off_centre_input, ceiling_margin=cfg.ceiling_margin)
-  if cfg.width is not None:
+  if cfg.width is not None or cfg.channels is not None:
     w = cfg.width
-    ch = (w, 2 * w, 4 * w, 8 * w)
+    ch = tuple(cfg.channels) if cfg.channels is not None else (w, 2 * w, 4 * w, 8 * w)
+    if len(ch) != len(net.encoder_channels) or not all(isinstance(c, int) and c >= 1 for c in ch):
+      raise ValueError(f"channels must be {len(net.encoder_channels)} positive widths, full resolution first; "
+                       f"got {ch}")
     net = dataclasses.replace(net, encoder_channels=ch, decoder_channels=ch,
-                              head_channels=w if net.model == "baseline" else net.head_channels)
+                              head_channels=ch[0] if net.model == "baseline" else net.head_channels)
   return net
 
 
@@ -233,11 +240,11 @@ def train(cfg: TrainConfig) -> dict:
   device = resolve_device(cfg.device)
   if cfg.threads > 0:
     torch.set_num_threads(cfg.threads)
+  net = net_config_for(cfg)  # before anything is written: a bad width is refused with no run directory left
   out = Path(cfg.out)
   out.mkdir(parents=True, exist_ok=True)
   ckpt_path = out / "last.pt"
   seed_everything(cfg.seed)
-  net = net_config_for(cfg)
   model = build_model(net).to(device)
   opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
   sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))

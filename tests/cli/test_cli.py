@@ -77,6 +77,13 @@ def test_recon_train_rejects_a_negative_support_radius(tmp_path, capsys):
   assert "--max-cell-offset must be a positive number of cells" in capsys.readouterr().err
   assert main(["recon", "train", "--data", str(tmp_path), "--off-centre-input"]) == 2
   assert "--off-centre-input needs --max-cell-offset" in capsys.readouterr().err
+  assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,32,x,224"]) == 2
+  assert "--channels must be comma-separated integers" in capsys.readouterr().err
+  assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,0,96,224"]) == 2
+  assert "--channels must be positive widths" in capsys.readouterr().err
+  out = tmp_path / "run"
+  assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,32,96", "--out", str(out)]) == 2
+  assert "channels must be 4 positive widths" in capsys.readouterr().err and not out.exists()
 
 
 def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from omnistair.recon.losses import LossConfig
-from omnistair.recon.train import CheckpointError, TrainConfig, load_checkpoint, train
+from omnistair.recon.train import CheckpointError, TrainConfig, load_checkpoint, net_config_for, train
 
 
 def _cfg(data, out, **kw):
@@ -171,3 +171,13 @@ def test_checkpoints_from_before_cell_inputs_load_their_height_range_input():
          "input_height_range": True}
   assert _net_config_from(old).cell_inputs == ("height_range",)
   assert _net_config_from({**old, "input_height_range": False}).cell_inputs == ()
+
+
+def test_per_level_widths_override_the_base_width(tmp_path):
+  net = net_config_for(TrainConfig(data=str(tmp_path), width=4, channels=(16, 32, 96, 224)))
+  assert net.encoder_channels == net.decoder_channels == (16, 32, 96, 224)
+  assert net_config_for(TrainConfig(data=str(tmp_path), width=4)).encoder_channels == (4, 8, 16, 32)
+  base = net_config_for(TrainConfig(data=str(tmp_path), model="baseline", channels=(8, 16, 24, 40)))
+  assert base.head_channels == 8  # the late heads take the full-resolution width, as with --width
+  with pytest.raises(ValueError, match="channels must be 4 positive widths"):
+    net_config_for(TrainConfig(data=str(tmp_path), channels=(16, 32, 96)))
