@@ -18,6 +18,10 @@ CELL_ARRAY_SHAPES = {**CELL_INPUT_SHAPES, "ray_ceiling": (2, 2)}
 ``kernels.NO_CEILING`` where none, also in invalid cells), which a network reads only through its
 ceiling rule (``NetConfig.ceiling_margin``)."""
 
+KEPT_IN_INVALID_CELLS = ("ray_ceiling",)
+"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return);
+the others hold 0 there."""
+
 
 def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None,
                         ceiling_margin: float | None = None) -> tuple[str, ...]:

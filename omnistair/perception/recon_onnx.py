@@ -153,7 +153,9 @@ class ReconRunner:
       raise ReconInputError(f"cell input {name!r} dtype must be float32 (or float64), got {a.dtype}")
     bad = ~np.isfinite(a)
     if bad.any():
-      raise ReconInputError(f"cell input {name!r} contains {int(bad.sum())} NaN/inf values; invalid cells must hold 0")
+      fill = "cells no ray passed over must hold NO_CEILING (100 m)" if name == "ray_ceiling" else \
+        "invalid cells must hold 0"
+      raise ReconInputError(f"cell input {name!r} contains {int(bad.sum())} NaN/inf values; {fill}")
     a = np.ascontiguousarray(a, dtype=np.float32)
     return a[None] if len(map_shape) == 2 else a
 

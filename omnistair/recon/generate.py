@@ -26,6 +26,7 @@ import json
 import numpy as np
 
 from omnistair.grid import GRID
+from omnistair.perception.local_map import KEPT_IN_INVALID_CELLS
 from omnistair.perception.metrics import edge_flat_masks
 from omnistair.recon.dataset import FORMAT_VERSION, OPTIONAL_FIELDS, SPLITS, FrameArrays, write_shard
 from omnistair.terrain.curriculum import (FAMILIES, NUM_LEVELS, CurriculumTerrainCfg, make_stairs,
@@ -265,10 +266,6 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
   kept = {f: np.stack(got).astype(np.float32) if f in KEPT_IN_INVALID_CELLS else _zero_invalid(np.stack(got), inv)
           for f, got in optional.items() if all(a is not None for a in got)}
   return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32), **kept)
-
-
-KEPT_IN_INVALID_CELLS = ("ray_ceiling",)
-"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return)."""
 
 
 def _zero_invalid(a: np.ndarray, inv: np.ndarray) -> np.ndarray:

@@ -162,7 +162,7 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
     r.run(raw, inv, {**cells, "height_range": cells["height_range"].astype(np.int8)})
   bad = cells["height_range"].copy()
   bad[0, 1, 2] = np.inf
-  with pytest.raises(ReconInputError, match="'height_range' contains 1 NaN/inf"):
+  with pytest.raises(ReconInputError, match="'height_range' contains 1 NaN/inf values; invalid cells must hold 0"):
     r.run(raw, inv, {**cells, "height_range": bad})
   # a model without cell inputs ignores those given
   plain = ReconRunner(SHIPPED_LIGHT_MODEL, num_threads=1)
@@ -200,6 +200,8 @@ def test_a_model_marking_cells_above_the_rays_exports_at_parity_and_asks_for_the
     r.run(raw, inv)
   with pytest.raises(ReconInputError, match=r"'ray_ceiling' must be \[12, 28, 20, 2, 2\]"):
     r.run(raw, inv, {"ray_ceiling": ceil[..., 0]})
+  with pytest.raises(ReconInputError, match=r"'ray_ceiling' contains 1 NaN/inf.*must hold NO_CEILING \(100 m\)"):
+    r.run(raw, inv, {"ray_ceiling": np.where(np.arange(ceil.size).reshape(ceil.shape) == 7, np.nan, ceil)})
 
 
 @pytest.mark.parametrize("beside_holes", [True, False])
