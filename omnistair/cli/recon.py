@@ -21,23 +21,23 @@ def _loss_config(losses: str, lambda_e: float, lambda_r: float, lambda_s: float,
                     lambda_g=lambda_g, alpha=alpha, support_radius=support_radius)
 
 
-def _widths(channels: str) -> tuple[int, ...] | None:
-  """``--channels 16,48,96,224`` as a tuple of ints (None when empty)."""
-  names = comma_list(channels)
+def _widths(text: str, flag: str) -> tuple[int, ...] | None:
+  """A width list flag (``--channels 16,48,96,224``) as a tuple of ints (None when empty)."""
+  names = comma_list(text)
   if not names:
     return None
   try:
     widths = tuple(int(c) for c in names)
   except ValueError:
-    raise ValueError(f"--channels must be comma-separated integers, got {channels!r}") from None
+    raise ValueError(f"{flag} must be comma-separated integers, got {text!r}") from None
   if any(w < 1 for w in widths):
-    raise ValueError(f"--channels must be positive widths, got {channels!r}")
+    raise ValueError(f"{flag} must be positive widths, got {text!r}")
   return widths
 
 
 def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | None = None, steps: int = 2000,
           batch_size: int = 64, lr: float = 2e-3, seed: int = 0, width: int | None = None, channels: str = "",
-          device: str = "auto",
+          decoder_channels: str = "", device: str = "auto",
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
@@ -58,6 +58,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     width: base width override (w, 2w, 4w, 8w).
     channels: every level's width, full resolution first, comma separated (e.g. 16,48,96,224;
       overrides --width).
+    decoder_channels: the decoder's widths alone, full resolution first, comma separated (after
+      --channels / --width; e.g. 32,32,96,224: a wider height stream at full resolution).
     device: auto (CUDA when present), cpu or cuda.
     threads: torch CPU threads (0: default).
     max_minutes: stop early after this wall time (the checkpoint keeps the step reached).
@@ -103,12 +105,13 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       raise ValueError("--off-centre-input needs --max-cell-offset (the rule whose cells it marks)")
     if ceiling_margin is not None and not ceiling_margin >= 0:
       raise ValueError(f"--ceiling-margin must be a height >= 0 (m), got {ceiling_margin}")
-    widths = _widths(channels)
+    widths, dec_widths = _widths(channels, "--channels"), _widths(decoder_channels, "--decoder-channels")
   except ValueError as e:
     print(f"omnistair recon train: {e}", file=sys.stderr)
     return 2
   out = out or f"runs/recon/{model}_{''.join(loss.terms)}"
-  cfg = TrainConfig(data=data, out=out, model=model, width=width, channels=widths, loss=loss, steps=steps, batch_size=batch_size,
+  cfg = TrainConfig(data=data, out=out, model=model, width=width, channels=widths, decoder_channels=dec_widths,
+                    loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
                     cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset,

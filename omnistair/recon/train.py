@@ -49,6 +49,8 @@ class TrainConfig:
   """Override the width of every level, full resolution first (encoder and decoder alike; overrides
   ``width``): e.g. (16, 48, 96, 224), the paper's parameter budget with fewer multiply-adds at full
   resolution and widths that are multiples of 16 (:mod:`omnistair.recon.padding`)."""
+  decoder_channels: tuple[int, ...] | None = None
+  """Override the decoder's widths alone, full resolution first (after ``channels``/``width``)."""
   loss: LossConfig = field(default_factory=LossConfig)
   steps: int = 2000
   batch_size: int = 64
@@ -88,15 +90,23 @@ def net_config_for(cfg: TrainConfig) -> NetConfig:
   net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
                             max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes,
                             off_centre_input=cfg.off_centre_input, ceiling_margin=cfg.ceiling_margin)
+  n_levels = len(net.encoder_channels)
   if cfg.width is not None or cfg.channels is not None:
     w = cfg.width
-    ch = tuple(cfg.channels) if cfg.channels is not None else (w, 2 * w, 4 * w, 8 * w)
-    if len(ch) != len(net.encoder_channels) or not all(isinstance(c, int) and c >= 1 for c in ch):
-      raise ValueError(f"channels must be {len(net.encoder_channels)} positive widths, full resolution first; "
-                       f"got {ch}")
+    ch = _level_widths(tuple(cfg.channels) if cfg.channels is not None else (w, 2 * w, 4 * w, 8 * w), n_levels,
+                       "channels")
     net = dataclasses.replace(net, encoder_channels=ch, decoder_channels=ch,
                               head_channels=ch[0] if net.model == "baseline" else net.head_channels)
+  if cfg.decoder_channels is not None:
+    net = dataclasses.replace(net, decoder_channels=_level_widths(tuple(cfg.decoder_channels), n_levels,
+                                                                  "decoder_channels"))
   return net
+
+
+def _level_widths(ch: tuple, n_levels: int, name: str) -> tuple[int, ...]:
+  if len(ch) != n_levels or not all(isinstance(c, int) and c >= 1 for c in ch):
+    raise ValueError(f"{name} must be {n_levels} positive widths, full resolution first; got {ch}")
+  return ch
 
 
 def resolve_device(name: str) -> torch.device:

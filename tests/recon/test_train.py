@@ -179,5 +179,10 @@ def test_per_level_widths_override_the_base_width(tmp_path):
   assert net_config_for(TrainConfig(data=str(tmp_path), width=4)).encoder_channels == (4, 8, 16, 32)
   base = net_config_for(TrainConfig(data=str(tmp_path), model="baseline", channels=(8, 16, 24, 40)))
   assert base.head_channels == 8  # the late heads take the full-resolution width, as with --width
+  wide_top = net_config_for(TrainConfig(data=str(tmp_path), channels=(16, 32, 96, 224),
+                                        decoder_channels=(32, 32, 96, 224)))
+  assert wide_top.encoder_channels == (16, 32, 96, 224) and wide_top.decoder_channels == (32, 32, 96, 224)
   with pytest.raises(ValueError, match="channels must be 4 positive widths"):
     net_config_for(TrainConfig(data=str(tmp_path), channels=(16, 32, 96)))
+  with pytest.raises(ValueError, match="decoder_channels must be 4 positive widths"):
+    net_config_for(TrainConfig(data=str(tmp_path), decoder_channels=(16, 0, 96, 224)))
