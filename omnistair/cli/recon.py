@@ -30,9 +30,7 @@ def _widths(text: str, flag: str) -> tuple[int, ...] | None:
     widths = tuple(int(c) for c in names)
   except ValueError:
     raise ValueError(f"{flag} must be comma-separated integers, got {text!r}") from None
-  if any(w < 1 for w in widths):
-    raise ValueError(f"{flag} must be positive widths, got {text!r}")
-  return widths
+  return widths  # their count and sign: train.net_config_for
 
 
 def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | None = None, steps: int = 2000,

@@ -47,8 +47,8 @@ class TrainConfig:
   """Override the base width (w, 2w, 4w, 8w) of the model."""
   channels: tuple[int, ...] | None = None
   """Override the width of every level, full resolution first (encoder and decoder alike; overrides
-  ``width``): e.g. (16, 48, 96, 224), the paper's parameter budget with fewer multiply-adds at full
-  resolution and widths that are multiples of 16 (:mod:`omnistair.recon.padding`)."""
+  ``width``): e.g. (16, 32, 96, 224), the paper's parameter budget with 57 % of the multiply-adds and
+  widths that are multiples of 16 (:mod:`omnistair.recon.padding`); faster, less accurate (docs/recon.md)."""
   decoder_channels: tuple[int, ...] | None = None
   """Override the decoder's widths alone, full resolution first (after ``channels``/``width``)."""
   loss: LossConfig = field(default_factory=LossConfig)
@@ -104,6 +104,7 @@ def net_config_for(cfg: TrainConfig) -> NetConfig:
 
 
 def _level_widths(ch: tuple, n_levels: int, name: str) -> tuple[int, ...]:
+  """``ch`` when it holds ``n_levels`` positive integer widths; else a ValueError naming ``name``."""
   if len(ch) != n_levels or not all(isinstance(c, int) and c >= 1 for c in ch):
     raise ValueError(f"{name} must be {n_levels} positive widths, full resolution first; got {ch}")
   return ch

@@ -79,8 +79,9 @@ def test_recon_train_rejects_a_negative_support_radius(tmp_path, capsys):
   assert "--off-centre-input needs --max-cell-offset" in capsys.readouterr().err
   assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,32,x,224"]) == 2
   assert "--channels must be comma-separated integers" in capsys.readouterr().err
-  assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,0,96,224"]) == 2
-  assert "--channels must be positive widths" in capsys.readouterr().err
+  zero_width = ["--channels", "16,0,96,224", "--out", str(tmp_path / "r")]
+  assert main(["recon", "train", "--data", str(tmp_path), *zero_width]) == 2
+  assert "channels must be 4 positive widths" in capsys.readouterr().err
   assert main(["recon", "train", "--data", str(tmp_path), "--decoder-channels", "32,a"]) == 2
   assert "--decoder-channels must be comma-separated integers" in capsys.readouterr().err
   out = tmp_path / "run"

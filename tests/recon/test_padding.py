@@ -132,8 +132,10 @@ def test_a_resize_whose_sizes_do_not_come_from_its_own_input_is_left_alone():
   assert counts == {"resizes_with_scales": 0, "nodes_dropped": 0} and len(model.graph.node) == 3
 
 
-@pytest.mark.parametrize("model,widths", [("egau", {}), ("baseline", {}),
-                                          ("egau", {"channels": (12, 20, 36, 52), "decoder_channels": (24, 20, 36, 52)})])
+PER_LEVEL_WIDTHS = {"channels": (12, 20, 36, 52), "decoder_channels": (24, 20, 36, 52)}
+
+
+@pytest.mark.parametrize("model,widths", [("egau", {}), ("baseline", {}), ("egau", PER_LEVEL_WIDTHS)])
 def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_multiple_of_16(
     synthetic_data, train_and_export, tmp_path, model, widths):
   ckpt, padded_path = train_and_export(synthetic_data, tmp_path, model=model, **widths)
