@@ -18,6 +18,9 @@ CELL_ARRAY_SHAPES = {**CELL_INPUT_SHAPES, "ray_ceiling": (2, 2)}
 ``kernels.NO_CEILING`` where none, also in invalid cells), which a network reads only through its
 ceiling rule (``NetConfig.ceiling_margin``)."""
 
+MAP_FLAGS = {"sub_cells": "cell_quadrants", "ray_ceiling": "ray_ceilings"}
+"""The ``RollingMapCfg`` flag (off by default) that makes the rolling map give each of these arrays."""
+
 KEPT_IN_INVALID_CELLS = ("ray_ceiling",)
 """Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return);
 the others hold 0 there."""

@@ -23,7 +23,7 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_ARRAY_SHAPES, LocalMap, network_cell_inputs
+from omnistair.perception.local_map import CELL_ARRAY_SHAPES, MAP_FLAGS, LocalMap, network_cell_inputs
 from omnistair.perception.rolling_map import RollingMapCfg
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
@@ -140,7 +140,7 @@ class ReconRunner:
   @staticmethod
   def _check_cell_input(name: str, x, map_shape: tuple[int, ...]) -> np.ndarray:
     if x is None:
-      flag = {"sub_cells": "cell_quadrants", "ray_ceiling": "ray_ceilings"}.get(name)
+      flag = MAP_FLAGS.get(name)
       hint = f"; RollingMapCfg({flag}=True) makes the rolling map give it" if flag else ""
       raise ReconInputError(f"this model takes the cell input {name!r} (LocalMap.info[{name!r}] of the rolling "
                             f"map); none was given{hint}")
@@ -173,9 +173,8 @@ class ReconRunner:
 
   def map_cfg(self, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:
     """``cfg`` with the quadrant pass on only if this model takes ``sub_cells``, the ray pass only if it takes
-    ``ray_ceiling``."""
-    return dataclasses.replace(cfg, cell_quadrants="sub_cells" in self.cell_inputs,
-                               ray_ceilings="ray_ceiling" in self.cell_inputs)
+    ``ray_ceiling`` (:data:`~omnistair.perception.local_map.MAP_FLAGS`)."""
+    return dataclasses.replace(cfg, **{flag: name in self.cell_inputs for name, flag in MAP_FLAGS.items()})
 
   def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
     """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map (its

@@ -298,3 +298,10 @@ def test_shipped_models_load_and_beat_telea_on_real_frames(name, params, real_fr
 
 def test_default_runner_is_the_shipped_full_model():
   assert ReconRunner().path == SHIPPED_MODEL and SHIPPED_MODEL.stat().st_size < 15e6
+
+
+def test_every_map_flag_is_an_off_by_default_rolling_map_option_for_a_known_cell_array():
+  from omnistair.perception.local_map import CELL_ARRAY_SHAPES, MAP_FLAGS
+
+  assert set(MAP_FLAGS) <= set(CELL_ARRAY_SHAPES)
+  assert all(getattr(RollingMapCfg(), flag) is False for flag in MAP_FLAGS.values())
