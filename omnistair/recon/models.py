@@ -132,15 +132,20 @@ class NetConfig:
     return network_cell_inputs(self.cell_inputs, self.max_cell_offset, self.ceiling_margin)
 
 
+def doubling_widths(width: int) -> tuple[int, ...]:
+  """Level widths (w, 2w, 4w, 8w), full resolution first: the width doubles at each 2 x 2 pooling."""
+  return (width, 2 * width, 4 * width, 8 * width)
+
+
 def egau_config(width: int = 26, **kw) -> NetConfig:
   """EGAU with encoder/decoder widths (w, 2w, 4w, 8w); w = 26 is the paper's size (~2.76 M params)."""
-  ch = (width, 2 * width, 4 * width, 8 * width)
+  ch = doubling_widths(width)
   return NetConfig(model="egau", encoder_channels=ch, decoder_channels=ch, **kw)
 
 
 def baseline_config(width: int = 30, **kw) -> NetConfig:
   """Late-branching U-Net with widths (w, 2w, 4w, 8w); w = 30 matches EGAU(26) within 10 %."""
-  ch = (width, 2 * width, 4 * width, 8 * width)
+  ch = doubling_widths(width)
   return NetConfig(model="baseline", encoder_channels=ch, decoder_channels=ch, head_channels=width, **kw)
 
 

@@ -27,7 +27,8 @@ from omnistair.grid import GRID
 from omnistair.perception.metrics import map_metrics
 from omnistair.recon.dataset import FrameArrays, load_splits
 from omnistair.recon.losses import LOSS_TERMS, LossConfig, region_loss
-from omnistair.recon.models import NetConfig, build_model, count_parameters, default_config, mirror_cell_input
+from omnistair.recon.models import (NetConfig, build_model, count_parameters, default_config, doubling_widths,
+                                     mirror_cell_input)
 
 CKPT_FORMAT = "omnistair-recon-checkpoint"
 CKPT_VERSION = 1
@@ -92,8 +93,7 @@ def net_config_for(cfg: TrainConfig) -> NetConfig:
                             off_centre_input=cfg.off_centre_input, ceiling_margin=cfg.ceiling_margin)
   n_levels = len(net.encoder_channels)
   if cfg.width is not None or cfg.channels is not None:
-    w = cfg.width
-    ch = _level_widths(tuple(cfg.channels) if cfg.channels is not None else (w, 2 * w, 4 * w, 8 * w), n_levels,
+    ch = _level_widths(tuple(cfg.channels) if cfg.channels is not None else doubling_widths(cfg.width), n_levels,
                        "channels")
     net = dataclasses.replace(net, encoder_channels=ch, decoder_channels=ch,
                               head_channels=ch[0] if net.model == "baseline" else net.head_channels)
