@@ -21,9 +21,9 @@ ceiling rule (``NetConfig.ceiling_margin``)."""
 MAP_FLAGS = {"sub_cells": "cell_quadrants", "ray_ceiling": "ray_ceilings"}
 """The ``RollingMapCfg`` flag (off by default) that makes the rolling map give each of these arrays."""
 
-KEPT_IN_INVALID_CELLS = ("ray_ceiling",)
-"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return);
-the others hold 0 there."""
+KEPT_IN_INVALID_CELLS = {"ray_ceiling": "cells no ray passed over must hold NO_CEILING (100 m)"}
+"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return),
+with what they hold where there is nothing to say; the others hold 0 in invalid cells."""
 
 
 def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None,
