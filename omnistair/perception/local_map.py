@@ -8,22 +8,45 @@ import numpy as np
 
 from omnistair.grid import GRID
 
-CELL_INPUT_SHAPES = {"height_range": (), "cell_offset": (2,), "sub_cells": (2, 2, 2)}
-"""Per-cell arrays of a rolling-map ``LocalMap.info`` that a reconstruction network may take, with
-their shapes after [NX, NY]: ``height_range`` (m), ``cell_offset`` (cells) and ``sub_cells`` (per
-2 x 2 quadrant [x half, y half]: height minus the cell's (m), holds points 0/1); 0 in invalid cells."""
-CELL_ARRAY_SHAPES = {**CELL_INPUT_SHAPES, "ray_ceiling": (2, 2)}
-"""Every per-cell array a rolling map may give and a dataset may store: the network inputs and
-``ray_ceiling`` (per quadrant, the lowest height a ray passed over it at, in the foot frame (m);
-``kernels.NO_CEILING`` where none, also in invalid cells), which a network reads only through its
-ceiling rule (``NetConfig.ceiling_margin``)."""
+@dataclass(frozen=True)
+class CellArray:
+  """One per-cell array a rolling map may give (``LocalMap.info[name]``) and a dataset may store."""
+  shape: tuple[int, ...]
+  """Its shape after [NX, NY]."""
+  holds: str
+  """What it holds, in words (the ONNX input metadata)."""
+  network_input: bool = True
+  """A network may take it as an input channel; otherwise it reads it only through a rule."""
+  map_flag: str | None = None
+  """The ``RollingMapCfg`` flag (off by default) that makes the rolling map give it; None: always given."""
+  unmeasured: str = "invalid cells must hold 0"
+  """What it holds where there is nothing to say."""
+  y_half_axis: int | None = None
+  """The axis (of ``shape``) that splits each cell into its right and left halves (swapped in a mirrored map)."""
+  xy_vector: bool = False
+  """Its last axis is an (x, y) vector in the map frame (y flips sign in a mirrored map)."""
 
-MAP_FLAGS = {"sub_cells": "cell_quadrants", "ray_ceiling": "ray_ceilings"}
+
+CELL_ARRAYS = {
+  "height_range": CellArray((), "height range of the returns the cell's statistic was taken over (m)"),
+  "cell_offset": CellArray((2,), "xy centroid of the chosen returns relative to the cell centre (cells)",
+                           xy_vector=True),
+  "sub_cells": CellArray((2, 2, 2), "per 2 x 2 quadrant [x half, y half]: height minus the cell's (m), holds "
+                         "points 0/1", map_flag="cell_quadrants", y_half_axis=1),
+  "ray_ceiling": CellArray((2, 2), "per quadrant [x half, y half], the lowest height a ray passed over it at, in "
+                           "the foot frame (m)", network_input=False, map_flag="ray_ceilings", y_half_axis=1,
+                           unmeasured="cells no ray passed over must hold NO_CEILING (100 m)"),
+}
+"""Every per-cell array a rolling map may give; ``ray_ceiling`` (``kernels.NO_CEILING`` where no ray passed, also
+in invalid cells) is read by a network only through its ceiling rule (``NetConfig.ceiling_margin``)."""
+
+CELL_ARRAY_SHAPES = {n: a.shape for n, a in CELL_ARRAYS.items()}
+CELL_INPUT_SHAPES = {n: a.shape for n, a in CELL_ARRAYS.items() if a.network_input}
+"""The per-cell arrays a reconstruction network may take as input channels, with their shapes after [NX, NY]."""
+MAP_FLAGS = {n: a.map_flag for n, a in CELL_ARRAYS.items() if a.map_flag}
 """The ``RollingMapCfg`` flag (off by default) that makes the rolling map give each of these arrays."""
-
-KEPT_IN_INVALID_CELLS = {"ray_ceiling": "cells no ray passed over must hold NO_CEILING (100 m)"}
-"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return),
-with what they hold where there is nothing to say; the others hold 0 in invalid cells."""
+KEPT_IN_INVALID_CELLS = {n: a.unmeasured for n, a in CELL_ARRAYS.items() if a.unmeasured != CellArray.unmeasured}
+"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return)."""
 
 
 def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None,

@@ -23,7 +23,7 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
-from omnistair.perception.local_map import (CELL_ARRAY_SHAPES, KEPT_IN_INVALID_CELLS, MAP_FLAGS, LocalMap,
+from omnistair.perception.local_map import (CELL_ARRAY_SHAPES, CELL_ARRAYS, MAP_FLAGS, LocalMap,
                                             network_cell_inputs)
 from omnistair.perception.rolling_map import RollingMapCfg
 
@@ -154,8 +154,8 @@ class ReconRunner:
       raise ReconInputError(f"cell input {name!r} dtype must be float32 (or float64), got {a.dtype}")
     bad = ~np.isfinite(a)
     if bad.any():
-      fill = KEPT_IN_INVALID_CELLS.get(name, "invalid cells must hold 0")
-      raise ReconInputError(f"cell input {name!r} contains {int(bad.sum())} NaN/inf values; {fill}")
+      raise ReconInputError(f"cell input {name!r} contains {int(bad.sum())} NaN/inf values; "
+                            f"{CELL_ARRAYS[name].unmeasured}")
     a = np.ascontiguousarray(a, dtype=np.float32)
     return a[None] if len(map_shape) == 2 else a
 

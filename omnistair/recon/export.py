@@ -12,7 +12,7 @@ from torch import nn
 
 from omnistair import __version__
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_ARRAY_SHAPES, zero_cell_inputs
+from omnistair.perception.local_map import CELL_ARRAYS, zero_cell_inputs
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
 from omnistair.recon.padding import PADDING_KEY, pad_for_cpu, save_onnx, simplify_resizes
@@ -32,6 +32,12 @@ class ExportWrapper(nn.Module):
     return h, torch.sigmoid(logit)
 
 
+def _cell_input_doc(name: str) -> str:
+  """One cell input of the ONNX file, for its metadata: name, dtype, shape, what it holds."""
+  a = CELL_ARRAYS[name]
+  return f"; {name} float32 [B,28,20{''.join(f',{d}' for d in a.shape)}] (LocalMap.info: {a.holds}; {a.unmeasured})"
+
+
 def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
   net = ck["net_config"]
   tc = ck.get("train_config", {})
@@ -47,9 +53,7 @@ def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
       "height_output": ("valid * height + height_scale * net" if net["residual_input"] else "height_scale * net"),
       "height_scale": net["height_scale"], "residual_input": net["residual_input"]}),
     "omnistair.inputs": "sparse_height float32 [B,28,20] m (0 where invalid); invalid bool [B,28,20]"
-                        + "".join(f"; {c} float32 [B,28,20{''.join(f',{d}' for d in CELL_ARRAY_SHAPES[c])}] "
-                                  + ("(LocalMap.info, 100 m where no ray passed)" if c == "ray_ceiling" else
-                                     "(LocalMap.info, 0 where invalid)") for c in model.cfg.runtime_inputs),
+                        + "".join(_cell_input_doc(c) for c in model.cfg.runtime_inputs),
     "omnistair.outputs": "height float32 [B,28,20] m; edge_prob float32 [B,28,20] (sigmoid of the edge logit)",
     "omnistair.net_config": json.dumps(net),
     "omnistair.params": str(count_parameters(model)),

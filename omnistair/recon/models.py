@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_INPUT_SHAPES, network_cell_inputs, zero_cell_inputs
+from omnistair.perception.local_map import CELL_ARRAYS, CELL_INPUT_SHAPES, network_cell_inputs, zero_cell_inputs
 
 MODEL_NAMES = ("egau", "baseline")
 CELL_INPUTS = {name: math.prod(shape) for name, shape in CELL_INPUT_SHAPES.items()}
@@ -327,14 +327,11 @@ class LateBranchUNet(_ReconNet):
 
 def mirror_cell_input(name: str, x: torch.Tensor) -> torch.Tensor:
   """A cell input [B, NX, NY, ...] of the left-right mirrored map (y -> -y: an offset's y flips sign,
-  a cell's left and right quadrants swap)."""
-  if name == "cell_offset":
-    return x.flip(-2) * x.new_tensor([1.0, -1.0])
-  if name == "sub_cells":
-    return x.flip(-4, -2)  # [B, NX, NY, 2 (x half), 2 (y half), 2]
-  if name == "ray_ceiling":
-    return x.flip(-3, -1)  # [B, NX, NY, 2 (x half), 2 (y half)]
-  return x.flip(-1)
+  a cell's left and right quadrants swap; ``CellArray.y_half_axis`` / ``xy_vector``)."""
+  a = CELL_ARRAYS[name]
+  k = len(a.shape)
+  x = x.flip((-1 - k,) + (() if a.y_half_axis is None else (a.y_half_axis - k,)))  # NY, then the y halves
+  return x * x.new_tensor([1.0, -1.0]) if a.xy_vector else x
 
 
 def build_model(cfg: NetConfig) -> _ReconNet:

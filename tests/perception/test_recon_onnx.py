@@ -194,6 +194,8 @@ def test_a_model_marking_cells_above_the_rays_exports_at_parity_and_asks_for_the
   th, te = predict(model, raw, inv, {"ray_ceiling": ceil})
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("ray_ceiling",) and r.map_cfg().ray_ceilings and not r.map_cfg().cell_quadrants
+  assert "; ray_ceiling float32 [B,28,20,2,2] (LocalMap.info: per quadrant" in r.metadata["omnistair.inputs"]
+  assert r.metadata["omnistair.inputs"].endswith("cells no ray passed over must hold NO_CEILING (100 m))")
   out = r.run(raw, inv, {"ray_ceiling": ceil})
   assert np.abs(out.height - th).max() <= 1e-4 and np.abs(out.edge_prob - te).max() <= 1e-4
   with pytest.raises(ReconInputError, match=r"'ray_ceiling'.*RollingMapCfg\(ray_ceilings=True\)"):

@@ -127,6 +127,22 @@ def test_mirroring_a_cell_input_flips_y_the_offsets_y_sign_and_the_quadrants_sid
   sub[0, 3, 0, 1, 0] = torch.tensor([0.15, 1.0])  # the rightmost cell of row 3: its front-right quadrant
   ms = mirror_cell_input("sub_cells", sub)
   assert torch.equal(ms[0, 3, NY - 1, 1, 1], torch.tensor([0.15, 1.0])) and float(ms.sum()) == pytest.approx(1.15)
+  ceiling = torch.full((1, NX, NY, 2, 2), 100.0)
+  ceiling[0, 3, 0, 1, 0] = 0.3  # the rightmost cell of row 3: its front-right quadrant
+  mc = mirror_cell_input("ray_ceiling", ceiling)
+  assert mc[0, 3, NY - 1, 1, 1] == pytest.approx(0.3) and int((mc < 100).sum()) == 1
+
+
+def test_mirroring_every_cell_array_twice_gives_it_back():
+  from omnistair.perception.local_map import CELL_ARRAYS
+  from omnistair.recon.models import mirror_cell_input
+
+  g = torch.Generator().manual_seed(0)
+  for name, a in CELL_ARRAYS.items():
+    x = torch.rand((2, NX, NY) + a.shape, generator=g)
+    m = mirror_cell_input(name, x)
+    assert m.shape == x.shape and not torch.equal(m, x), name
+    assert torch.equal(mirror_cell_input(name, m), x), name
 
 
 def _off_centre_case():
