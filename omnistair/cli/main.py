@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "recon quantize": ("omnistair.cli.recon:quantize", "int8 copy of an ONNX model, calibrated on training frames"),
   "recon ablation": ("omnistair.cli.recon:ablation", "the five rows of Table II"),
   "recon compare": ("omnistair.cli.recon:compare", "paired terrain bootstrap of models' Table II metrics"),
+  "recon curves": ("omnistair.cli.recon:curves", "validation curves of training runs side by side"),
   "recon cells": ("omnistair.cli.recon:cells", "how well each cell input marks edge cells read on the wrong tread"),
   "loco train": ("omnistair.cli.loco:train", "PPO training of a stair task"),
   "loco eval": ("omnistair.cli.loco:evaluate", "safe stepping rate and velocity tracking"),

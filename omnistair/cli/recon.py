@@ -1,4 +1,4 @@
-"""`omnistair recon train|eval|export|ablation` and `omnistair bench recon`."""
+"""`omnistair recon train|eval|compare|curves|export|ablation|...` and `omnistair bench recon`."""
 
 from __future__ import annotations
 
@@ -265,6 +265,36 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
     print(_json.dumps(result, indent=1))
   else:
     print(comparison_markdown(result, TABLE2_SCALE, title=f"{data} {split}: {len(fr)} frames, Table II units"))
+  return 0
+
+
+def curves(checkpoints: str, labels: str | None = None, every: int = 1000, json: bool = False) -> int:
+  """Validation curves of training runs side by side (the scores ``recon train`` keeps in each
+  checkpoint), each run against the first at the same step: does a lead grow or shrink with training?
+
+  Args:
+    checkpoints: comma-separated checkpoints (last.pt); ``RUN/last.pt#ema`` for the weight average's
+      scores. The first is the reference.
+    labels: comma-separated names of the runs (default: the paths).
+    every: show the steps that are multiples of this (and each run's last step).
+    json: print JSON ({label: {step: {metric: value in m or m^2}}}) instead of Markdown.
+  """
+  from omnistair.recon.curves import curves_markdown, validation_curve
+  from omnistair.recon.train import CheckpointError
+
+  paths = list(comma_list(checkpoints))
+  names = paths if labels is None else [x.strip() for x in labels.split(",")]
+  if not paths or len(names) != len(paths) or len(set(names)) != len(names):
+    print(f"omnistair recon curves: need one or more checkpoints and as many distinct labels; got "
+          f"{len(paths)} checkpoints, labels {names}", file=sys.stderr)
+    return 2
+  try:
+    got = {n: validation_curve(p) for n, p in zip(names, paths)}
+    text = _json.dumps(got, indent=1) if json else curves_markdown(got, every)
+  except (CheckpointError, ValueError) as e:
+    print(f"omnistair recon curves: {e}", file=sys.stderr)
+    return 2
+  print(text)
   return 0
 
 

@@ -224,6 +224,8 @@ def squared_error_breakdown(pred: np.ndarray, gt: np.ndarray, invalid: np.ndarra
 
 TABLE2_SCALE = {"g_mse": 1e-4, "e_mae": 1e-2, "f_mae": 1e-3, "f_rgh": 1e-2}
 """Units of Table II: G-MSE x1e-4 m^2, E-MAE x1e-2 m, F-MAE x1e-3 m, F-Rgh x1e-2."""
+TABLE2_TITLES = {"g_mse": "G-MSE (x1e-4)", "e_mae": "E-MAE (x1e-2)", "f_mae": "F-MAE (x1e-3)", "f_rgh": "F-Rgh (x1e-2)"}
+"""Column titles of Table II's metrics in its units."""
 
 
 def in_table2_units(m: dict[str, float]) -> dict[str, float]:

@@ -13,8 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-from omnistair.perception.metrics import (TABLE2_SCALE, edge_error_breakdown, in_table2_units, map_metrics,
-                                         squared_error_breakdown)
+from omnistair.perception.metrics import (TABLE2_SCALE, TABLE2_TITLES, edge_error_breakdown, in_table2_units,
+                                         map_metrics, squared_error_breakdown)
 from omnistair.recon.compare import group_sums
 from omnistair.recon.dataset import FrameArrays, load_split, read_meta, terrain_families
 from omnistair.recon.references import raw_metrics, telea_inpaint
@@ -235,7 +235,7 @@ def markdown_table(rows: dict[str, dict[str, float]], title: str = "", loss_mark
   """Rows (SI metrics) in Table II units as Markdown; ``loss_marks`` adds the paper's L_r / L_s / L_g
   columns; ``spread`` (per row, already in Table II units) prints each value as ``mean +- spread``."""
   head = "| Net |" + (" L_r | L_s | L_g |" if loss_marks else "") + \
-         " G-MSE (x1e-4) | E-MAE (x1e-2) | F-MAE (x1e-3) | F-Rgh (x1e-2) |" + (" coverage |" if coverage else "")
+         "".join(f" {TABLE2_TITLES[k]} |" for k in METRIC_KEYS) + (" coverage |" if coverage else "")
   sep = "|" + "---|" * (head.count("|") - 1)
   lines = ([f"**{title}**", ""] if title else []) + [head, sep]
   for name, m in rows.items():

@@ -204,8 +204,8 @@ EMA_SUFFIX = "#ema"
 """Checkpoint path suffix that selects the weight average instead of the trained weights."""
 
 
-def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, dict]:
-  """(model in eval mode, checkpoint dict); ``RUN/last.pt#ema`` loads the weight average.
+def read_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[dict, bool]:
+  """(checkpoint dict, whether ``path`` asks for the weight average: ``RUN/last.pt#ema``), no model built.
 
   CheckpointError names what is wrong."""
   use_ema = str(path).endswith(EMA_SUFFIX)
@@ -220,11 +220,20 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
     raise CheckpointError(f"{path}: not an omnistair reconstruction checkpoint (format field missing)")
   if use_ema and not isinstance(ck.get("ema"), dict):
     raise CheckpointError(f"{path}: has no weight average (#ema); train with ema_decay (--ema-decay) to keep one")
+  return ck, use_ema
+
+
+def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, dict]:
+  """(model in eval mode, checkpoint dict); ``RUN/last.pt#ema`` loads the weight average.
+
+  CheckpointError names what is wrong."""
+  ck, use_ema = read_checkpoint(path, device)
   try:
     model = build_model(_net_config_from(ck["net_config"]))
     model.load_state_dict(ck["ema"]["state"] if use_ema else ck["model"])
   except (KeyError, TypeError, RuntimeError, ValueError) as e:
-    raise CheckpointError(f"{path}: checkpoint does not match its network config ({str(e)[:300]})") from e
+    raise CheckpointError(f"{str(path).removesuffix(EMA_SUFFIX)}: checkpoint does not match its network config "
+                          f"({str(e)[:300]})") from e
   model.to(device).eval()
   return model, ck
 
