@@ -8,6 +8,7 @@ import numpy as np
 
 from omnistair.grid import GRID
 
+
 @dataclass(frozen=True)
 class CellArray:
   """One per-cell array a rolling map may give (``LocalMap.info[name]``) and a dataset may store."""
