@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from omnistair.perception.metrics import METRIC_PARTS, metric_sums, metrics_from_sums
+from omnistair.perception.metrics import METRIC_PARTS, TABLE2_SCALE, TABLE2_TITLES, metric_sums, metrics_from_sums
 from omnistair.recon.dataset import FrameArrays, dataset_dirs, load_split
 
 METRICS = tuple(METRIC_PARTS)
@@ -95,7 +95,8 @@ def comparison_markdown(result: dict, scale: dict[str, float], title: str = "") 
   """Point metrics (divided by ``scale``) and relative changes with intervals, one row per model."""
   names = list(result["metrics"])
   pct = int(round(100 * result["level"]))
-  head = "| model | " + " | ".join(METRICS) + " |"
+  titles = [TABLE2_TITLES[k] if scale == TABLE2_SCALE else k for k in METRICS]  # titles carry Table II's units
+  head = "| model | " + " | ".join(titles) + " |"
   lines = ([f"**{title}**", ""] if title else []) + [head, "|" + "---|" * (len(METRICS) + 1)]
   for n in names:
     cells = []
