@@ -224,6 +224,18 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
   return 0
 
 
+def _labelled(command: str, items: str, labels: str | None, least: int, what: str) -> dict[str, str] | None:
+  """{label: path} of the comma-separated ``items`` named by ``labels`` (default: the paths); None, with the
+  error printed, unless there are ``least`` (1 or 2) or more of them and as many distinct labels."""
+  paths = list(comma_list(items))
+  names = paths if labels is None else [x.strip() for x in labels.split(",")]
+  if len(paths) < least or len(names) != len(paths) or len(set(names)) != len(names):
+    print(f"omnistair {command}: need {('one', 'two')[least - 1]} or more {what} and as many distinct labels; "
+          f"got {len(paths)} {what}, labels {names}", file=sys.stderr)
+    return None
+  return dict(zip(names, paths))
+
+
 def compare(data: str, models: str, labels: str | None = None, split: str = "test", max_frames: int | None = None,
             resamples: int = 2000, seed: int = 0, json: bool = False) -> int:
   """Score several models on the same frames; relative change of each against the first with a paired
@@ -240,20 +252,17 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
     seed: seed of the resampling.
     json: print JSON instead of Markdown.
   """
-  from omnistair.perception.metrics import TABLE2_SCALE
+  from omnistair.perception.metrics import TABLE2_SCALE, TABLE2_TITLES
   from omnistair.recon.compare import comparison_markdown, group_sums, load_scored_frames, paired_bootstrap
   from omnistair.recon.evaluate import model_predictor
 
-  paths = list(comma_list(models))
-  names = paths if labels is None else [x.strip() for x in labels.split(",")]
-  if len(paths) < 2 or len(names) != len(paths) or len(set(names)) != len(names):
-    print(f"omnistair recon compare: need two or more models and as many distinct labels; got {len(paths)} "
-          f"models, labels {names}", file=sys.stderr)
+  named = _labelled("recon compare", models, labels, 2, "models")
+  if named is None:
     return 2
   try:
     fr, groups = load_scored_frames(data, split, max_frames)
     sums = {}
-    for name, path in zip(names, paths):
+    for name, path in named.items():
       pred = model_predictor(path)
       sums[name] = group_sums(pred(fr.raw, fr.invalid, fr.cell_inputs())[0], fr.gt, groups)
     result = paired_bootstrap(sums, resamples=resamples, seed=seed)
@@ -264,7 +273,8 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
   if json:
     print(_json.dumps(result, indent=1))
   else:
-    print(comparison_markdown(result, TABLE2_SCALE, title=f"{data} {split}: {len(fr)} frames, Table II units"))
+    print(comparison_markdown(result, TABLE2_SCALE, TABLE2_TITLES,
+                              title=f"{data} {split}: {len(fr)} frames, Table II units"))
   return 0
 
 
@@ -282,14 +292,11 @@ def curves(checkpoints: str, labels: str | None = None, every: int = 1000, json:
   from omnistair.recon.curves import curves_markdown, validation_curve
   from omnistair.recon.train import CheckpointError
 
-  paths = list(comma_list(checkpoints))
-  names = paths if labels is None else [x.strip() for x in labels.split(",")]
-  if not paths or len(names) != len(paths) or len(set(names)) != len(names):
-    print(f"omnistair recon curves: need one or more checkpoints and as many distinct labels; got "
-          f"{len(paths)} checkpoints, labels {names}", file=sys.stderr)
+  named = _labelled("recon curves", checkpoints, labels, 1, "checkpoints")
+  if named is None:
     return 2
   try:
-    got = {n: validation_curve(p) for n, p in zip(names, paths)}
+    got = {n: validation_curve(p) for n, p in named.items()}
     text = _json.dumps(got, indent=1) if json else curves_markdown(got, every)
   except (CheckpointError, ValueError) as e:
     print(f"omnistair recon curves: {e}", file=sys.stderr)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from omnistair.perception.metrics import METRIC_PARTS, TABLE2_SCALE, TABLE2_TITLES, metric_sums, metrics_from_sums
+from omnistair.perception.metrics import METRIC_PARTS, metric_sums, metrics_from_sums
 from omnistair.recon.dataset import FrameArrays, dataset_dirs, load_split
 
 METRICS = tuple(METRIC_PARTS)
@@ -91,12 +91,13 @@ def paired_bootstrap(sums: dict[str, dict[str, np.ndarray]], resamples: int = 20
           "metrics": point, "against_reference": against}
 
 
-def comparison_markdown(result: dict, scale: dict[str, float], title: str = "") -> str:
-  """Point metrics (divided by ``scale``) and relative changes with intervals, one row per model."""
+def comparison_markdown(result: dict, scale: dict[str, float], titles: dict[str, str] | None = None,
+                        title: str = "") -> str:
+  """Point metrics (divided by ``scale``) and relative changes with intervals, one row per model; columns
+  headed by ``titles`` (the metric keys when None)."""
   names = list(result["metrics"])
   pct = int(round(100 * result["level"]))
-  titles = [TABLE2_TITLES[k] if scale == TABLE2_SCALE else k for k in METRICS]  # titles carry Table II's units
-  head = "| model | " + " | ".join(titles) + " |"
+  head = "| model | " + " | ".join((titles or {}).get(k, k) for k in METRICS) + " |"
   lines = ([f"**{title}**", ""] if title else []) + [head, "|" + "---|" * (len(METRICS) + 1)]
   for n in names:
     cells = []

@@ -54,9 +54,9 @@ def test_a_uniformly_better_model_is_lower_in_every_resample():
   md = comparison_markdown(res, {k: 1e-4 for k in res["metrics"]["ref"]})
   assert "-75.0 % [-75.0, -75.0], lower in 100 %" in md and "6 terrains" in md
   assert md.splitlines()[0] == "| model | g_mse | e_mae | f_mae | f_rgh |"  # other units: the keys, no titles
-  from omnistair.perception.metrics import TABLE2_SCALE
+  from omnistair.perception.metrics import TABLE2_SCALE, TABLE2_TITLES
 
-  table2 = comparison_markdown(res, TABLE2_SCALE)
+  table2 = comparison_markdown(res, TABLE2_SCALE, TABLE2_TITLES)
   assert table2.splitlines()[0] == "| model | G-MSE (x1e-4) | E-MAE (x1e-2) | F-MAE (x1e-3) | F-Rgh (x1e-2) |"
 
 
