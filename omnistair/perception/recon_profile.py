@@ -1,11 +1,12 @@
 """Where a reconstruction ONNX file spends its time: onnxruntime's own per-node profile, one thread.
 
 The kernel time of every node is summed per op type and, for the convolutions, per output resolution
-(28 x 20, 14 x 10, 7 x 5, 4 x 3), with the multiply-adds and weights of those convolutions as onnxruntime
-runs them (its blocked kernels widen a 1-channel head to the SIMD block), so the rate
-of each level shows whether it is bound by arithmetic or by streaming its weights (an int8 model's
-convolutions give only their time: their weights are prepacked out of the profile). Profiling adds a
-little time to every node; compare levels with each other, not with ``bench recon``'s latency.
+(28 x 20, 14 x 10, 7 x 5, 4 x 3). Each level's convolutions, multiply-adds and weights are those of the
+ONNX graph (:func:`conv_levels`), not of the shapes onnxruntime profiles: its blocked kernels widen
+a channel count to their SIMD block (a 1-channel head to 8 outputs with AVX2, to 16 with AVX-512), so
+the profiled shapes depend on the CPU and the graph's do not. The rate of each level (graph
+multiply-adds per second) shows whether it is bound by arithmetic or by streaming its weights. Profiling
+adds a little time to every node; compare levels with each other, not with ``bench recon``'s latency.
 """
 
 from __future__ import annotations
@@ -41,54 +42,78 @@ def random_inputs(cell_inputs: tuple[str, ...], frames: int | None = None,
   return h, inv, zero_cell_inputs(cell_inputs, (frames,))
 
 
-def _dims(shapes: list[dict]) -> list[list[int]]:
-  return [next(iter(s.values())) for s in shapes]
+def conv_levels(proto) -> dict[tuple[int, int], dict] | None:
+  """Per output size (H, W): the convolutions of one frame (batch 1) of an ONNX model, their multiply-adds
+  and weights as the graph states them (zero channels included, an int8 model's weights read through
+  their DequantizeLinear); None when a convolution's output size or weight is unknown (shapes are inferred
+  first)."""
+  import onnx
+
+  proto = onnx.shape_inference.infer_shapes(proto)
+  sizes = {}
+  for v in list(proto.graph.value_info) + list(proto.graph.output):
+    dims = v.type.tensor_type.shape.dim
+    if len(dims) == 4 and all(d.HasField("dim_value") for d in dims[2:]):
+      sizes[v.name] = (dims[2].dim_value, dims[3].dim_value)
+  inits = {t.name: t for t in proto.graph.initializer}
+  dequantized = {n.output[0]: n.input[0] for n in proto.graph.node if n.op_type == "DequantizeLinear"}
+  levels: dict[tuple[int, int], dict] = {}
+  for node in proto.graph.node:
+    if node.op_type != "Conv":
+      continue
+    weight = dequantized.get(node.input[1], node.input[1])
+    if node.output[0] not in sizes or weight not in inits:
+      return None
+    size, n_weights = sizes[node.output[0]], math.prod(inits[weight].dims)
+    lv = levels.setdefault(size, {"nodes": 0, "macs": 0, "weights": 0})
+    lv["nodes"] += 1
+    lv["macs"] += size[0] * size[1] * n_weights
+    lv["weights"] += n_weights
+  return levels
 
 
-def _conv_work(op: str, args: dict) -> tuple[tuple[int, int], int | None, int | None]:
-  """(output H x W, multiply-adds, weights) of a conv node from its profiled shapes; an int8 QLinearConv
-  runs NHWC with its weights prepacked (not in the profile), so only its size is known."""
-  out = _dims(args["output_type_shape"])[0]
-  if op == "QLinearConv":
-    return (out[1], out[2]), None, None
-  weight = _dims(args["input_type_shape"])[1]  # [O, I, kh, kw]
-  return (out[2], out[3]), math.prod(out[1:]) * math.prod(weight[1:]), math.prod(weight)
+def _conv_size(op: str, args: dict) -> tuple[int, int]:
+  """Output H x W of a profiled conv node (an int8 QLinearConv runs NHWC, the float ones NCHW or NCHWc)."""
+  out = next(iter(args["output_type_shape"][0].values()))
+  return (out[1], out[2]) if op == "QLinearConv" else (out[2], out[3])
 
 
-def _add(a: int | None, b: int | None) -> int | None:
-  return None if a is None or b is None else a + b
-
-
-def summarize_profile(events: list[dict], warmup: int) -> dict:
-  """Per-run op and conv-level totals of onnxruntime profile ``events``, the first ``warmup`` runs left out."""
+def summarize_profile(events: list[dict], warmup: int, graph_levels: dict[tuple[int, int], dict] | None = None) -> dict:
+  """Per-run op and conv-level totals of onnxruntime profile ``events``, the first ``warmup`` runs left out;
+  each level's nodes, multiply-adds and weights come from ``graph_levels`` (:func:`conv_levels`; None
+  where unknown), its ``kernels`` (conv kernels run per run) and time from the profile."""
   runs = sorted((e for e in events if e.get("name") == "model_run"), key=lambda e: e["ts"])
   if len(runs) <= warmup:
     raise ValueError(f"the profile holds {len(runs)} runs, not more than the {warmup} warm-up runs")
   start, n = runs[warmup]["ts"], len(runs) - warmup
   ops: dict[str, float] = {}
-  levels: dict[tuple[int, int], dict] = {}
+  timed: dict[tuple[int, int], list[float]] = {}  # size -> [kernels, us] summed over the runs
   for e in events:
     if e.get("cat") != "Node" or not e["name"].endswith("_kernel_time") or e["ts"] < start:
       continue
     op = e["args"]["op_name"]
     ops[op] = ops.get(op, 0.0) + e["dur"] / n
     if op in CONV_OPS:
-      size, macs, weights = _conv_work(op, e["args"])
-      lv = levels.setdefault(size, {"size": list(size), "nodes": 0, "macs": 0, "weights": 0, "us_per_run": 0.0})
-      lv["us_per_run"] += e["dur"] / n
-      lv["nodes"] += 1
-      lv["macs"], lv["weights"] = _add(lv["macs"], macs), _add(lv["weights"], weights)
-  for lv in levels.values():
-    lv["nodes"], lv["macs"], lv["weights"] = (None if lv[k] is None else round(lv[k] / n)
-                                              for k in ("nodes", "macs", "weights"))
-    lv["gmacs_per_s"] = lv["macs"] / lv["us_per_run"] / 1e3 if lv["macs"] and lv["us_per_run"] > 0 else None
+      t = timed.setdefault(_conv_size(op, e["args"]), [0, 0.0])
+      t[0], t[1] = t[0] + 1, t[1] + e["dur"]
+  graph_levels = graph_levels or {}
+  levels = []
+  for size in set(timed) | set(graph_levels):
+    work = graph_levels.get(size, {})
+    kernels, us = timed.get(size, (0, 0.0))
+    macs = work.get("macs")
+    levels.append({"size": list(size), "nodes": work.get("nodes"), "kernels": round(kernels / n),
+                   "macs": macs, "weights": work.get("weights"), "us_per_run": us / n,
+                   "gmacs_per_s": macs / (us / n) / 1e3 if macs and us > 0 else None})
   return {"runs": n, "run_us_median": float(np.median([r["dur"] for r in runs[warmup:]])),
           "ops_us_per_run": dict(sorted(ops.items(), key=lambda kv: -kv[1])),
-          "conv_levels": sorted(levels.values(), key=lambda lv: -lv["size"][0] * lv["size"][1])}
+          "conv_levels": sorted(levels, key=lambda lv: -lv["size"][0] * lv["size"][1])}
 
 
 def profile_recon(path: str | Path | None = None, runs: int = 200, warmup: int = 20) -> dict:
   """Profile ``runs`` batch-1 runs of a reconstruction ONNX (default: the shipped one) on one thread."""
+  import onnx
+
   from omnistair.perception.recon_onnx import ReconRunner
 
   with tempfile.TemporaryDirectory() as tmp:
@@ -97,4 +122,4 @@ def profile_recon(path: str | Path | None = None, runs: int = 200, warmup: int =
     for _ in range(runs + warmup):
       runner.run(h, inv, cells)
     events = json.loads(Path(runner.session.end_profiling()).read_text())
-  return {"model": str(runner.path), **summarize_profile(events, warmup)}
+  return {"model": str(runner.path), **summarize_profile(events, warmup, conv_levels(onnx.load(str(runner.path))))}

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from omnistair.perception.recon_profile import conv_levels
+
 PASS_THROUGH = ("Relu", "MaxPool", "Resize")
 """Ops that keep the channel layout of their first input."""
 
@@ -236,21 +238,8 @@ def pad_for_cpu(proto, multiple: int = 16) -> tuple[object, dict[str, int]]:
 
 
 def conv_macs(proto) -> int | None:
-  """Multiply-adds of the convolutions of one frame (batch 1) of an ONNX model, zero channels included;
-  None when a convolution's output size or weight is unknown (shapes are inferred first)."""
-  import onnx
-
-  proto = onnx.shape_inference.infer_shapes(proto)
-  sizes = _static_dims(proto.graph, slice(2, 4))
-  inits = {t.name: t for t in proto.graph.initializer}
-  dequantized = {n.output[0]: n.input[0] for n in proto.graph.node if n.op_type == "DequantizeLinear"}
-  total = 0
-  for node in proto.graph.node:
-    if node.op_type != "Conv":
-      continue
-    weight = dequantized.get(node.input[1], node.input[1])  # an int8 model's weights pass a DequantizeLinear
-    if node.output[0] not in sizes or weight not in inits:
-      return None
-    h, w = sizes[node.output[0]]
-    total += h * w * int(np.prod(inits[weight].dims))
-  return total
+  """Multiply-adds of the convolutions of one frame (batch 1) of an ONNX model as its graph states them,
+  zero channels included (the sum of :func:`omnistair.perception.recon_profile.conv_levels`); None when a
+  convolution's output size or weight is unknown."""
+  levels = conv_levels(proto)
+  return None if levels is None else sum(lv["macs"] for lv in levels.values())

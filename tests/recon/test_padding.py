@@ -9,9 +9,8 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from omnistair.cli.main import main
-from omnistair.grid import GRID
 from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MODEL, ReconRunner
-from omnistair.perception.recon_profile import profile_recon
+from omnistair.perception.recon_profile import CONV_OPS, profile_recon
 from omnistair.recon.dataset import load_split
 from omnistair.recon.export import export_onnx
 from omnistair.recon.models import count_macs
@@ -177,7 +176,12 @@ def test_the_light_model_profile_covers_all_its_convolutions_on_the_four_levels(
   proto = onnx.load(str(SHIPPED_LIGHT_MODEL))
   levels = res["conv_levels"]
   assert [tuple(lv["size"]) for lv in levels] == [(28, 20), (14, 10), (7, 5), (4, 3)]
+  # the graph's convolutions and multiply-adds, the same on every CPU (onnxruntime's blocked kernels widen
+  # the 1-channel heads to their SIMD block, 8 outputs with AVX2 and 16 with AVX-512; that is not counted)
   assert sum(lv["nodes"] for lv in levels) == sum(n.op_type == "Conv" for n in proto.graph.node)
-  # as onnxruntime runs them: its blocked kernels widen each 1-channel head (16 inputs) to 16 outputs
-  assert sum(lv["macs"] for lv in levels) == conv_macs(proto) + 2 * 15 * 16 * GRID.nx * GRID.ny
-  assert res["runs"] == 5 and res["ops_us_per_run"]["Conv"] > 0
+  assert sum(lv["macs"] for lv in levels) == conv_macs(proto)
+  assert all(lv["kernels"] >= 1 and lv["us_per_run"] > 0 and lv["gmacs_per_s"] > 0 for lv in levels)
+  # every conv kernel's time lies in one of the levels (float sums of the same durations in another order)
+  conv_us = sum(us for op, us in res["ops_us_per_run"].items() if op in CONV_OPS)
+  assert sum(lv["us_per_run"] for lv in levels) == pytest.approx(conv_us, rel=1e-9)
+  assert res["runs"] == 5 and conv_us > 0
