@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from omnistair.tasks.heightfield import HeightField
@@ -134,6 +133,19 @@ def sobel_gradient(patch: torch.Tensor, spacing: float) -> tuple[torch.Tensor, t
   return gx / (8.0 * spacing), gy / (8.0 * spacing)
 
 
+def edge_points(gx: torch.Tensor, gy: torch.Tensor, threshold: float) -> torch.Tensor:
+  """Edge points e_i of Eq. (9), 0/1: cells whose Sobel magnitude exceeds ``threshold``; 2 x [...] -> [...].
+
+  Compares squares, ``gx * gx + gy * gy > threshold ** 2`` (the squared threshold rounded once to the
+  gradient's dtype), not ``sqrt(gx * gx + gy * gy) > threshold``: a multiply and an add are correctly
+  rounded IEEE operations and give the same bits on every CPU, while torch's CPU ``sqrt`` is not
+  correctly rounded on every instruction set (torch 2.13 on an AVX2 AMD EPYC gives 0.41999999 for
+  sqrt(0.1764f), whose correctly rounded root is 0.42000002), so a magnitude at the threshold could be an
+  edge on one CPU and not on another. The reference and the fused penalty both use this mask.
+  """
+  return (gx * gx + gy * gy > threshold * threshold).float()
+
+
 def edge_penalty(patch: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor,
                  cfg: UnsafeSteppingCfg) -> torch.Tensor:
   """r_edge of Eq. (9) per foot (<= 0); patch [B, F, P, Q] heights, foot_z [B, F], cmd_xy [B, 2] -> [B, F].
@@ -142,8 +154,7 @@ def edge_penalty(patch: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor
   heading, j to the left), so the command (base frame) and the patch share axes.
   """
   gx, gy = sobel_gradient(patch, cfg.patch_resolution)  # [B, F, P-2, Q-2]
-  mag = torch.sqrt(gx * gx + gy * gy)
-  edge = (mag > cfg.edge_threshold).float()  # [B, F, P-2, Q-2] edge points e_i
+  edge = edge_points(gx, gy, cfg.edge_threshold)  # [B, F, P-2, Q-2]
   coords = patch_offsets(cfg, patch.device)[1:-1, 1:-1]  # [P-2, Q-2, 2]
   return _edge_from_points(patch, gx, gy, edge, coords, foot_z, cmd_xy, cfg)
 
@@ -193,30 +204,14 @@ def unsafe_stepping_penalty(hf: HeightField, foot_xy: torch.Tensor, foot_z: torc
   return r_safe, r_colli, r_edge
 
 
-def sqrt_threshold_squared(threshold: float) -> float:
-  """The float32 ``t2`` with ``sqrt(x) > threshold`` iff ``x > t2`` for every float32 ``x >= 0``.
-
-  ``sqrt`` is correctly rounded (IEEE, CPU and CUDA) and monotone, so the set of float32 squares
-  whose root exceeds the (float32) threshold is exactly those above the largest square whose
-  root does not; comparing squares gives the same edge mask as comparing magnitudes.
-  """
-  t = np.float32(threshold)
-  x = np.float32(t * t)
-  while np.sqrt(x) > t:
-    x = np.nextafter(x, np.float32(-np.inf))
-  while np.sqrt(np.nextafter(x, np.float32(np.inf))) <= t:
-    x = np.nextafter(x, np.float32(np.inf))
-  return float(x)
-
-
 class UnsafeSteppingPenalty:
   """``unsafe_stepping_penalty`` with its constants built once and one terrain lookup per stage.
 
   Same values as the reference functions above (tested equal): the cone directions, sample
   distances, patch offsets and slope neighbours are tensors made at construction; the collision
   samples and the foot patches of all feet are read in one raster lookup, the four slope
-  neighbours of all feet in a second; the edge mask compares squared Sobel magnitudes with
-  ``sqrt_threshold_squared`` (no square root). Device-agnostic torch.
+  neighbours of all feet in a second; the edge mask is :func:`edge_points`, as in ``edge_penalty``.
+  Device-agnostic torch.
   """
 
   def __init__(self, cfg: UnsafeSteppingCfg, device: str | torch.device = "cpu"):
@@ -230,7 +225,6 @@ class UnsafeSteppingPenalty:
     self.fallback = torch.tensor([1.0, 0.0], device=device)  # direction of a foot at rest
     self.patch = patch_offsets(cfg, device)  # [P, Q, 2]
     self.coords = self.patch[1:-1, 1:-1]  # [P-2, Q-2, 2]
-    self.edge_sq = sqrt_threshold_squared(cfg.edge_threshold)
     self._slope_off: dict[float, torch.Tensor] = {}
 
   def _slope_offsets(self, h: float) -> torch.Tensor:
@@ -270,7 +264,7 @@ class UnsafeSteppingPenalty:
     # Edge term (edge_penalty) on the patch heights.
     patch = heights[..., self.num_samples:].view(b, f, p, q)
     gx, gy = sobel_gradient(patch, cfg.patch_resolution)
-    edge = (gx * gx + gy * gy > self.edge_sq).float()
+    edge = edge_points(gx, gy, cfg.edge_threshold)  # [B, F, P-2, Q-2]
     r_edge = _edge_from_points(patch, gx, gy, edge, self.coords, foot_z, cmd_xy, cfg)
     r_safe = (cfg.w_colli * r_colli + cfg.w_edge * r_edge).sum(-1)
     return r_safe, r_colli, r_edge

@@ -9,8 +9,8 @@ import torch
 from omnistair.tasks.heightfield import from_function
 from omnistair.tasks.safety import (
   FootstepHazardCounter, SoleCfg, UnsafeSteppingCfg, UnsafeSteppingPenalty, collision_penalty, collision_term,
-  edge_penalty, edge_term, patch_offsets, riser_contact, sole_points, sqrt_threshold_squared, unsafe_stepping_penalty,
-  unsupported_fraction,
+  edge_penalty, edge_points, edge_term, patch_offsets, riser_contact, sobel_gradient, sole_points,
+  unsafe_stepping_penalty, unsupported_fraction,
 )
 
 CFG = UnsafeSteppingCfg()
@@ -200,17 +200,34 @@ def test_sample_is_floor_and_take_of_the_padded_raster():
   assert torch.equal(hf.slope(xy), torch.sqrt(gx * gx + gy * gy))
 
 
-@pytest.mark.parametrize("thr", [0.6, 0.42, 1.0, 0.1234])
-def test_squared_edge_threshold_gives_the_same_mask(thr):
-  t2 = np.float32(sqrt_threshold_squared(thr))
-  near = [t2]
-  for direction in (np.inf, -np.inf):
-    x = t2
-    for _ in range(1000):
-      x = np.nextafter(x, np.float32(direction))
-      near.append(x)
-  v = torch.cat([torch.tensor(np.array(near, dtype=np.float32)), torch.rand(100_000) * 4])
-  assert torch.equal(torch.sqrt(v) > thr, v > t2)
+def test_a_step_of_known_height_gives_the_sobel_magnitude_worked_out_by_hand():
+  # Riser h between the patch columns at x = 0.05 and 0.07 (edge at 0.06): on both columns the central
+  # difference across the step is h in each of the three Sobel rows, so gx = (h + 2h + h) / (8 * 0.02)
+  # = h / 0.04 and gy = 0; every other cell is flat (0, 0).
+  for riser in (0.02, 0.03, 0.15):
+    patch, _ = patch_with_edge(0.06, upper_ahead=True, foot_on_upper=True, riser=riser)
+    gx, gy = sobel_gradient(patch, CFG.patch_resolution)
+    x = patch_offsets(CFG)[1:-1, 1:-1, 0]
+    on_step = (x - 0.06).abs() < 0.015  # the columns at x = 0.05 and 0.07
+    assert int(on_step.sum()) == 2 * x.shape[1]
+    assert torch.allclose(gx[0, 0][on_step], torch.tensor(riser / 0.04), rtol=1e-6)  # float32 rounding
+    assert not gx[0, 0][~on_step].any() and not gy.any()
+
+
+def test_cells_clearly_above_the_edge_threshold_are_edges_and_cells_below_are_not():
+  # CFG.edge_threshold = 0.6: magnitudes 0.5 (0.3, 0.4), 0.59 and 0 are not edges; 0.61, 0.7 (0.42, 0.56),
+  # 0.75 (the 3 cm step above) and 3.75 (the 15 cm riser) are, whatever the sign of the gradient
+  gx = torch.tensor([0.3, 0.59, 0.0, -0.61, 0.42, 0.0, 3.75])
+  gy = torch.tensor([0.4, 0.0, 0.0, 0.0, -0.56, 0.75, 0.0])
+  assert edge_points(gx, gy, CFG.edge_threshold).tolist() == [0, 0, 0, 1, 1, 1, 1]
+  # a 2 cm step (magnitude 0.5) makes no edge point and no penalty; a 3 cm step (0.75) is penalized at its
+  # two columns, centroid x = 0.06 ahead of the sole
+  cmd = torch.tensor([[0.7, 0.0]])
+  for riser, penalty in ((0.02, 0.0), (0.03, -0.06)):
+    patch, fz = patch_with_edge(0.06, upper_ahead=True, foot_on_upper=True, riser=riser)
+    gx, gy = sobel_gradient(patch, CFG.patch_resolution)
+    assert int(edge_points(gx, gy, CFG.edge_threshold).sum()) == (0 if penalty == 0 else 2 * gx.shape[-1])
+    assert float(edge_penalty(patch, fz, cmd, CFG)) == pytest.approx(penalty, abs=1e-6)
 
 
 @pytest.mark.parametrize("res", [0.02, 0.05])
@@ -231,7 +248,7 @@ def test_fused_penalty_equals_reference(res):
       cmd[0] = 0.0  # standing command
       ref = unsafe_stepping_penalty(hf, foot_xy, foot_z, vel, yaw, cmd, CFG)
       out = pen(hf, foot_xy, foot_z, vel, yaw, cmd)
-      for a, o in zip(ref, out):
+      for a, o in zip(ref, out):  # the same torch ops on the same data in one process: bit for bit
         assert torch.equal(a, o)
       nonzero += int((ref[1] != 0).sum() + (ref[2] != 0).sum())
   assert nonzero > 100  # both terms were exercised
