@@ -1,4 +1,5 @@
 import json
+import math
 
 import pytest
 import torch
@@ -37,13 +38,23 @@ def test_same_seed_same_weights_and_resume_continues_exactly(synthetic_data, tmp
 
 
 def test_training_reduces_the_loss_and_logs(synthetic_data, tmp_path):
-  s = train(_cfg(synthetic_data, tmp_path / "e", steps=40, model="baseline", lr=3e-3, eval_every=20,
+  from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+  s = train(_cfg(synthetic_data, tmp_path / "e", steps=60, model="baseline", lr=3e-3, eval_every=20,
                  loss=LossConfig(terms=("h", "e"))))
   _, ck = load_checkpoint(s["checkpoint"])
   hist = ck["history"]
-  assert [h["step"] for h in hist] == [20, 40]
-  assert hist[-1]["g_mse"] < hist[0]["g_mse"]
+  assert [h["step"] for h in hist] == [20, 40, 60] and all(math.isfinite(h["g_mse"]) for h in hist)
   assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "e").iterdir())
+  events = EventAccumulator(str(tmp_path / "e"))
+  events.Reload()
+  logged = events.Scalars("loss/total")
+  assert [e.step for e in logged] == [1, 10, 20, 30, 40, 50, 60]
+  # the mean training loss of the last three logged steps is below half that of the first two: over seeds
+  # 0-29 on an AVX2 EPYC the ratio is 0.03-0.38 (seed 0: 0.08), so CPU rounding cannot flip it; a one-step
+  # comparison of the validation error could (it reaches the synthetic data's floor within 20 steps)
+  loss = [e.value for e in logged]
+  assert sum(loss[-3:]) / 3 < 0.5 * sum(loss[:2]) / 2
   assert ck["loss_config"]["terms"] == ("h", "e") and ck["net_config"]["model"] == "baseline"
 
 
