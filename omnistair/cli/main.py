@@ -2,12 +2,20 @@
 
 Each command is a plain function whose signature tyro turns into flags; modules are imported
 only when their command runs, so `omnistair bench mapping` never imports torch or mjlab.
+
+The contract every command keeps (see :func:`run`): ``--json`` prints one strict JSON document on
+stdout and everything else goes to stderr (omnistair.cli.output); a user error is one line,
+``omnistair <command>: error: <message>``, on stderr with exit code 2 and no traceback
+(``--debug`` or ``OMNISTAIR_DEBUG=1`` shows it); exit code 1 is for internal failures only.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+import traceback
+import warnings
 
 COMMANDS: dict[str, tuple[str, str]] = {
   "demo": ("omnistair.cli.demo:main", "the main job: stair course, Mid-360, rolling map, figures"),
@@ -37,9 +45,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _usage() -> str:
-  lines = ["usage: omnistair COMMAND [--help] [flags]", "", "commands:"]
+  lines = ["usage: omnistair [--version] [--debug] COMMAND [--help] [flags]", "", "commands:"]
   for name, (_, doc) in COMMANDS.items():
     lines.append(f"  {name:<16} {doc}")
+  lines += ["", "--debug (or OMNISTAIR_DEBUG=1) prints the traceback of an error; exit codes: 0 done,",
+            "1 internal failure, 2 user error (bad flag, file or input), 130 interrupted."]
   return "\n".join(lines)
 
 
@@ -52,28 +62,96 @@ def resolve(argv: list[str]) -> tuple[str, list[str]]:
   raise KeyError(" ".join(argv[:2]))
 
 
+def version() -> str:
+  import omnistair
+
+  return omnistair.__version__
+
+
+def _one_line(e: BaseException) -> str:
+  return " ".join(str(e).split()) or type(e).__name__
+
+
+_OS_USER_ERRORS = (FileNotFoundError, FileExistsError, PermissionError, IsADirectoryError, NotADirectoryError)
+"""OSErrors on a named file: a path the user gave (an --out folder, a missing input), not a bug."""
+
+
+def run(name: str, rest: list[str], debug: bool = False) -> int:
+  """Run command ``name`` with flags ``rest`` under the CLI contract; returns the exit code.
+
+  A :class:`omnistair.errors.UserError` (or an OSError naming a file) anywhere in the command prints
+  ``omnistair <name>: error: <message>`` on stderr and gives 2; tyro's parse errors give 2; any
+  other exception is an internal failure: its traceback, one line, and 1. ``debug`` prints the
+  traceback of user errors too. An :class:`omnistair.errors.InputWarning` prints
+  ``omnistair <name>: warning: <message>``.
+  """
+  import tyro
+
+  from omnistair.cli.helptext import for_tyro, print_help
+  from omnistair.errors import InputWarning, UserError
+
+  prog = f"omnistair {name}"
+  module, func = COMMANDS[name][0].split(":")
+  show = warnings.showwarning
+
+  def show_warning(message, category, filename, lineno, file=None, line=None):
+    if issubclass(category, InputWarning):
+      print(f"{prog}: warning: {_one_line(message)}", file=sys.stderr)
+    else:
+      show(message, category, filename, lineno, file, line)
+
+  with warnings.catch_warnings():
+    warnings.simplefilter("always", InputWarning)
+    warnings.showwarning = show_warning
+    try:
+      fn = getattr(importlib.import_module(module), func)
+      if "-h" in rest or "--help" in rest:
+        return print_help(fn, prog, rest)
+      result = tyro.cli(for_tyro(fn), args=rest, prog=prog)
+    except SystemExit as e:  # tyro: 2 on a parse error, 0 after --help
+      if e.code is None or isinstance(e.code, int):
+        return e.code or 0
+      print(f"{prog}: error: {e.code}", file=sys.stderr)
+      return 2
+    except KeyboardInterrupt:
+      print(f"{prog}: interrupted", file=sys.stderr)
+      return 130
+    except (UserError, *_OS_USER_ERRORS) as e:
+      if isinstance(e, OSError) and not isinstance(e, UserError) and e.filename is None:
+        return _internal(prog, e)
+      if debug:
+        traceback.print_exc()
+      msg = f"{e.strerror}: {e.filename}" if isinstance(e, OSError) and not isinstance(e, UserError) else _one_line(e)
+      print(f"{prog}: error: {msg}", file=sys.stderr)
+      return 2
+    except Exception as e:
+      return _internal(prog, e)
+  return int(result) if isinstance(result, int) and not isinstance(result, bool) else 0
+
+
+def _internal(prog: str, e: BaseException) -> int:
+  traceback.print_exc()
+  print(f"{prog}: internal error: {type(e).__name__}: {_one_line(e)} (a bug: please report it with the "
+        "traceback above)", file=sys.stderr)
+  return 1
+
+
 def main(argv: list[str] | None = None) -> int:
   argv = list(sys.argv[1:] if argv is None else argv)
+  debug = os.environ.get("OMNISTAIR_DEBUG", "").lower() in ("1", "true", "yes") or "--debug" in argv
+  argv = [a for a in argv if a != "--debug"]
   if not argv or argv[0] in ("-h", "--help"):
     print(_usage())
+    return 0
+  if argv[0] == "--version":
+    print(f"omnistair {version()}")
     return 0
   try:
     name, rest = resolve(argv)
   except KeyError:
-    print(f"omnistair: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr)
+    print(f"omnistair: error: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr)
     return 2
-  import tyro
-
-  module, func = COMMANDS[name][0].split(":")
-  fn = getattr(importlib.import_module(module), func)
-  from omnistair.errors import InputFileError
-
-  try:
-    result = tyro.cli(fn, args=rest, prog=f"omnistair {name}")
-  except InputFileError as e:
-    print(f"omnistair {name}: error: {e}", file=sys.stderr)
-    return 2
-  return int(result) if isinstance(result, int) else 0
+  return run(name, rest, debug)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,127 @@
+"""Help text of the commands: docstrings as tyro shows them, wrapped to the terminal.
+
+tyro prints a command's description as one unwrapped line per paragraph and keeps the line
+breaks of a multi-line ``Args:`` entry (the continuation line starts with a space), which leaves
+a word or two alone on a line. :func:`for_tyro` gives tyro a copy of the command whose ``Args:``
+entries are one line each (tyro's table wraps them), and :func:`print_help` wraps the description
+to the terminal width with no single word on a paragraph's last line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+import io
+import shutil
+import sys
+import textwrap
+import types
+from typing import Callable
+
+MAX_WIDTH = 100
+"""Descriptions wrap at the terminal width, at most this many columns."""
+_MARKER = "@@omnistair-description@@"
+
+
+def join_arg_continuations(doc: str) -> str:
+  """``doc`` (dedented) with each ``Args:`` entry's continuation lines joined to the entry's line."""
+  out: list[str] = []
+  section_indent: int | None = None  # indentation of the "Args:" line while inside the section
+  entry_indent: int | None = None
+  for line in doc.splitlines():
+    indent = len(line) - len(line.lstrip())
+    if line.strip() in ("Args:", "Arguments:"):
+      section_indent, entry_indent = indent, None
+      out.append(line)
+      continue
+    if section_indent is not None and line.strip():
+      if indent <= section_indent:
+        section_indent = None  # the next section ("Returns:") or text after it
+      elif entry_indent is None or indent <= entry_indent:
+        entry_indent = indent
+      else:
+        out[-1] = f"{out[-1].rstrip()} {line.strip()}"
+        continue
+    out.append(line)
+  return "\n".join(out)
+
+
+def for_tyro(fn: Callable) -> Callable:
+  """A copy of the function ``fn`` whose docstring has one-line ``Args:`` entries (see module doc)."""
+  doc = inspect.getdoc(fn)
+  if not isinstance(fn, types.FunctionType) or not doc:
+    return fn
+  g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+  g.__kwdefaults__ = fn.__kwdefaults__
+  g.__annotations__ = dict(fn.__annotations__)
+  g.__module__, g.__qualname__ = fn.__module__, fn.__qualname__
+  g.__doc__ = join_arg_continuations(doc)
+  return g
+
+
+def fill_without_orphans(text: str, width: int, min_width: int = 40) -> list[str]:
+  """``text`` wrapped to at most ``width`` columns; narrower (down to ``min_width``) when the last
+  line would hold a single word."""
+  words = text.split()
+  for w in range(width, min_width - 1, -1):
+    lines = textwrap.wrap(text, w, break_on_hyphens=False)
+    if len(lines) < 2 or len(words) < 4 or len(lines[-1].split()) > 1:
+      return lines
+  return textwrap.wrap(text, width, break_on_hyphens=False)
+
+
+def description(fn: Callable) -> str:
+  """The description of ``fn``'s docstring (the text before ``Args:``)."""
+  import docstring_parser
+
+  return docstring_parser.parse(inspect.getdoc(fn) or "").description or ""
+
+
+def wrap_description(text: str, width: int) -> str:
+  """Paragraphs (blank-line separated) of ``text`` re-wrapped to ``width``; list items ("- ", "* ")
+  start new lines with a hanging indent."""
+  paragraphs = []
+  for par in text.strip().split("\n\n"):
+    items: list[str] = []
+    for line in par.splitlines():
+      s = line.strip()
+      if s[:2] in ("- ", "* ") or not items:
+        items.append(s)
+      else:
+        items[-1] += " " + s
+    lines = []
+    for item in items:
+      hang = "  " if item[:2] in ("- ", "* ") else ""
+      filled = fill_without_orphans(item, width - len(hang))
+      lines += [filled[0]] + [hang + x for x in filled[1:]]
+    paragraphs.append("\n".join(lines))
+  return "\n\n".join(paragraphs)
+
+
+class _Capture(io.StringIO):
+  def __init__(self, tty: bool):
+    super().__init__()
+    self._tty = tty
+
+  def isatty(self) -> bool:  # keep tyro's colours when the help goes to a terminal
+    return self._tty
+
+
+def print_help(fn: Callable, prog: str, args: list[str]) -> int:
+  """Print tyro's help of ``fn`` with its description wrapped to the terminal; returns the exit code."""
+  import tyro
+
+  width = max(40, min(shutil.get_terminal_size().columns, MAX_WIDTH))
+  cap = _Capture(sys.stdout.isatty())
+  code = 0
+  with contextlib.redirect_stdout(cap):
+    try:
+      tyro.cli(for_tyro(fn), args=args, prog=prog, description=_MARKER)
+    except SystemExit as e:
+      code = e.code if isinstance(e.code, int) else 0
+  text = cap.getvalue()
+  desc = wrap_description(description(fn), width)
+  text = text.replace(_MARKER + "\n", desc + "\n" if desc else "")
+  sys.stdout.write(text)
+  sys.stdout.flush()
+  return code
