@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-import json
+import warnings
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from omnistair.cli.flags import JsonFlag
+from omnistair.cli.output import print_json
+from omnistair.errors import InputWarning, UsageError
 
 CLOUD_TOPIC = "/livox/lidar"
 ODOM_TOPIC = "/dlio/odom_node/odom"
@@ -27,6 +29,7 @@ def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
     seconds: length of the demo route to record.
     seed: simulation seed.
   """
+  from rich.console import Console
   from rich.progress import track
 
   from omnistair.io.ros2 import BagWriter, pose_to_odometry, xyz_to_pointcloud2
@@ -34,9 +37,10 @@ def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
   from omnistair.sim.motion import Route, Segment
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
 
+  if not seconds > 0:
+    raise UsageError(f"--seconds must be a positive number of seconds, got {seconds}")
   if out.exists():
-    print(f"omnistair record: {out} exists; choose a new folder")
-    return 2
+    raise UsageError(f"--out {out} exists; choose a new folder")
   full = demo_route()
   segs, left = [], seconds
   for s in full.segments:
@@ -50,7 +54,8 @@ def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
             GT_TOPIC: "nav_msgs/msg/Odometry"}
   n = int(route.duration / sim.cfg.control_dt)
   with BagWriter(out, topics) as bag:
-    for step in track(sim.run(route), total=n, description="recording"):
+    for step in track(sim.run(route), total=n, description="recording",
+                      console=Console(stderr=True)):
       if step.fused:
         bag.write(CLOUD_TOPIC, xyz_to_pointcloud2(step.points_sensor, step.t, "mid360"), step.t)
       bag.write(ODOM_TOPIC, pose_to_odometry(step.t, step.est_pos, step.est_quat), step.t)
@@ -80,14 +85,16 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
   from omnistair.replay import ReplayCfg, replay
 
+  bag_stats: dict = {}
+  events = read_bag(bag, cloud_topic, odom_topic, bag_stats)  # a missing or unreadable bag fails here
   runner = None
   if reconstruct:
     try:
       runner = ReconRunner(recon_model, num_threads=1)
     except ReconModelError as e:
-      print(f"reconstruction skipped: {e}")
-  bag_stats: dict = {}
-  events = read_bag(bag, cloud_topic, odom_topic, bag_stats)
+      if recon_model is not None:  # a file the user asked for is never skipped
+        raise
+      warnings.warn(f"reconstruction skipped: {e}", InputWarning)
   cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height,
                   map=rolling_map_cfg(runner))
   gen = replay(events, cfg, reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
@@ -118,7 +125,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
                         frame=np.array([[f.frame.x, f.frame.y, f.frame.z, f.frame.yaw] for f in frames]))
     doc["out"] = str(out)
   if json_out:
-    print(json.dumps(doc, indent=2))
+    print_json(doc, indent=2)
   else:
     for k, v in doc.items():
       print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")

@@ -6,11 +6,14 @@ Only the message conversions and the bag walk live here; the replay loop is in
 
 from __future__ import annotations
 
+import errno
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+
+from omnistair.errors import InputFileError
 
 _TYPESTORE = None
 
@@ -106,22 +109,52 @@ class BagEvent:
   frame_id: str = ""
 
 
-def read_bag(path: str | Path, cloud_topic: str, odom_topic: str, stats: dict | None = None) -> Iterator[BagEvent]:
-  """Clouds and odometry of a ROS 2 bag in recording order; undecodable messages are counted and skipped."""
-  from rosbags.rosbag2 import Reader
+class BagError(InputFileError):
+  """A path given as a ROS 2 bag is not one, or lacks a topic asked for; the message names it."""
 
-  stats = {} if stats is None else stats
-  stats.setdefault("bad_messages", 0)
+
+def open_bag(path: str | Path):
+  """An opened rosbags Reader of the bag folder ``path``.
+
+  Raises FileNotFoundError (with its filename) when nothing is at ``path`` and :class:`BagError`
+  when what is there is not a readable ROS 2 bag.
+  """
+  from rosbags.rosbag2 import Reader
+  from rosbags.rosbag2.errors import ReaderError
+
   path = Path(path)
   if not path.exists():
-    raise FileNotFoundError(f"bag not found: {path}")
+    raise FileNotFoundError(errno.ENOENT, "bag not found", str(path))
+  if path.is_dir() and not (path / "metadata.yaml").exists():
+    raise BagError(f"{path}: not a ROS 2 bag folder (it has no metadata.yaml)")
+  try:
+    reader = Reader(path)
+    reader.open()
+  except (OSError, ReaderError, KeyError, ValueError) as e:
+    raise BagError(f"{path}: not a readable ROS 2 bag folder ({type(e).__name__}: {e})") from e
+  return reader
+
+
+def read_bag(path: str | Path, cloud_topic: str, odom_topic: str, stats: dict | None = None) -> Iterator[BagEvent]:
+  """Clouds and odometry of a ROS 2 bag in recording order; undecodable messages are counted and skipped.
+
+  The bag is opened and its topics checked at the call (see :func:`open_bag`; a missing topic is a
+  :class:`BagError`), before the first event is asked for.
+  """
+  stats = {} if stats is None else stats
+  stats.setdefault("bad_messages", 0)
+  reader = open_bag(path)
+  topics = {c.topic: c for c in reader.connections}
+  for topic in (cloud_topic, odom_topic):
+    if topic not in topics:
+      reader.close()
+      raise BagError(f"{path}: no topic {topic!r}; topics are {sorted(topics)}")
+  return _events(reader, [topics[cloud_topic], topics[odom_topic]], cloud_topic, stats)
+
+
+def _events(reader, conns: list, cloud_topic: str, stats: dict) -> Iterator[BagEvent]:
   store = typestore()
-  with Reader(path) as reader:
-    topics = {c.topic: c for c in reader.connections}
-    for topic in (cloud_topic, odom_topic):
-      if topic not in topics:
-        raise ValueError(f"{path}: no topic {topic!r}; topics are {sorted(topics)}")
-    conns = [topics[cloud_topic], topics[odom_topic]]
+  try:
     for conn, _, raw in reader.messages(connections=conns):
       try:
         msg = store.deserialize_cdr(raw, conn.msgtype)
@@ -134,6 +167,8 @@ def read_bag(path: str | Path, cloud_topic: str, odom_topic: str, stats: dict | 
       except (ValueError, KeyError, AssertionError, IndexError) as e:
         stats["bad_messages"] += 1
         stats["last_error"] = f"{conn.topic}: {e}"
+  finally:
+    reader.close()
 
 
 class BagWriter:
