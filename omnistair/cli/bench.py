@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from omnistair.cli.flags import JsonFlag
+from omnistair.cli.output import print_json
+from omnistair.errors import UsageError
+from omnistair.machine import machine_info, machine_label
 
 
 @dataclass
@@ -134,13 +137,13 @@ def soak(minutes: float = 2.0, seed: int = 0, json_out: JsonFlag = False) -> int
   """
   from omnistair.perception.rolling_map import RollingMap
 
-  clip = record_frames(50, seed, segment_names=("in_place", "turning"))
   n_total = int(minutes * 60 / 0.1)
   m = RollingMap()
-  ext_ms, ext_frame, fuse_ms, mem, rss = [], [], [], [], []
   warm = int(math.ceil(m.max_age / 0.1))
   if n_total < warm + 20:
-    raise SystemExit(f"bench soak: --minutes must cover at least {(warm + 20) * 0.1 / 60:.2f} simulated minutes")
+    raise UsageError(f"--minutes must cover at least {(warm + 20) * 0.1 / 60:.2f} simulated minutes, got {minutes}")
+  clip = record_frames(50, seed, segment_names=("in_place", "turning"))
+  ext_ms, ext_frame, fuse_ms, mem, rss = [], [], [], [], []
   wall0 = time.perf_counter()
   for k in range(n_total):
     f = clip[k % len(clip)]
@@ -201,16 +204,21 @@ def _rss_bytes() -> int:
     return 0
 
 
-def _print(result: dict, json_out: bool, title: str) -> None:
+def _print(result: dict, json_out: bool, title: str, threads: int | None = 1) -> None:
+  """The result with the machine it ran on (key "machine"): JSON, or a table captioned with the machine."""
+  result = {**result, "machine": machine_info(threads)}
+  label = machine_label(result["machine"])
   if json_out:
-    print(json.dumps(result, indent=2))
+    print(f"{title}: {label}", file=sys.stderr)
+    print_json(result, indent=2)
     return
   from rich.console import Console
   from rich.table import Table
 
-  table = Table(title=title)
+  table = Table(title=title, caption=label)
   table.add_column("key")
   table.add_column("value", justify="right")
   for k, v in result.items():
-    table.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+    if k != "machine":
+      table.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
   Console().print(table)

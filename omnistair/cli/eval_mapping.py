@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from omnistair.cli.flags import JsonFlag
+from omnistair.cli.output import print_json
+from omnistair.errors import InputFileError
 
 DIRECTIONS = ("forward_up", "forward_down", "backward_up", "backward_down", "lateral_up", "lateral_down",
               "in_place_landing")
@@ -74,27 +75,44 @@ def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: Litera
 
   spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
   if not spec.stairs():
-    print(f"omnistair eval mapping: {spec.name} has no stairs feature")
-    return 2
+    raise InputFileError(f"{terrain_spec}: the terrain {spec.name!r} has no stairs feature to walk")
   doc = evaluate_mapping(spec, seed, cell_statistic=cell_statistic, noiseless=noiseless)
   if json_out:
-    print(json.dumps(doc, indent=2))
+    print_json(doc, indent=2)
     return 0
   from rich.console import Console
+
+  Console().print(mapping_table(doc, len(spec.stairs())))
+  return 0
+
+
+SCALES = {"coverage": (1.0, ""), "g_mse": (1e-4, "e-4 m²"), "e_mae": (1e-2, "cm"), "f_mae": (1e-3, "mm"),
+          "f_rgh": (1e-2, "e-2")}
+"""Unit each table column is printed in: (scale, unit label)."""
+TITLES = {"coverage": "cover", "g_mse": "G-MSE", "e_mae": "E-MAE", "f_mae": "F-MAE", "f_rgh": "F-Rgh"}
+
+
+def mapping_table(doc: dict, flights: int):
+  """The per-direction table: one row per map (rolling map, baseline) under each direction; fits 80
+  columns (no vertical rules, units under the metric names)."""
+  from rich import box
   from rich.table import Table
 
-  tag = ", noiseless sensing" if noiseless else ""
-  table = Table(title=f"eval mapping: {spec.name} ({len(spec.stairs())} flights{tag}), rolling map | baseline")
-  table.add_column("direction")
-  table.add_column("frames", justify="right")
-  for k, s in (("coverage", ""), ("G-MSE", "e-4"), ("E-MAE", "e-2"), ("F-MAE", "e-3"), ("F-Rgh", "e-2")):
-    table.add_column(f"{k} {s}".strip(), justify="right")
-  scale = {"coverage": 1.0, "g_mse": 1e-4, "e_mae": 1e-2, "f_mae": 1e-3, "f_rgh": 1e-2}
+  tag = ", noiseless sensing" if doc.get("noiseless") else ""
+  table = Table(title=f"eval mapping: {doc['terrain']} ({flights} flights{tag})", box=box.SIMPLE_HEAD, pad_edge=False,
+                caption="valid cells of the last segment of each walk; '-': no such cells")
+  table.add_column("direction", no_wrap=True)
+  table.add_column("map", no_wrap=True)
+  table.add_column("frames", justify="right", no_wrap=True)
+  for k in KEYS:
+    table.add_column(f"{TITLES[k]}\n{SCALES[k][1]}".rstrip(), justify="right", no_wrap=True)
   for d, r in doc["per_direction"].items():
-    cells = []
-    for k in KEYS:
-      a, b = r["rolling_map"][k] / scale[k], r["baseline"][k] / scale[k]
-      cells.append(f"{a:.2f} | {b:.2f}" if np.isfinite(a) or np.isfinite(b) else "-")
-    table.add_row(d, str(r["frames"]), *cells)
-  Console().print(table)
-  return 0
+    for m, label in (("rolling_map", "rolling"), ("baseline", "baseline")):
+      vals = r.get(m, {})
+      cells = [_cell(vals.get(k), SCALES[k][0]) for k in KEYS]
+      table.add_row(d if m == "rolling_map" else "", label, str(r["frames"]) if m == "rolling_map" else "", *cells)
+  return table
+
+
+def _cell(v, scale: float) -> str:
+  return "-" if v is None or not np.isfinite(v) else f"{v / scale:.2f}"

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json as _json
 import sys
 import time
 from pathlib import Path
 
 from omnistair.cli.flags import comma_list
+from omnistair.cli.output import dumps as _dumps
 
 TARGET_LATENCY_MS = 2.0
 """The paper's onboard figure (2 ms on an Orin NX GPU), asked of one CPU core here."""
@@ -105,7 +105,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       raise ValueError(f"--ceiling-margin must be a height >= 0 (m), got {ceiling_margin}")
     widths, dec_widths = _widths(channels, "--channels"), _widths(decoder_channels, "--decoder-channels")
   except ValueError as e:
-    print(f"omnistair recon train: {e}", file=sys.stderr)
+    print(f"omnistair recon train: error: {e}", file=sys.stderr)
     return 2
   out = out or f"runs/recon/{model}_{''.join(loss.terms)}"
   cfg = TrainConfig(data=data, out=out, model=model, width=width, channels=widths, decoder_channels=dec_widths,
@@ -118,9 +118,9 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
   try:
     summary = run_train(cfg)
   except ValueError as e:
-    print(f"omnistair recon train: {e}", file=sys.stderr)
+    print(f"omnistair recon train: error: {e}", file=sys.stderr)
     return 2
-  print(_json.dumps(summary, indent=1))
+  print(_dumps(summary, indent=1))
   return 0
 
 
@@ -142,7 +142,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
   from omnistair.recon.evaluate import edge_markdown, region_markdown, save_figures
 
   if checkpoint and onnx:
-    print("give --checkpoint or --onnx, not both", file=sys.stderr)
+    print("omnistair recon eval: error: give --checkpoint or --onnx, not both", file=sys.stderr)
     return 2
   pred, info = checkpoint_predictor(checkpoint) if checkpoint else onnx_predictor(onnx)
   name = info.get("model") or "network"
@@ -151,7 +151,7 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
   if figures:
     info["figures"] = save_figures(pred, data, figures)
   if json:
-    print(_json.dumps({"model": info, "results": res}, indent=1))
+    print(_dumps({"model": info, "results": res}, indent=1))
   else:
     print(f"model: {info}")
     for s, entry in res.items():
@@ -196,7 +196,7 @@ def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, 
   fr = load_splits(data, split)
   res = cell_input_separation(fr, max_cell_offset, off_centre_beside_holes, ceiling_margin)
   if json:
-    print(_json.dumps(res, indent=1))
+    print(_dumps(res, indent=1))
     return 0
   print(f"{split} split, {len(fr)} frames: {res['wrong_lower']} measured lower edge cells read > 5 cm high, "
         f"{res['right_upper']} upper edge cells read right")
@@ -230,7 +230,7 @@ def _labelled(command: str, items: str, labels: str | None, least: int, what: st
   paths = list(comma_list(items))
   names = paths if labels is None else [x.strip() for x in labels.split(",")]
   if len(paths) < least or len(names) != len(paths) or len(set(names)) != len(names):
-    print(f"omnistair {command}: need {('one', 'two')[least - 1]} or more {what} and as many distinct labels; "
+    print(f"omnistair {command}: error: need {('one', 'two')[least - 1]} or more {what} and as many distinct labels; "
           f"got {len(paths)} {what}, labels {names}", file=sys.stderr)
     return None
   return dict(zip(names, paths))
@@ -267,11 +267,11 @@ def compare(data: str, models: str, labels: str | None = None, split: str = "tes
       sums[name] = group_sums(pred(fr.raw, fr.invalid, fr.cell_inputs())[0], fr.gt, groups)
     result = paired_bootstrap(sums, resamples=resamples, seed=seed)
   except ValueError as e:
-    print(f"omnistair recon compare: {e}", file=sys.stderr)
+    print(f"omnistair recon compare: error: {e}", file=sys.stderr)
     return 2
   result.update(data=data, split=split, frames=len(fr))
   if json:
-    print(_json.dumps(result, indent=1))
+    print(_dumps(result, indent=1))
   else:
     print(comparison_markdown(result, TABLE2_SCALE, TABLE2_TITLES,
                               title=f"{data} {split}: {len(fr)} frames, Table II units"))
@@ -297,9 +297,9 @@ def curves(checkpoints: str, labels: str | None = None, every: int = 1000, json:
     return 2
   try:
     got = {n: validation_curve(p) for n, p in named.items()}
-    text = _json.dumps(got, indent=1) if json else curves_markdown(got, every)
+    text = _dumps(got, indent=1) if json else curves_markdown(got, every)
   except (CheckpointError, ValueError) as e:
-    print(f"omnistair recon curves: {e}", file=sys.stderr)
+    print(f"omnistair recon curves: error: {e}", file=sys.stderr)
     return 2
   print(text)
   return 0
@@ -322,7 +322,7 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
   try:
     meta = export_onnx(checkpoint, out, opset, channel_multiple)
   except ValueError as e:  # CheckpointError included
-    print(f"omnistair recon export: {e}", file=sys.stderr)
+    print(f"omnistair recon export: error: {e}", file=sys.stderr)
     return 2
   size = Path(out).stat().st_size
   print(f"wrote {out} ({size / 1e6:.2f} MB, {meta['omnistair.params']} params)")
@@ -337,7 +337,7 @@ def export(checkpoint: str, out: str = "omnistair/assets/egau.onnx", opset: int 
     model, _ = load_checkpoint(checkpoint)
     th, te = predict(model, fr.raw, fr.invalid, fr.cell_inputs())
     r = ReconRunner(out).run(fr.raw, fr.invalid, fr.cell_inputs())
-    print(_json.dumps({"frames": len(fr), "max_abs_height_m": float(np.abs(th - r.height).max()),
+    print(_dumps({"frames": len(fr), "max_abs_height_m": float(np.abs(th - r.height).max()),
                        "max_abs_edge_prob": float(np.abs(te - r.edge_prob).max())}))
   return 0
 
@@ -366,7 +366,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
     src = ReconRunner(onnx)  # validates the file: exists, omnistair model, our grid
     proto, counts = pad_for_cpu(onnx_lib.load(onnx), multiple)
   except (ReconModelError, ValueError) as e:
-    print(f"omnistair recon pad: {e}", file=sys.stderr)
+    print(f"omnistair recon pad: error: {e}", file=sys.stderr)
     return 2
   save_onnx(proto, out)
   h, inv, cells = random_inputs(src.cell_inputs, check_frames)
@@ -374,7 +374,7 @@ def pad(onnx: str, out: str | None = None, multiple: int = 16, check_frames: int
   print(f"wrote {out}: {counts['convs_widened']} convs widened to a multiple of {multiple}, "
         f"{counts['resizes_with_scales']} resizes given constant scales, "
         f"{counts['nodes_dropped']} unused nodes dropped")
-  print(_json.dumps({"frames": check_frames, "max_abs_height_diff_m": float(np.abs(a.height - b.height).max()),
+  print(_dumps({"frames": check_frames, "max_abs_height_diff_m": float(np.abs(a.height - b.height).max()),
                      "max_abs_edge_prob_diff": float(np.abs(a.edge_prob - b.edge_prob).max())}))
   return 0
 
@@ -401,7 +401,7 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
   try:
     info = quantize_onnx(onnx, out, load_splits(data, "train"), frames=frames, seed=seed, data=data)
   except (ReconModelError, DatasetError, ValueError) as e:
-    print(f"omnistair recon quantize: {e}", file=sys.stderr)
+    print(f"omnistair recon quantize: error: {e}", file=sys.stderr)
     return 2
   print(f"wrote {out} ({Path(out).stat().st_size / 1e6:.2f} MB; {len(info['float_nodes'])} full-resolution convs, "
         f"pools and concats kept float; calibrated on {info['calibration']['frames']} train frames)")
@@ -410,7 +410,7 @@ def quantize(data: str, onnx: str = "omnistair/assets/egau.onnx", out: str = "om
     c = fr.cell_inputs()
     a, b = ReconRunner(onnx).run(fr.raw, fr.invalid, c), ReconRunner(out).run(fr.raw, fr.invalid, c)
     d = np.abs(a.height - b.height)
-    print(_json.dumps({"frames": len(fr), "mean_abs_height_diff_m": float(d.mean()),
+    print(_dumps({"frames": len(fr), "mean_abs_height_diff_m": float(d.mean()),
                        "max_abs_height_diff_m": float(d.max()),
                        "max_abs_edge_prob_diff": float(np.abs(a.edge_prob - b.edge_prob).max())}))
   return 0
@@ -464,16 +464,21 @@ def bench(onnx: str | None = None, light: bool = True, iters: int = 500, warmup:
     warmup: untimed runs first.
     json: print JSON.
   """
+  from omnistair.machine import machine_info, machine_label
   from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MODEL
 
   res = bench_model(onnx, iters, warmup)
+  res["machine"] = machine_info(1)  # figures on 1 thread; *_allthreads on machine.logical_cores
+  label = machine_label(res["machine"])
   variants = [("light", SHIPPED_LIGHT_MODEL), ("int8", SHIPPED_INT8_MODEL)]
   for key, path in variants:
     if light and onnx is None and path.exists():
       res[key] = bench_model(str(path), iters, warmup)
   if json:
-    print(_json.dumps(res, indent=1))
+    print(f"bench recon: {label}", file=sys.stderr)
+    print(_dumps(res, indent=1))
   else:
+    print(f"machine: {label}")
     for r in [res] + [res[k] for k, _ in variants if k in res]:
       work = "" if r["conv_macs"] is None else (
         f"{r['conv_macs'] / 1e6:.1f} M conv multiply-adds (channels padded to {r['channel_multiple']}), "
@@ -502,10 +507,10 @@ def profile(onnx: str | None = None, runs: int = 200, warmup: int = 20, json: bo
   try:
     res = profile_recon(onnx, runs, warmup)
   except (ReconModelError, ValueError) as e:
-    print(f"omnistair recon profile: {e}", file=sys.stderr)
+    print(f"omnistair recon profile: error: {e}", file=sys.stderr)
     return 2
   if json:
-    print(_json.dumps(res, indent=1))
+    print(_dumps(res, indent=1))
     return 0
   print(f"{res['model']}: {res['runs']} runs on 1 thread, median {res['run_us_median']:.0f} us with profiling")
   for lv in res["conv_levels"]:
@@ -567,7 +572,7 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
   try:
     seed_list = tuple(int(x) for x in seeds.split(",") if x.strip())
   except ValueError:
-    print(f"omnistair recon ablation: --seeds must be comma-separated integers, got {seeds!r}", file=sys.stderr)
+    print(f"omnistair recon ablation: error: --seeds must be comma-separated integers, got {seeds!r}", file=sys.stderr)
     return 2
   row_list = ROW_LABELS if rows == "all" else tuple(x.strip() for x in rows.split(","))
   cfg = AblationConfig(data=data, eval_data=eval_data, out=out, steps=steps, batch_size=batch_size,
@@ -577,15 +582,15 @@ def ablation(data: str, eval_data: str | None = None, out: str = "runs/ablation"
   try:
     report = run_ablation(cfg)
   except ValueError as e:
-    print(f"omnistair recon ablation: {e}", file=sys.stderr)
+    print(f"omnistair recon ablation: error: {e}", file=sys.stderr)
     return 2
   text = ablation_markdown(report)
   Path(out).mkdir(parents=True, exist_ok=True)
   stem = report_stem(seed_list, row_list, support_radius, weights)
-  (Path(out) / f"{stem}.json").write_text(_json.dumps(report, indent=1))
+  (Path(out) / f"{stem}.json").write_text(_dumps(report, indent=1))
   (Path(out) / f"{stem}.md").write_text(text + "\n")
   if not json:
     print(text)
     print()
-  print(_json.dumps(report, indent=1))
+  print(_dumps(report, indent=1))
   return 0
