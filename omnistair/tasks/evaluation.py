@@ -22,7 +22,7 @@ from mjlab.tasks.velocity.mdp import UniformVelocityCommandCfg
 from omnistair.tasks.mdp.observations import FEET_SITES, base_yaw, get_height_field
 from omnistair.tasks.mdp.terrains import RandomTreadInvertedPyramidStairsCfg, RandomTreadPyramidStairsCfg
 from omnistair.tasks.safety import FootstepHazardCounter, SoleCfg, riser_contact, sole_points, unsupported_fraction
-from omnistair.tasks.tools import make_env, make_runner, pick_device
+from omnistair.tasks.tools import load_policy, make_env, make_runner, pick_device
 
 DIRECTIONS = {"forward": (0.7, 0.0), "backward": (-0.7, 0.0), "lateral": (0.0, 0.5)}
 """Commands of Fig. 3 (m/s, base frame)."""
@@ -85,7 +85,7 @@ def evaluate(task: str, checkpoint: str | None, heights: tuple[float, ...], trea
   policy = None
   if checkpoint is not None:
     runner, _ = make_runner(env, task, None, device, {"logger": "tensorboard", "upload_model": False})
-    runner.load(checkpoint, map_location=device)
+    load_policy(runner, checkpoint, task, device)
     policy = runner.get_inference_policy(device=device)
   obs, _ = env.reset()
   cmd_term = env.command_manager.get_term("twist")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -16,15 +15,33 @@ import mjlab  # noqa: F401  (registers tasks through the entry points)
 from mjlab.envs import ManagerBasedRlEnv
 from mjlab.rl import RslRlVecEnvWrapper
 from mjlab.rl.exporter_utils import attach_metadata_to_onnx, get_base_metadata
-from mjlab.tasks.registry import load_env_cfg, load_rl_cfg, load_runner_cls
+from mjlab.tasks.registry import list_tasks, load_env_cfg, load_rl_cfg, load_runner_cls
 from mjlab.tasks.velocity.rl import VelocityOnPolicyRunner
+from omnistair.errors import InputFileError, UsageError
 from omnistair.grid import GRID
 
 
+def check_task(task: str) -> None:
+  """UsageError naming the registered task ids unless ``task`` is one."""
+  tasks = list_tasks()
+  if task not in tasks:
+    import difflib
+
+    close = difflib.get_close_matches(task, tasks, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise UsageError(f"unknown task {task!r}{hint}; registered tasks: {', '.join(tasks)}")
+
 
 def pick_device(device: str = "auto") -> str:
+  """'auto' -> 'cuda:0' when CUDA is available, else 'cpu'; a CUDA device without CUDA is a UsageError."""
   if device == "auto":
     return "cuda:0" if torch.cuda.is_available() else "cpu"
+  if device.startswith("cuda") and not torch.cuda.is_available():
+    raise UsageError(f"--device {device}: this torch build or machine has no CUDA (use --device cpu or auto)")
+  try:
+    torch.device(device)
+  except RuntimeError as e:
+    raise UsageError(f"--device {device!r}: not a torch device ({e})") from e
   return device
 
 
@@ -45,6 +62,15 @@ def make_runner(env: ManagerBasedRlEnv, task: str, log_dir: str | None, device: 
   cls = load_runner_cls(task) or VelocityOnPolicyRunner
   wrapped = RslRlVecEnvWrapper(env, clip_actions=agent.clip_actions)
   return cls(wrapped, asdict(agent), log_dir, device), agent
+
+
+def load_policy(runner, checkpoint: str, task: str, device: str, what: str = "--checkpoint") -> None:
+  """``runner.load(checkpoint)``; a checkpoint whose networks do not fit ``task`` is an InputFileError."""
+  try:
+    runner.load(checkpoint, map_location=device)
+  except (RuntimeError, KeyError, ValueError) as e:
+    first = " ".join(str(e).split())[:300]
+    raise InputFileError(f"{what} {checkpoint}: does not fit task {task} ({type(e).__name__}: {first})") from e
 
 
 class _TimeUp(Exception):
@@ -82,7 +108,7 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
     overrides["num_steps_per_env"] = num_steps_per_env
   runner, agent = make_runner(env, task, str(out), device, overrides)
   if resume:
-    runner.load(resume)
+    load_policy(runner, resume, task, device, "--resume")
   # Training curve: mean terrain level of all envs after each iteration (Fig. 3b), and the mean
   # return and length of the last 100 finished episodes (NaN before the first one ends).
   curve: list[tuple[int, float, float, float]] = []
@@ -149,7 +175,7 @@ def export(checkpoint: str, task: str, out: str | None = None, device: str = "cp
   """ONNX policy (observation normalization baked in) with deployment metadata."""
   env = make_env(task, 1, device, play=True)
   runner, _ = make_runner(env, task, None, device, {"logger": "tensorboard", "upload_model": False})
-  runner.load(checkpoint, map_location=device)
+  load_policy(runner, checkpoint, task, device)
   path = Path(out) if out else Path(checkpoint).with_suffix(".onnx")
   path.parent.mkdir(parents=True, exist_ok=True)
   runner.export_policy_to_onnx(str(path.parent), path.name)
@@ -218,5 +244,3 @@ def bench(task: str, stock_task: str, num_envs: int, steps: int, warmup: int, de
           "round_ratios": ratios,
           "ratio_spread": {"min": min(ratios), "median": _median(ratios), "max": max(ratios)}}
 
-
-os.environ.setdefault("MJLAB_WARP_QUIET", "1")
