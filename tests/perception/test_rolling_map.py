@@ -133,9 +133,7 @@ def test_bad_input_is_dropped_and_counted():
 def test_huge_cloud_is_decimated_not_crashed():
   m = RollingMap(RollingMapCfg(max_points_per_frame=200_000))
   pts = plane_points(lambda x, y: np.zeros_like(x), n=1_000_000, half=3.0)
-  t0 = time.perf_counter()
-  m.fuse(pts, SENSOR, BASE, 0.1)
-  assert time.perf_counter() - t0 < 5.0
+  m.fuse(pts, SENSOR, BASE, 0.1)  # its time is `omnistair bench`'s business, not a test's
   assert m.stats["decimated_points"] == 800_000
   assert m.extract(frame_at(), 0.1).coverage == 1.0
 
@@ -166,11 +164,14 @@ def test_window_scrolls_and_memory_is_fixed():
 def test_extraction_never_waits_on_fusion_lock():
   m = RollingMap()
   m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
-  with m._lock:  # a fusion "in progress"
-    t0 = time.perf_counter()
-    lm = m.extract(frame_at(), 0.15)
-    assert time.perf_counter() - t0 < 0.5
-  assert lm.coverage == 1.0
+  out = []
+  with m._lock:  # a fusion "in progress", held until the extraction has returned
+    th = threading.Thread(target=lambda: out.append(m.extract(frame_at(), 0.15)))
+    th.start()
+    th.join(timeout=60.0)  # a hang guard, not a latency bound: an extraction waiting on the lock never returns
+    assert not th.is_alive(), "the extraction waited on the fusion lock"
+  th.join()
+  assert out[0].coverage == 1.0
 
 
 def test_concurrent_fusion_and_extraction_have_no_torn_reads():
@@ -197,21 +198,23 @@ def test_concurrent_fusion_and_extraction_have_no_torn_reads():
 
   th = threading.Thread(target=fuser)
   th.start()
-  n = 0
+  n, versions = 0, set()
   try:
-    t_end = time.time() + 3.0
-    while time.time() < t_end:
+    # ends on counts: 100 reads spread over at least 10 fusions (the deadline only stops a hung test)
+    deadline = time.monotonic() + 120.0
+    while (n < 100 or len(versions) < 10) and time.monotonic() < deadline:
       lm = m.extract(frame_at(), 0.0)
       if lm.info.get("status") != "ok":
         continue
       vals = np.unique(lm.height[lm.valid])
       if vals.size != 1:
         errors.append(vals)
+      versions.add(lm.info["version"])
       n += 1
   finally:
     stop.set()
     th.join()
-  assert n > 50
+  assert n >= 100 and len(versions) >= 10
   assert not errors, f"torn reads: {errors[:3]}"
 
 

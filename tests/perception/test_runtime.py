@@ -1,9 +1,10 @@
 """Background fusion: submit never blocks, the latest frame wins, extraction runs meanwhile."""
 
-import time
+import threading
 
 import numpy as np
 
+from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.rolling_map import RollingMap
 from omnistair.perception.runtime import AsyncFusion
@@ -18,20 +19,43 @@ def plane(z, n=20000, seed=0):
   return np.column_stack([xy, np.full(n, z)])
 
 
+def _returns_while_held(lock: threading.Lock, fn) -> list:
+  """Run ``fn`` on another thread while ``lock`` (the map's fusion lock) is held; its return value in a list.
+  Fails, instead of hanging, when ``fn`` waits on the lock."""
+  out = []
+  with lock:
+    th = threading.Thread(target=lambda: out.append(fn()))
+    th.start()
+    th.join(timeout=60.0)  # a hang guard, not a latency bound: a call waiting on the lock never returns
+    assert not th.is_alive(), "the call waited on the held fusion"
+  th.join()
+  return out[0]
+
+
 def test_async_fusion_fuses_latest_and_extracts_meanwhile():
   m = RollingMap()
+  frame = FootFrame(0.0, 0.0, 0.0, 0.0)
   with AsyncFusion(m) as fusion:
-    t0 = time.perf_counter()
-    for k in range(30):
-      fusion.submit(plane(0.01 * k, seed=k), SENSOR, BASE, 0.1 * (k + 1))
-      m.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 0.1 * (k + 1))
-    submit_and_extract = time.perf_counter() - t0
+    fusion.submit(plane(0.0), SENSOR, BASE, 0.1)
+    assert fusion.wait_idle()
+
+    def submit_and_extract():
+      maps = []
+      for k in range(1, 30):
+        fusion.submit(plane(0.01 * k, seed=k), SENSOR, BASE, 0.1 * (k + 1))
+        maps.append(m.extract(frame, 0.1 * (k + 1)))
+      return maps
+
+    # the fusion thread is held (at most one frame taken, waiting on the lock): submit and extract return
+    maps = _returns_while_held(m._lock, submit_and_extract)
+    assert all(lm.coverage == 1.0 and lm.info["snapshot_t"] == 0.1 for lm in maps)  # the first frame's map
     assert fusion.wait_idle()
   st = fusion.stats
   assert st["submitted"] == 30 and st["fused"] + st["replaced"] == 30 and st["errors"] == 0
+  # of the 29 frames sent while held, the thread took at most one; the last one waited, the rest were replaced
+  assert st["replaced"] in (27, 28)
   assert m.stats["fused_frames"] == st["fused"]
   assert m.snapshot.t == 3.0  # the last frame is never the one dropped
-  assert submit_and_extract < 5.0
 
 
 def test_bad_input_in_the_background_is_counted_not_fatal():
@@ -47,18 +71,22 @@ def test_bad_input_in_the_background_is_counted_not_fatal():
 
 def test_a_million_point_cloud_does_not_stall_extraction():
   m = RollingMap()
+  frame = FootFrame(0.0, 0.0, 0.0, 0.0)
   with AsyncFusion(m) as fusion:
     fusion.submit(plane(0.0), SENSOR, BASE, 0.1)
     assert fusion.wait_idle()
-    huge = plane(0.05, n=1_000_000, seed=1)
-    fusion.submit(huge, SENSOR, BASE, 0.2)
-    worst = 0.0
-    t_end = time.perf_counter() + 0.5
-    while time.perf_counter() < t_end:
-      t0 = time.perf_counter()
-      lm = m.extract(FootFrame(0.0, 0.0, 0.0, 0.0), 0.2)
-      worst = max(worst, time.perf_counter() - t0)
-      assert lm.coverage == 1.0
-    assert fusion.wait_idle(timeout=30.0)
-  assert worst < 0.1, f"an extraction took {worst * 1e3:.1f} ms while a 1e6-point cloud was fused"
-  assert m.stats["decimated_points"] == 800_000
+
+    def submit_huge_and_extract():
+      fusion.submit(plane(0.05, n=1_000_000, seed=1), SENSOR, BASE, 0.2)
+      return [m.extract(frame, 0.2) for _ in range(20)]
+
+    # extractions while the huge cloud's fusion is held read the last snapshot, whole
+    maps = _returns_while_held(m._lock, submit_huge_and_extract)
+    assert all(lm.coverage == 1.0 and lm.info["snapshot_t"] == 0.1 for lm in maps)
+    assert fusion.wait_idle(timeout=60.0)
+  assert m.stats["decimated_points"] == 800_000 and m.snapshot.t == 0.2
+  # and a fusion running leaves the interpreter to the extraction: its compiled kernels release the GIL
+  # (how long an extraction takes meanwhile is a benchmark's figure, not a test's)
+  for kernel in (kernels.fuse_points, kernels.carve_rays, kernels.expire_rows, kernels.gather_snapshot,
+                 kernels.rasterize):
+    assert kernel.targetoptions["nogil"], kernel
