@@ -104,14 +104,18 @@ def test_policy_map_grid_is_the_perception_grid_cell_by_cell():
   # heights at the perception layer's foot-frame cell centres for several poses.
   fn = lambda x, y: 0.1 * np.floor(x / 0.05) + 0.013 * np.floor(y / 0.05)  # noqa: E731
   hf = from_function(fn, (-5, 5), (-5, 5), 0.05)
-  for (x, y, z, yaw) in [(0.0, 0.0, 0.0, 0.0), (1.02, -0.51, 0.2, 0.7), (-2.0, 1.3, -0.1, -2.5)]:
+  for (x, y, z, yaw) in [(0.0, 0.0, 0.0, 0.0), (1.02, -0.52, 0.2, 0.65), (-2.0, 1.3, -0.1, -2.5)]:
     m = local_height_map(hf, torch.tensor([[x, y]]), torch.tensor([yaw]), torch.tensor([z]), grid_centers("cpu"))[0]
     frame = FootFrame(x, y, z, yaw)
     wxy = frame.to_world_xy(GRID.centers_xy())
+    # the poses put every cell centre over 0.1 mm from a terrain cell border: the task's float32 rotation
+    # (torch's sin / cos, whose last bit differs between CPUs) and this float64 one pick the same cell
+    to_border = np.abs((wxy + 5) / 0.05 - np.round((wxy + 5) / 0.05)) * 0.05
+    assert to_border.min() > 1e-4
     i = np.floor((wxy[..., 0] + 5) / 0.05).astype(int)
     j = np.floor((wxy[..., 1] + 5) / 0.05).astype(int)
     ref = hf.data.numpy()[i, j] - z
-    np.testing.assert_allclose(m.numpy(), ref, atol=1e-6)
+    np.testing.assert_allclose(m.numpy(), ref, atol=1e-6)  # the float32 raster against float64
   # Row 0 is the rearmost row, column 0 the rightmost: a ramp up along +x reads increasing i.
   ramp = from_function(lambda x, y: x + 0 * y, (-2, 2), (-2, 2), 0.01)
   m = local_height_map(ramp, torch.zeros(1, 2), torch.zeros(1), torch.zeros(1), grid_centers("cpu"))[0]
