@@ -34,6 +34,23 @@ G1_TARGET_BASE_HEIGHT = 0.76
 ACTOR_PROPRIO = ("base_ang_vel", "projected_gravity", "command", "joint_pos", "joint_vel", "actions")
 """o_t of Eq. (2), in the paper's order."""
 
+TABLE1_JOINT_TORQUE_WEIGHT = -0.2
+"""Table I's weight on ||tau||^2 as printed. At the standing pose (mjlab's G1 default pose held by the
+PD actuators) gravity alone makes ||tau||^2 about 700-1000 N^2 m^2, so this term costs 140-200 per
+step, against at most 5 + 5 from both tracking terms: every step alive costs more than the one-off
+-250 of a fall, so falling early is the best return (docs/loco.md). To train with it as
+printed: ``make_stairs_env_cfg(joint_torques_weight=TABLE1_JOINT_TORQUE_WEIGHT)``,
+``omnistair loco train --joint-torques-weight -0.2`` or mjlab's
+``train <task> --env.rewards.joint-torques.weight -0.2``."""
+
+JOINT_TORQUE_WEIGHT = -2e-5
+"""The registered tasks' weight on ||tau||^2 (not Table I's printed -0.2: see
+:data:`TABLE1_JOINT_TORQUE_WEIGHT`). At the standing pose it costs 0.014-0.020 per step, under 1 % of
+the tracking terms' 8.5-9.2, so the torque term shapes the gait instead of deciding whether to live;
+it is 1e-4 of the printed value, the order of legged_gym's -1e-5 on the same ||tau||^2, and the value
+``scripts/gpu_train.sh`` trains with. The standing-pose numbers: ``python -m omnistair.tasks.standing``
+(tested in tests/tasks/test_torque_default.py)."""
+
 REWARD_WEIGHTS: dict[str, float] = {
   "linear_vel_tracking": 5.0,
   "angular_vel_tracking": 5.0,
@@ -45,13 +62,14 @@ REWARD_WEIGHTS: dict[str, float] = {
   "joint_action_rate": -0.01,
   "joint_action_smooth": -0.01,
   "joint_acceleration": -1e-6,
-  "joint_torques": -0.2,
+  "joint_torques": JOINT_TORQUE_WEIGHT,
   "feet_slide": -0.1,
   "joint_deviation": -0.5,
   "termination": -250.0,
   "unsafe_stepping": 1.0,
 }
-"""Table I weights, keyed by the table's names (snake case)."""
+"""The registered tasks' weights, keyed by Table I's names (snake case): Table I as printed except
+``joint_torques`` (:data:`JOINT_TORQUE_WEIGHT`, see :data:`TABLE1_JOINT_TORQUE_WEIGHT`)."""
 
 
 def _map_term(noisy: bool) -> ObservationTermCfg:
@@ -93,8 +111,8 @@ def _observations(flatten_maps: bool) -> dict[str, ObservationGroupCfg]:
   }
 
 
-def _rewards(penalty: bool, unsafe_cfg: UnsafeSteppingCfg) -> dict[str, RewardTermCfg]:
-  w = REWARD_WEIGHTS
+def _rewards(penalty: bool, unsafe_cfg: UnsafeSteppingCfg, joint_torques_weight: float) -> dict[str, RewardTermCfg]:
+  w = {**REWARD_WEIGHTS, "joint_torques": joint_torques_weight}
   feet = SceneEntityCfg("robot", site_names=mdp.FEET_SITES)
   r = {
     "linear_vel_tracking": RewardTermCfg(func=mdp.linear_vel_tracking, weight=w["linear_vel_tracking"],
@@ -129,8 +147,13 @@ def _rewards(penalty: bool, unsafe_cfg: UnsafeSteppingCfg) -> dict[str, RewardTe
 
 
 def make_stairs_env_cfg(play: bool = False, penalty: bool = True, flatten_maps: bool = False,
-                        unsafe_cfg: UnsafeSteppingCfg | None = None) -> ManagerBasedRlEnvCfg:
-  """The stair task built on mjlab's G1 velocity config (robot, actuators, sensors, events)."""
+                        unsafe_cfg: UnsafeSteppingCfg | None = None,
+                        joint_torques_weight: float = JOINT_TORQUE_WEIGHT) -> ManagerBasedRlEnvCfg:
+  """The stair task built on mjlab's G1 velocity config (robot, actuators, sensors, events).
+
+  ``joint_torques_weight``: the weight on ||tau||^2; :data:`TABLE1_JOINT_TORQUE_WEIGHT` trains with
+  Table I's printed -0.2 (with which falling early is the best return, see there).
+  """
   cfg = unitree_g1_rough_env_cfg(play=False)
 
   # Terrain: the paper's curriculum grid; all terrain queries read a raster of it, so the
@@ -149,7 +172,7 @@ def make_stairs_env_cfg(play: bool = False, penalty: bool = True, flatten_maps: 
   twist.rel_forward_envs = 0.0
 
   cfg.observations = _observations(flatten_maps)
-  cfg.rewards = _rewards(penalty, unsafe_cfg or UnsafeSteppingCfg())
+  cfg.rewards = _rewards(penalty, unsafe_cfg or UnsafeSteppingCfg(), joint_torques_weight)
   cfg.metrics = {}
   cfg.curriculum = {
     "terrain_levels": CurriculumTermCfg(func=mdp.terrain_levels,
