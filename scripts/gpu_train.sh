@@ -5,7 +5,9 @@
 #
 #   scripts/gpu_train.sh [MINUTES=8] [RESUME_CHECKPOINT] [OUT_DIR=runs/gpu_<date>] [NUM_ENVS=4096]
 #
-# Keep checkpoints small: only the last checkpoint is kept in OUT_DIR (about 10 MB).
+# Only the last checkpoint is kept in OUT_DIR (model.pt, 21.2 MB: the actor's and the critic's
+# 1.76 M float32 parameters and Adam's two moments of each, 12 bytes a parameter;
+# `python -m omnistair.tasks.checkpoint` prints the counts and bytes).
 set -euo pipefail
 MINUTES="${1:-8}"
 RESUME="${2:-}"
@@ -19,11 +21,11 @@ mkdir -p "$OUT"
 import torch
 print(torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu")
 PY
-# Table I prints -0.2 on ||tau||^2, which outweighs every other term (docs/loco.md); train with
-# JT_WEIGHT (default -2e-5) until the intended normalisation is settled. JT_WEIGHT=-0.2 trains as printed.
-JT_WEIGHT="${JT_WEIGHT:--2e-5}"
-ARGS=(--task "$TASK" --num-envs "$NUM_ENVS" --minutes "$MINUTES" --log-dir "$OUT/run" --device auto
-      --joint-torques-weight "$JT_WEIGHT" --json)
+# The task's joint-torque weight is -2e-5 (stairs_env_cfg.JOINT_TORQUE_WEIGHT); Table I prints -0.2 on
+# ||tau||^2, which outweighs every other term (docs/loco.md). JT_WEIGHT=-0.2 trains as printed.
+JT_WEIGHT="${JT_WEIGHT:-}"
+ARGS=(--task "$TASK" --num-envs "$NUM_ENVS" --minutes "$MINUTES" --log-dir "$OUT/run" --device auto --json)
+if [ -n "$JT_WEIGHT" ]; then ARGS+=(--joint-torques-weight "$JT_WEIGHT"); fi
 if [ -n "$RESUME" ]; then ARGS+=(--resume "$RESUME"); fi
 "$PY" -m omnistair.cli.main loco train "${ARGS[@]}" 2>&1 | tee "$OUT/train.log" | tail -n 1 > "$OUT/summary.json"
 CKPT=$("$PY" -c "import json,sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$OUT/summary.json")
