@@ -99,8 +99,8 @@ def train(task: TaskId = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, ma
     device: 'auto' (CUDA when available), 'cpu', 'cuda' or 'cuda:N'.
     seed: seed of the environments and of PPO.
     num_steps_per_env: steps per env per iteration (default: the task's runner config).
-    joint_torques_weight: weight of the ||tau||^2 reward term instead of the task's (Table I prints
-      -0.2, which outweighs every other term; see docs/loco.md: scripts/gpu_train.sh uses -2e-5).
+    joint_torques_weight: weight of the ||tau||^2 reward term instead of the task's -2e-5 (Table I
+      prints -0.2, which outweighs every other term: docs/loco.md; -0.2 trains as printed).
   """
   _positive("--num-envs", num_envs)
   _positive("--max-iterations", max_iterations)
