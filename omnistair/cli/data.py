@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import json
-import sys
+from omnistair.cli.output import dumps
+from omnistair.errors import UsageError
 
 
 def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
@@ -47,10 +47,9 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
                          splits=None if splits is None else comma_list(splits))
     cfg.resolved_cell_statistic()
   except ValueError as e:
-    print(f"omnistair data generate: {e}", file=sys.stderr)
-    return 2
+    raise UsageError(str(e)) from e
   meta = generate_dataset(cfg, progress=progress)
   total = sum(s["frames"] for s in meta["splits"].values())
-  print(json.dumps({s: {"frames": d["frames"], "terrains": d["terrains"]} for s, d in meta["splits"].items()}))
+  print(dumps({s: {"frames": d["frames"], "terrains": d["terrains"]} for s, d in meta["splits"].items()}))
   print(f"{total} frames in {meta['wall_s']:.1f} s: {meta['frames_per_s']:.1f} frames/s -> {out}")
   return 0

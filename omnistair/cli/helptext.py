@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import inspect
 import io
+import re
 import shutil
 import sys
 import textwrap
@@ -98,13 +99,58 @@ def wrap_description(text: str, width: int) -> str:
   return "\n\n".join(paragraphs)
 
 
-class _Capture(io.StringIO):
-  def __init__(self, tty: bool):
-    super().__init__()
-    self._tty = tty
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
-  def isatty(self) -> bool:  # keep tyro's colours when the help goes to a terminal
-    return self._tty
+
+def wrap_usage(line: str, width: int) -> str:
+  """tyro's one-line usage wrapped at ``width``, breaking only between bracketed groups, later lines
+  indented under the first flag."""
+  groups, depth, cur = [], 0, ""
+  for ch in line:
+    depth += (ch in "[{(") - (ch in "]})")
+    if ch == " " and depth == 0:
+      groups.append(cur)
+      cur = ""
+    else:
+      cur += ch
+  groups.append(cur)
+  head = next((k for k, g in enumerate(groups) if g.startswith(("[", "--"))), len(groups))
+  flags: list[str] = []
+  for g in groups[head:]:  # a metavar stays with its flag ("--checkpoint STR")
+    if flags and not g.startswith(("[", "-")):
+      flags[-1] += " " + g
+    else:
+      flags.append(g)
+  groups = groups[:head] + flags
+  visible = lambda t: len(_ANSI.sub("", t))
+  head = next((k for k, g in enumerate(groups) if g.startswith(("[", "--"))), len(groups))
+  first = " ".join(groups[:head])
+  lines, cur = [], first
+  indent = " " * (visible(first) + 1)
+  for g in groups[head:]:
+    if visible(cur) + 1 + visible(g) > width and cur.strip() and cur != first:
+      lines.append(cur)
+      cur = indent + g
+    else:
+      cur = f"{cur} {g}"
+  lines.append(cur)
+  return "\n".join(lines)
+
+
+class _Capture(io.StringIO):
+  """Collects the help; reports the real stdout's tty-ness and encoding, from which tyro picks its
+  colours and box characters."""
+
+  def __init__(self, like):
+    super().__init__()
+    self._like = like
+
+  def isatty(self) -> bool:
+    return self._like.isatty()
+
+  @property
+  def encoding(self) -> str | None:
+    return getattr(self._like, "encoding", None)
 
 
 def print_help(fn: Callable, prog: str, args: list[str]) -> int:
@@ -112,14 +158,15 @@ def print_help(fn: Callable, prog: str, args: list[str]) -> int:
   import tyro
 
   width = max(40, min(shutil.get_terminal_size().columns, MAX_WIDTH))
-  cap = _Capture(sys.stdout.isatty())
+  cap = _Capture(sys.stdout)
   code = 0
   with contextlib.redirect_stdout(cap):
     try:
       tyro.cli(for_tyro(fn), args=args, prog=prog, description=_MARKER)
     except SystemExit as e:
       code = e.code if isinstance(e.code, int) else 0
-  text = cap.getvalue()
+  usage, _, text = cap.getvalue().partition("\n")
+  text = wrap_usage(usage, width) + "\n" + text
   desc = wrap_description(description(fn), width)
   text = text.replace(_MARKER + "\n", desc + "\n" if desc else "")
   sys.stdout.write(text)
