@@ -13,6 +13,10 @@ from omnistair.perception.recon_onnx import (SHIPPED_LIGHT_MODEL, SHIPPED_MODEL,
                                               ReconRunner, rolling_map_cfg)
 from omnistair.perception.rolling_map import RollingMapCfg
 
+PARITY = 1e-4
+"""Largest |torch - onnxruntime| (m, and in edge probability) on the same weights: two convolution
+implementations round float32 differently, onnxruntime's kernels by the CPU's ISA (3e-8 on an AVX2 EPYC)."""
+
 
 @pytest.fixture(scope="module")
 def real_frames():
@@ -56,10 +60,10 @@ def test_torch_onnxruntime_parity_on_real_frames(exported, real_frames):
   assert r.params == 2791947 and "CPUExecutionProvider" in r.providers
   out = r.run(raw, inv)
   assert out.height.shape == raw.shape and out.height.dtype == np.float32
-  assert np.abs(out.height - th).max() <= 1e-4
-  assert np.abs(out.edge_prob - te).max() <= 1e-4
+  assert np.abs(out.height - th).max() <= PARITY
+  assert np.abs(out.edge_prob - te).max() <= PARITY
   one = r.run(raw[0], inv[0])  # single map, no batch axis
-  assert one.height.shape == (NX, NY) and np.abs(one.height - th[0]).max() <= 1e-4
+  assert one.height.shape == (NX, NY) and np.abs(one.height - th[0]).max() <= PARITY
 
 
 def test_metadata_records_grid_version_and_normalisation(exported):
@@ -140,16 +144,16 @@ def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(expor
   assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset",
                                                      "sub_cells"]
   out = r.run(raw, inv, cells)
-  assert np.abs(out.height - th).max() <= 1e-4 and np.abs(out.edge_prob - te).max() <= 1e-4
+  assert np.abs(out.height - th).max() <= PARITY and np.abs(out.edge_prob - te).max() <= PARITY
   moved = r.run(raw, inv, {**cells, "cell_offset": np.zeros_like(cells["cell_offset"])})
   assert not np.array_equal(moved.height, out.height)  # the offsets are used
   flat = r.run(raw, inv, {**cells, "sub_cells": np.zeros_like(cells["sub_cells"])})
   assert not np.array_equal(flat.height, out.height)  # and the quadrants
   one = r.run(raw[0], inv[0], {k: v[0] for k, v in cells.items()})
-  assert np.abs(one.height - th[0]).max() <= 1e-4
+  assert np.abs(one.height - th[0]).max() <= PARITY
   lm = LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()})
   dense, _ = r.reconstruct(lm)  # the rolling map's info supplies them
-  assert np.abs(dense.height - th[0]).max() <= 1e-4
+  assert np.abs(dense.height - th[0]).max() <= PARITY
   with pytest.raises(ReconInputError, match="takes the cell input 'height_range'"):
     r.run(raw, inv)
   with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
@@ -197,7 +201,7 @@ def test_a_model_marking_cells_above_the_rays_exports_at_parity_and_asks_for_the
   assert "; ray_ceiling float32 [B,28,20,2,2] (LocalMap.info: per quadrant" in r.metadata["omnistair.inputs"]
   assert r.metadata["omnistair.inputs"].endswith("cells no ray passed over must hold NO_CEILING (100 m))")
   out = r.run(raw, inv, {"ray_ceiling": ceil})
-  assert np.abs(out.height - th).max() <= 1e-4 and np.abs(out.edge_prob - te).max() <= 1e-4
+  assert np.abs(out.height - th).max() <= PARITY and np.abs(out.edge_prob - te).max() <= PARITY
   with pytest.raises(ReconInputError, match=r"'ray_ceiling'.*RollingMapCfg\(ray_ceilings=True\)"):
     r.run(raw, inv)
   with pytest.raises(ReconInputError, match=r"'ray_ceiling' must be \[12, 28, 20, 2, 2\]"):
@@ -222,7 +226,7 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",)
   th, _ = predict(load_checkpoint(ckpt)[0], raw, inv, cells)
-  assert np.abs(r.run(raw, inv, cells).height - th).max() <= 1e-4
+  assert np.abs(r.run(raw, inv, cells).height - th).max() <= PARITY
   import torch
 
   from omnistair.recon.models import off_centre_cells
@@ -250,7 +254,7 @@ def test_a_model_that_marks_off_centre_cells_in_an_input_runs_at_parity(tmp_path
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",) and json.loads(r.metadata["omnistair.net_config"])["off_centre_input"]
   th, _ = predict(load_checkpoint(ckpt)[0], raw, inv, cells)
-  assert np.abs(r.run(raw, inv, cells).height - th).max() <= 1e-4
+  assert np.abs(r.run(raw, inv, cells).height - th).max() <= PARITY
 
 
 def test_bad_model_files_name_the_problem(tmp_path, exported):

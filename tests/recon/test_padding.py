@@ -152,6 +152,7 @@ def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_mu
   assert conv_macs(plain) == count_macs(torch_model) < conv_macs(padded)  # the zero channels cost multiply-adds
   fr = load_split(synthetic_data, "test", 40)
   a, b = ReconRunner(plain_path).run(fr.raw, fr.invalid), ReconRunner(padded_path).run(fr.raw, fr.invalid)
+  # the padded file runs other onnxruntime kernels (blocked, not im2col): float32 rounding only
   assert np.abs(a.height - b.height).max() <= 1e-5 and np.abs(a.edge_prob - b.edge_prob).max() <= 1e-5
 
 

@@ -26,7 +26,8 @@ def test_int8_model_runs_close_to_float_and_is_smaller(int8_model, synthetic_dat
   q = ReconRunner(path, num_threads=1)
   b = q.run(fr.raw, fr.invalid)
   assert b.height.shape == fr.raw.shape and b.height.dtype == np.float32
-  assert np.abs(a.height - b.height).mean() < 0.005  # mean difference under 5 mm
+  # mean difference under 5 mm (0.23 mm on an AVX2 EPYC, whose int8 kernels differ from AVX-512's)
+  assert np.abs(a.height - b.height).mean() < 0.005
   assert path.stat().st_size < 0.4 * SHIPPED_MODEL.stat().st_size
   meta = json.loads(q.metadata[QUANT_KEY])
   assert meta["calibration"]["frames"] == 16 and q.params == ReconRunner(SHIPPED_MODEL).params
