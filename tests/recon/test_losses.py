@@ -55,6 +55,7 @@ def test_masks_of_a_single_step():
   _, edge, flat = L.edge_flat_masks(step_map())
   assert int(edge.sum()) == 2 * NY and bool(edge[0, 13].all()) and bool(edge[0, 14].all())
   assert int(flat.sum()) == NX * NY - 2 * NY
+  # numpy's masks equal torch's exactly here: the step's magnitudes are 0 and 1, far from either threshold
   ne, nf = metrics.edge_flat_masks(step_map().numpy())
   assert (ne == edge.numpy()).all() and (nf == flat.numpy()).all()
 
