@@ -136,7 +136,7 @@ def sobel_gradient(patch: torch.Tensor, spacing: float) -> tuple[torch.Tensor, t
 def edge_points(gx: torch.Tensor, gy: torch.Tensor, threshold: float) -> torch.Tensor:
   """Edge points e_i of Eq. (9), 0/1: cells whose Sobel magnitude exceeds ``threshold``; 2 x [...] -> [...].
 
-  Compares squares, ``gx * gx + gy * gy > threshold ** 2`` (the squared threshold rounded once to the
+  Compares squares, ``gx * gx + gy * gy > threshold ** 2`` (the squared threshold taken in float64, then in the
   gradient's dtype), not ``sqrt(gx * gx + gy * gy) > threshold``: a multiply and an add are correctly
   rounded IEEE operations and give the same bits on every CPU, while torch's CPU ``sqrt`` is not
   correctly rounded on every instruction set (torch 2.13 on an AVX2 AMD EPYC gives 0.41999999 for
