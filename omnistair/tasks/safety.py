@@ -1,4 +1,4 @@
-"""Dense unsafe stepping penalty (paper Eqs. (5)-(10)) and footstep hazard detection, in torch.
+"""Dense unsafe stepping penalty (paper Eqs. (4)-(10)) and footstep hazard detection, in torch.
 
 Everything here is a pure function of tensors (foot pose/velocity, terrain samples, command) so
 that it is unit-tested on constructed scenes without building an mjlab environment. Shapes:
@@ -27,7 +27,7 @@ class UnsafeSteppingCfg:
   w_edge: float = 5.0
   """w2 of Eq. (10): weight of the edge term r_edge (metres scale, hence larger)."""
   d_unsafe: float = 0.25
-  """Eq. (6): distance (m, from the sole centre) below which the collision term is active."""
+  """Eq. (5): distance (m, from the sole centre) below which the collision term is active."""
   cone_half_angle: float = math.radians(15.0)
   """Half-angle of the 30 deg search cone around the foot XY velocity (rad)."""
   num_rays: int = 5
@@ -37,7 +37,7 @@ class UnsafeSteppingCfg:
   obstacle_height: float = 0.02
   """A terrain sample is an obstacle when it rises this far (m) above the foot sole."""
   eps_slope: float = 1.0
-  """Eq. (7): slope |grad h| (rise/run) at the obstacle above which it is a riser, not a slope.
+  """Eq. (6): slope |grad h| (rise/run) at the obstacle above which it is a riser, not a slope.
   tan(0.4 rad) = 0.42 for the steepest curriculum slope; a riser sampled at 2.5 cm reads >= 2."""
   min_speed: float = 0.05
   """Foot XY speeds (m/s) below this have no direction and give no collision penalty."""
@@ -54,7 +54,7 @@ class UnsafeSteppingCfg:
 
 
 # ----------------------------------------------------------------------------------------------
-# Foot-collision term, Eqs. (5)-(7).
+# Foot-collision term, Eqs. (4)-(6).
 
 
 def cone_ray_offsets(vel_xy: torch.Tensor, cfg: UnsafeSteppingCfg) -> torch.Tensor:
@@ -91,10 +91,10 @@ def nearest_obstacle(offsets: torch.Tensor, heights: torch.Tensor, foot_z: torch
 
 def collision_penalty(vel_xy: torch.Tensor, d_xy: torch.Tensor, found: torch.Tensor, slope: torch.Tensor,
                       cfg: UnsafeSteppingCfg) -> torch.Tensor:
-  """r_colli of Eq. (7) per foot (<= 0); [B, F, 2], [B, F, 2], [B, F], [B, F] -> [B, F]."""
+  """r_colli of Eq. (6) per foot (<= 0); [B, F, 2], [B, F, 2], [B, F], [B, F] -> [B, F]."""
   dist = torch.linalg.norm(d_xy, dim=-1).clamp(min=1e-6)  # [B, F]
-  p_colli = torch.clamp((vel_xy * d_xy).sum(-1) / dist, min=0.0)  # Eq. (5)
-  d_colli = torch.clamp(1.0 - dist / cfg.d_unsafe, min=0.0)  # Eq. (6)
+  p_colli = torch.clamp((vel_xy * d_xy).sum(-1) / dist, min=0.0)  # Eq. (4)
+  d_colli = torch.clamp(1.0 - dist / cfg.d_unsafe, min=0.0)  # Eq. (5)
   speed = torch.linalg.norm(vel_xy, dim=-1)
   active = found & (slope > cfg.eps_slope) & (speed >= cfg.min_speed)
   return -active.float() * p_colli * d_colli
@@ -111,7 +111,7 @@ def collision_term(hf: HeightField, foot_xy: torch.Tensor, foot_z: torch.Tensor,
 
 
 # ----------------------------------------------------------------------------------------------
-# Edge-stepping term, Eqs. (8)-(9).
+# Edge-stepping term, Eqs. (7)-(9).
 
 def patch_offsets(cfg: UnsafeSteppingCfg, device: str | torch.device = "cpu") -> torch.Tensor:
   """Cell-centre offsets (m) of the local foot map in the heading frame, centred on the foot; [P, Q, 2]."""
@@ -134,7 +134,7 @@ def sobel_gradient(patch: torch.Tensor, spacing: float) -> tuple[torch.Tensor, t
 
 
 def edge_points(gx: torch.Tensor, gy: torch.Tensor, threshold: float) -> torch.Tensor:
-  """Edge points e_i of Eq. (9), 0/1: cells whose Sobel magnitude exceeds ``threshold``; 2 x [...] -> [...].
+  """Edge points e_i of Eq. (7), 0/1: cells whose Sobel magnitude exceeds ``threshold``; 2 x [...] -> [...].
 
   Compares squares, ``gx * gx + gy * gy > threshold ** 2`` (the squared threshold taken in float64, then in the
   gradient's dtype), not ``sqrt(gx * gx + gy * gy) > threshold``: a multiply and an add are correctly
@@ -162,14 +162,14 @@ def edge_penalty(patch: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor
 def _edge_from_points(patch: torch.Tensor, gx: torch.Tensor, gy: torch.Tensor, edge: torch.Tensor,
                       coords: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor,
                       cfg: UnsafeSteppingCfg) -> torch.Tensor:
-  """Eqs. (8)-(9) from the Sobel gradient and the edge points (0/1); [B, F, P-2, Q-2] -> [B, F]."""
+  """Eqs. (7)-(9) from the Sobel gradient and the edge points (0/1); [B, F, P-2, Q-2] -> [B, F]."""
   n_edge = edge.sum(dim=(-1, -2))  # [B, F]
   e_c = (edge.unsqueeze(-1) * coords).sum(dim=(-2, -3)) / n_edge.clamp(min=1.0).unsqueeze(-1)  # [B, F, 2]
   g = torch.stack([gx.mean(dim=(-1, -2)), gy.mean(dim=(-1, -2))], dim=-1)  # [B, F, 2] local mean gradient
   cmd_norm = torch.linalg.norm(cmd_xy, dim=-1, keepdim=True)  # [B, 1]
   v_hat = (cmd_xy / cmd_norm.clamp(min=1e-6)).unsqueeze(1)  # [B, 1, 2]
   s_f = -torch.sign((g * v_hat).sum(-1))  # [B, F]
-  # Eq. (8) with the sign factor applied inside the min: negative when the edge lies under the
+  # Eq. (7) with the sign factor applied inside the min: negative when the edge lies under the
   # front half ascending (or the rear half descending), zero otherwise, as the text specifies.
   p_edge = torch.clamp(s_f * (e_c * v_hat).sum(-1), max=0.0)  # [B, F]
   d_z = (foot_z - patch.amax(dim=(-1, -2))).clamp(min=0.0)  # sole height above the highest support

@@ -1,4 +1,4 @@
-"""Reward terms of Table I and the dense unsafe stepping penalty (Eqs. (5)-(10)).
+"""Reward terms of Table I and the dense unsafe stepping penalty (Eqs. (4)-(10)).
 
 Functions return the raw expression (penalties as non-negative magnitudes, mjlab style); the
 weight carries the sign, so ``weight * term`` is what enters the return.
