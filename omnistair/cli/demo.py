@@ -2,11 +2,79 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
+
+METRIC_UNITS = (("g_mse", "G-MSE", "cm²", 1e-4), ("e_mae", "E-MAE", "cm", 1e-2), ("f_mae", "F-MAE", "mm", 1e-3))
+"""(metrics.json key, name, unit, SI size of the unit) of the summary's error columns."""
+
+TABLE_LEGEND = (
+  "cov: fraction of valid cells. G-MSE: mean squared height error, all scored cells (cm² = 1e-4 m²); "
+  "E-MAE / F-MAE: mean absolute error on edge / flat cells (Table II). Each phase pools all cells of "
+  "all its frames. raw and EGAU (same cells): the raw rolling map's valid cells; EGAU all cells: "
+  "every cell, the unmeasured ones too; base: the baseline's own valid cells. '-': no such cells."
+)
+
+
+def _cell(v, unit: float = 1.0) -> str:
+  """``v`` in ``unit``s in at most 5 characters up to 99999 (2, 1 or 0 decimals); '-' for no value."""
+  if v is None or not np.isfinite(v):
+    return "-"
+  x = v / unit
+  return f"{x:.2f}" if abs(x) < 9.995 else f"{x:.1f}" if abs(x) < 99.95 else f"{x:.0f}"
+
+
+def summary_tables(phases: dict[str, dict], with_baseline: bool, with_recon: bool) -> list:
+  """The demo's summary as rich Tables that fit 80 columns: the raw map against EGAU on the same
+  cells (the raw map's valid cells), then EGAU on all cells and the baseline on its own cells."""
+  from rich import box
+  from rich.table import Table
+
+  def table(title: str) -> Table:
+    t = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False, title_justify="left")
+    t.add_column("phase", no_wrap=True)
+    return t
+
+  def col(t: Table, name: str) -> None:
+    t.add_column(name, justify="right", overflow="fold")
+
+  same = table("raw map vs EGAU on the same cells: the raw map's valid cells")
+  col(same, "frames")
+  col(same, "raw\ncov")
+  for _, name, unit, _ in METRIC_UNITS:
+    col(same, f"{name}\n{unit}\nraw")
+    if with_recon:
+      col(same, f"{name}\n{unit}\nEGAU")
+  for phase, m in phases.items():
+    r, e = m["rolling_map"], m.get("egau_on_raw_valid", {})
+    row = [phase, str(m["frames"]), _cell(r["coverage"])]
+    for key, _, _, si in METRIC_UNITS:
+      row.append(_cell(r[key], si))
+      if with_recon:
+        row.append(_cell(e.get(key), si))
+    same.add_row(*row)
+  out = [same]
+  if with_recon or with_baseline:
+    other = table("EGAU on all cells; baseline on its own valid cells")
+    if with_recon:
+      for _, name, unit, _ in METRIC_UNITS:
+        col(other, f"{name}\n{unit}\nEGAU\nall")
+    if with_baseline:
+      col(other, "base\ncov")
+      for _, name, unit, _ in METRIC_UNITS:
+        col(other, f"{name}\n{unit}\nbase")
+    for phase, m in phases.items():
+      row = [phase]
+      if with_recon:
+        row += [_cell(m["egau"][key], si) for key, _, _, si in METRIC_UNITS]
+      if with_baseline:
+        b = m["baseline"]
+        row += [_cell(b["coverage"])] + [_cell(b[key], si) for key, _, _, si in METRIC_UNITS]
+      other.add_row(*row)
+    out.append(other)
+  return out
 
 
 def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
@@ -18,25 +86,29 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     terrain_spec: YAML/JSON course; default: the built-in demo course with its omnidirectional route.
     seed: random seed of the LiDAR noise, ray drop and odometry drift.
     with_baseline: also run the probabilistic elevation-map baseline.
-    reconstruct: run the shipped EGAU ONNX model on every raw map when it is available.
+    reconstruct: run the EGAU ONNX model on every raw map (skipped with a note when the shipped
+      model is not installed).
     recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
-      holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
+      holds egau_int8.onnx and egau_light.onnx, faster on a CPU); a file given here that cannot be
+      used is an error.
   """
   from rich.console import Console
   from rich.progress import Progress
-  from rich.table import Table
 
-  from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
+  from omnistair import viz
+  from omnistair.cli.output import dumps
+  from omnistair.errors import InputFileError
+  from omnistair.machine import machine_info, machine_label
+  from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner, rolling_map_cfg
   from omnistair.sim.courses import demo_course, demo_route
-  from omnistair.sim.evaluation import MapAccumulator
+  from omnistair.sim.evaluation import CELL_SETS, MapAccumulator
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
   from omnistair.terrain.spec import load_terrain
-  from omnistair import viz
 
   console = Console()
   if not console.is_terminal:
     console = Console(width=150)  # keep the table whole in logs and pipes
-  out.mkdir(parents=True, exist_ok=True)
+  notes = Console(stderr=True)
   spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
   route = demo_route()
   if terrain_spec is not None:
@@ -44,15 +116,17 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
 
     flights = spec.stairs()
     if not flights:
-      console.print("[red]the terrain has no stairs feature to walk[/red]")
-      return 2
+      raise InputFileError(f"{terrain_spec}: the terrain has no stairs feature to walk")
     route = stairs_traversals(flights[0])["forward_up"]
   recon = None
   if reconstruct:
-    try:
-      recon = ReconRunner(recon_model, num_threads=1)
-    except ReconModelError as e:
-      console.print(f"[yellow]reconstruction skipped: {e}[/yellow]")
+    if recon_model is None and not SHIPPED_MODEL.exists():
+      notes.print(f"[yellow]reconstruction skipped: the shipped model {SHIPPED_MODEL} is not installed[/yellow]")
+    else:
+      recon = ReconRunner(recon_model, num_threads=1)  # a model the user named must work: errors propagate
+  out.mkdir(parents=True, exist_ok=True)
+  machine = machine_info()
+  png_meta = {**viz.model_metadata(None if recon is None else recon.path), viz.MACHINE_KEY: machine_label(machine)}
   sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline, map=rolling_map_cfg(recon)), seed=seed)
   names = [s.name for s in route.segments]
   starts = np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
@@ -63,7 +137,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   per_phase: dict[str, MapAccumulator] = {}
   figure_steps: dict[str, object] = {}
   wall0 = time.perf_counter()
-  with Progress(console=console, transient=True) as prog:
+  with Progress(console=notes, transient=True) as prog:
     task = prog.add_task("demo: walking the course", total=n_steps)
     for step in sim.run(route):
       prog.advance(task)
@@ -89,7 +163,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   wall = time.perf_counter() - wall0
   for phase, step, cloud, conf, rmap in figure_steps.values():
     viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud,
-                     cloud_conf=conf, protect_radius=sim.map.cfg.protect_radius)
+                     cloud_conf=conf, protect_radius=sim.map.cfg.protect_radius, metadata=png_meta)
   t = np.array(rec["t"])
   phases = []
   t_acc = 0.0
@@ -102,10 +176,15 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     lat["baseline fusion"] = np.array(rec["base_fuse_ms"])
     lat["baseline extraction"] = np.array(rec["base_extract_ms"])
     cov["probabilistic baseline"] = np.array(rec["cov_base"])
-  viz.timeline_figure(out / "timeline.png", t, cov, lat, phases)
+  if recon is not None:
+    lat[f"EGAU reconstruction ({recon.path.name}, 1 thread)"] = np.array(rec["recon_ms"])
+  viz.timeline_figure(out / "timeline.png", t, cov, lat, phases, machine=machine_label(machine), metadata=png_meta)
 
   metrics = {"seed": seed, "terrain": spec.name, "wall_s": wall, "sim_s": float(t[-1]) if t.size else 0.0,
-             "phases": {}, "latency_ms": {}}
+             "machine": machine,
+             "recon_model": None if recon is None else {"file": str(recon.path),
+                                                         "sha256": png_meta[viz.MODEL_SHA256_KEY]},
+             "cell_sets": {}, "phases": {}, "latency_ms": {}}
   for k, v in (("fusion", rec["fuse_ms"]), ("extraction", rec["extract_ms"]),
                ("baseline_fusion", rec["base_fuse_ms"]), ("baseline_extraction", rec["base_extract_ms"]),
                ("reconstruction", rec["recon_ms"])):
@@ -115,27 +194,15 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       metrics["latency_ms"][k] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
   for phase, acc in per_phase.items():
     metrics["phases"][phase] = acc.result()
+  metrics["cell_sets"] = {k: v for k, v in CELL_SETS.items() if any(k in p for p in metrics["phases"].values())}
   metrics["map_stats"] = dict(sim.map.stats)
-  (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+  (out / "metrics.json").write_text(dumps(metrics, indent=2))  # strict JSON: null where a metric has no cells
 
-  table = Table(title=f"omnistair demo: {spec.name}, {metrics['sim_s']:.1f} s simulated in {wall:.1f} s")
-  cols = ["phase", "frames", "cov", "raw G-MSE e-4", "raw E-MAE e-2", "raw F-MAE e-3"]
-  if with_baseline:
-    cols += ["base cov", "base E-MAE e-2"]
-  if recon is not None:
-    cols += ["EGAU G-MSE e-4 (all cells)", "EGAU E-MAE e-2 (all cells)"]
-  for c in cols:
-    table.add_column(c, justify="right", no_wrap=c == "phase")
-  f = lambda v, s=1.0: "-" if v is None or not np.isfinite(v) else f"{v / s:.2f}"
-  for phase, m in metrics["phases"].items():
-    r = m["rolling_map"]
-    row = [phase, str(m["frames"]), f(r["coverage"]), f(r["g_mse"], 1e-4), f(r["e_mae"], 1e-2), f(r["f_mae"], 1e-3)]
-    if with_baseline:
-      row += [f(m["baseline"]["coverage"]), f(m["baseline"]["e_mae"], 1e-2)]
-    if recon is not None:
-      row += [f(m["egau"]["g_mse"], 1e-4), f(m["egau"]["e_mae"], 1e-2)]
-    table.add_row(*row)
-  console.print(table)
+  console.print(f"omnistair demo: {spec.name}, {metrics['sim_s']:.1f} s simulated in {wall:.1f} s "
+                f"({machine_label(machine)})")
+  for tab in summary_tables(metrics["phases"], with_baseline, recon is not None):
+    console.print(tab)
+  console.print(TABLE_LEGEND, style="dim")
   for k, v in metrics["latency_ms"].items():
     console.print(f"  {k:<22} median {v['median']:.3f} ms   p99 {v['p99']:.3f} ms")
   console.print(f"figures and metrics.json in {out.resolve()}")
