@@ -97,7 +97,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
 
   from omnistair import viz
   from omnistair.cli.output import dumps
-  from omnistair.errors import InputFileError
+  from omnistair.errors import InputFileError, UsageError
   from omnistair.machine import machine_info, machine_label
   from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner, rolling_map_cfg
   from omnistair.sim.courses import demo_course, demo_route
@@ -105,6 +105,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
   from omnistair.terrain.spec import load_terrain
 
+  if recon_model is not None and not reconstruct:
+    raise UsageError(f"--recon-model {recon_model} with --no-reconstruct: the model would not run")
   console = Console()
   if not console.is_terminal:
     console = Console(width=150)  # keep the table whole in logs and pipes

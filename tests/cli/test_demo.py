@@ -118,6 +118,12 @@ def test_a_recon_model_that_is_not_onnx_is_an_error(tmp_path):
   assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_a_recon_model_with_no_reconstruct_is_a_usage_error(tmp_path):
+  r = _demo("--out", str(tmp_path / "out"), "--no-reconstruct", "--recon-model", str(SHIPPED_MODEL), timeout=120)
+  assert r.returncode == 2 and r.stderr.startswith("omnistair demo: error: --recon-model ")
+  assert len(r.stderr.strip().splitlines()) == 1
+
+
 def test_a_malformed_terrain_spec_is_an_error_naming_the_file(tmp_path):
   spec = tmp_path / "bad.yaml"
   spec.write_text("name: x\nfeatures: [\n  - type: stairs\n")
