@@ -1,42 +1,21 @@
 """What a command prints: one strict JSON document on stdout, everything else on stderr.
 
 Every ``--json`` of the ``omnistair`` commands goes through :func:`print_json` (RFC 8259: NaN and
-infinities become null); the work of a command that prints banners or tables of its own (mjlab's
-managers, Warp's module loads, rsl_rl's networks) runs inside :func:`stdout_to_stderr`.
+infinities become null, see omnistair.strict_json); the work of a command that prints banners or
+tables of its own (mjlab's managers, Warp's module loads, rsl_rl's networks) runs inside
+:func:`stdout_to_stderr`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
-import math
 import os
 import sys
-from pathlib import PurePath
 from typing import Any, Iterator
 
+from omnistair.strict_json import dumps, json_safe
 
-def json_safe(obj: Any) -> Any:
-  """``obj`` as plain JSON data: NaN and +-inf as None, numpy / torch scalars and arrays as numbers
-  and lists, tuples as lists, paths as strings. Anything else that json cannot encode raises TypeError."""
-  if obj is None or isinstance(obj, (bool, str, int)):
-    return obj
-  if isinstance(obj, float):
-    return obj if math.isfinite(obj) else None
-  if isinstance(obj, dict):
-    return {str(k) if not isinstance(k, str) else k: json_safe(v) for k, v in obj.items()}
-  if isinstance(obj, (list, tuple)):
-    return [json_safe(v) for v in obj]
-  if isinstance(obj, PurePath):
-    return str(obj)
-  if hasattr(obj, "tolist"):  # numpy arrays and scalars, torch tensors
-    return json_safe(obj.tolist())
-  raise TypeError(f"{type(obj).__name__} is not JSON data: {obj!r}"[:200])
-
-
-def dumps(doc: Any, indent: int | None = None) -> str:
-  """One strict JSON document (no NaN / Infinity: see :func:`json_safe`)."""
-  return json.dumps(json_safe(doc), indent=indent, allow_nan=False)
+__all__ = ["dumps", "json_safe", "print_json", "stdout_to_stderr"]
 
 
 def print_json(doc: Any, indent: int | None = None) -> None:

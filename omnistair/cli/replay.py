@@ -71,7 +71,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
 
   Args:
     bag: ROS 2 bag folder (e.g. from `omnistair record`, or a real G1 + Mid-360 recording).
-    out: folder for maps.npz (t, raw, invalid, recon, foot frames) and a few figures.
+    out: folder for maps.npz (t, raw, invalid, recon, foot frames).
     cloud_topic: sensor_msgs/PointCloud2 topic.
     odom_topic: nav_msgs/Odometry topic of the base (pelvis).
     cloud_frame: 'sensor' for raw Livox clouds, 'odom' for clouds already in the odometry frame.
@@ -124,6 +124,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
                         recon=np.stack([f.recon for f in frames]) if runner is not None else np.zeros(0),
                         frame=np.array([[f.frame.x, f.frame.y, f.frame.z, f.frame.yaw] for f in frames]))
     doc["out"] = str(out)
+  elif out is not None:
+    warnings.warn(f"no map was extracted (no odometry on {odom_topic}): nothing written to {out}", InputWarning)
   if json_out:
     print_json(doc, indent=2)
   else:

@@ -9,7 +9,6 @@ swing) or an edge landing (more than 50% of the sole unsupported at touchdown).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from mjlab.managers.scene_entity_config import SceneEntityCfg
 from mjlab.sensor import ContactMatch, ContactSensorCfg
 from mjlab.tasks.registry import load_env_cfg
 from mjlab.tasks.velocity.mdp import UniformVelocityCommandCfg
+from omnistair import strict_json
 from omnistair.tasks.mdp.observations import FEET_SITES, base_yaw, get_height_field
 from omnistair.tasks.mdp.terrains import RandomTreadInvertedPyramidStairsCfg, RandomTreadPyramidStairsCfg
 from omnistair.tasks.safety import FootstepHazardCounter, SoleCfg, riser_contact, sole_points, unsupported_fraction
@@ -155,7 +155,7 @@ def evaluate(task: str, checkpoint: str | None, heights: tuple[float, ...], trea
                                  "command": TRACKING_SPEED, "dt": env.step_dt, "vx": vel_trace}
   out = Path(out_dir)
   out.mkdir(parents=True, exist_ok=True)
-  (out / "loco_eval.json").write_text(json.dumps(result, indent=2))
+  (out / "loco_eval.json").write_text(strict_json.dumps(result, indent=2))
   if plots:
     _plot(result, out)
   env.close()

@@ -17,6 +17,7 @@ from mjlab.rl import RslRlVecEnvWrapper
 from mjlab.rl.exporter_utils import attach_metadata_to_onnx, get_base_metadata
 from mjlab.tasks.registry import list_tasks, load_env_cfg, load_rl_cfg, load_runner_cls
 from mjlab.tasks.velocity.rl import VelocityOnPolicyRunner
+from omnistair import strict_json
 from omnistair.errors import InputFileError, UsageError
 from omnistair.grid import GRID
 
@@ -147,7 +148,7 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
     "final_mean_episode_length": _finite_or_none(curve[-1][3]) if curve else None,
     "checkpoint": str(ckpts[-1]) if ckpts else None,
   }
-  (out / "summary.json").write_text(json.dumps(summary, indent=2))
+  (out / "summary.json").write_text(strict_json.dumps(summary, indent=2))
   env.close()
   return summary
 
