@@ -1,0 +1,157 @@
+"""The policy runner: a policy ONNX file configured entirely from its metadata, run with onnxruntime.
+
+Per policy step: observations (:class:`~omnistair.deploy.observations.ObservationAssembler`) fed to the
+ONNX inputs named in ``deploy.policy_inputs`` (batch 1), the action clipped to ``deploy.action_clip``
+(when set), joint targets ``default + scale * action`` (Sec. III-A: theta_des = theta_def + a_t),
+handed out in the robot's joint order with the policy's PD gains. Joints are matched by name
+(:class:`JointMap`), never by position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from omnistair.deploy.metadata import PolicyMetadataError, PolicySpec, parse
+from omnistair.deploy.observations import ObservationAssembler, ObservationInputs, check_terms
+from omnistair.errors import InputFileError
+
+
+class PolicyModelError(InputFileError):
+  """The policy file is missing, unreadable, or its inputs and outputs differ from its metadata."""
+
+
+class JointMap:
+  """Index maps between the robot's joint order and the policy's, by name."""
+
+  def __init__(self, policy_names: tuple[str, ...], robot_names: tuple[str, ...] | None, source: str = "policy"):
+    robot_names = tuple(policy_names if robot_names is None else robot_names)
+    missing = [n for n in policy_names if n not in robot_names]
+    extra = [n for n in robot_names if n not in policy_names]
+    if missing or extra or len(set(robot_names)) != len(robot_names):
+      raise PolicyMetadataError(f"{source}: the robot's joints differ from the policy's deploy.joint_names "
+                                f"(missing on the robot: {missing}, unknown to the policy: {extra})")
+    self.robot_names = robot_names
+    self.policy_names = tuple(policy_names)
+    pos = {n: i for i, n in enumerate(robot_names)}
+    self.policy_from_robot = np.array([pos[n] for n in policy_names])
+    """robot_array[policy_from_robot] is in the policy's order."""
+    self.robot_from_policy = np.argsort(self.policy_from_robot)
+    """policy_array[robot_from_policy] is in the robot's order."""
+
+  def to_policy(self, robot_array: np.ndarray) -> np.ndarray:
+    return np.asarray(robot_array)[self.policy_from_robot]
+
+  def to_robot(self, policy_array: np.ndarray) -> np.ndarray:
+    return np.asarray(policy_array)[self.robot_from_policy]
+
+
+@dataclass(frozen=True)
+class PolicyOutput:
+  """One policy step."""
+
+  action: np.ndarray  # [J] raw action after the clip (policy order), float32
+  targets: np.ndarray  # [J] joint position targets (robot order)
+  observations: dict[str, np.ndarray]  # group -> float32 array (no batch axis)
+
+
+def _session(path: Path, num_threads: int, providers):
+  import onnxruntime as ort
+
+  so = ort.SessionOptions()
+  so.intra_op_num_threads = int(num_threads)
+  so.inter_op_num_threads = 1
+  so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+  so.log_severity_level = 3
+  try:
+    return ort.InferenceSession(str(path), so, providers=providers or ["CPUExecutionProvider"])
+  except Exception as e:  # onnxruntime raises its own InvalidProtobuf / Fail types
+    raise PolicyModelError(f"{path}: corrupt or unreadable ONNX file ({type(e).__name__}: {str(e)[:200]})") from e
+
+
+class PolicyRunner:
+  """Runs a policy ONNX file on robot readings; everything about the policy comes from its metadata."""
+
+  def __init__(self, path: str | Path, robot_joint_names: tuple[str, ...] | None = None, num_threads: int = 1,
+               providers: list[str] | None = None):
+    self.path = Path(path)
+    if not self.path.exists():
+      raise PolicyModelError(f"{self.path}: no such policy file")
+    if not self.path.is_file():
+      raise PolicyModelError(f"{self.path}: a folder, not a policy ONNX file")
+    self.session = _session(self.path, num_threads, providers)
+    src = str(self.path)
+    self.spec = parse(dict(self.session.get_modelmeta().custom_metadata_map), src)
+    check_terms(self.spec, src)
+    self.joints = JointMap(self.spec.joint_names, robot_joint_names, src)
+    self._check_io(src)
+    self.assembler = ObservationAssembler(self.spec, tuple(dict.fromkeys(g for _, gs in self.spec.inputs for g in gs)))
+    self.last_action = np.zeros(self.spec.num_joints, np.float32)
+
+  def _check_io(self, src: str) -> None:
+    ins = {i.name: i for i in self.session.get_inputs()}
+    want = [name for name, _ in self.spec.inputs]
+    if sorted(ins) != sorted(want):
+      raise PolicyModelError(f"{src}: ONNX inputs {sorted(ins)} differ from deploy.policy_inputs {want}")
+    for name, groups in self.spec.inputs:
+      shapes = [self.spec.groups[g].out_shape for g in groups]
+      if len({s[:-1] for s in shapes}) != 1:
+        raise PolicyModelError(f"{src}: input {name!r}: groups {list(groups)} of shapes {shapes} do not concatenate")
+      shape = (1, *shapes[0][:-1], sum(s[-1] for s in shapes))
+      got = tuple(ins[name].shape)
+      if len(got) != len(shape) or any(isinstance(g, int) and g != s for g, s in zip(got, shape)):
+        raise PolicyModelError(f"{src}: ONNX input {name!r} has shape {list(got)}, the observation groups "
+                               f"{list(groups)} give {list(shape)}")
+    outs = self.session.get_outputs()
+    if len(outs) != 1 or (isinstance(outs[0].shape[-1], int) and outs[0].shape[-1] != self.spec.num_joints):
+      raise PolicyModelError(f"{src}: want one output of {self.spec.num_joints} actions, got "
+                             f"{[(o.name, o.shape) for o in outs]}")
+    self._output = outs[0].name
+
+  @property
+  def default_pose(self) -> np.ndarray:
+    """Default joint positions in the robot's order."""
+    return self.joints.to_robot(self.spec.default_joint_pos)
+
+  @property
+  def stiffness(self) -> np.ndarray:
+    return self.joints.to_robot(self.spec.stiffness)
+
+  @property
+  def damping(self) -> np.ndarray:
+    return self.joints.to_robot(self.spec.damping)
+
+  def reset(self) -> None:
+    """Before the first step of an episode: zero last action, histories refilled by the next frame."""
+    self.assembler.reset()
+    self.last_action = np.zeros(self.spec.num_joints, np.float32)
+
+  def inputs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, base_quat: np.ndarray, gyro: np.ndarray,
+             command: np.ndarray, height_map: np.ndarray | None) -> ObservationInputs:
+    """Observation inputs from robot readings (joint arrays in the robot's order)."""
+    return ObservationInputs(self.joints.to_policy(joint_pos), self.joints.to_policy(joint_vel),
+                             np.asarray(base_quat, np.float64), np.asarray(gyro, np.float64),
+                             np.asarray(command, np.float64), self.last_action, height_map)
+
+  def targets(self, action: np.ndarray) -> np.ndarray:
+    """Joint targets (robot order) of a raw action (policy order): default + scale * clip(action)."""
+    a = np.asarray(action, np.float32)
+    if self.spec.action_clip is not None:
+      a = np.clip(a, -self.spec.action_clip, self.spec.action_clip)
+    return self.joints.to_robot(self.spec.default_joint_pos + self.spec.action_scale * a.astype(np.float64))
+
+  def feeds(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """ONNX feeds (batch 1) of the observation groups."""
+    return {name: np.concatenate([obs[g] for g in groups], axis=-1)[None].astype(np.float32, copy=False)
+            for name, groups in self.spec.inputs}
+
+  def step(self, x: ObservationInputs) -> PolicyOutput:
+    """One policy step: observations, inference, targets; the action becomes the next last action."""
+    obs = self.assembler.compute(x)
+    a = np.asarray(self.session.run([self._output], self.feeds(obs))[0], np.float32).reshape(-1)
+    if self.spec.action_clip is not None:
+      a = np.clip(a, -self.spec.action_clip, self.spec.action_clip)
+    self.last_action = a
+    return PolicyOutput(a, self.targets(a), obs)

@@ -1,0 +1,218 @@
+"""The G1 as the policy trained with it, in plain MuJoCo (C, CPU): MJCF, actuators, armature, contacts.
+
+:func:`build_physics_model` takes the scene of :func:`omnistair.sim.scene.build_spec` (mjlab's ``g1.xml``,
+ground, terrain, the ``mid360`` site) and applies what mjlab's task applied to it, read from the policy
+metadata (``deploy.*``): one ``<position>`` actuator per joint with the policy's gains and torque limit
+(mjlab's ``BuiltinPositionActuator``: ``ctrllimited`` off, ``forcerange`` = effort limit), the joint
+armature, the robot's collision properties (geoms not listed collide with nothing, as mjlab's
+``CollisionCfg`` leaves them) and the solver options. :class:`PhysicsG1` steps it with the PD law
+recomputed by MuJoCo at every physics step from the latest joint command, and reads the robot state
+the onboard controller gets (joint encoders, IMU orientation and gyro).
+
+:func:`kinematic_chains` and :func:`robot_geoms` read a compiled model for the exporter
+(:mod:`omnistair.tasks.policy_metadata`).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from omnistair.deploy.messages import JointCommand, RobotState
+from omnistair.deploy.metadata import PolicySpec
+from omnistair.sim.scene import build_spec
+from omnistair.terrain.spec import TerrainSpec
+
+SOLE_SITES = ("left_foot", "right_foot")
+"""The sites whose lowest one is the foot frame's support height (omnistair.tasks.mdp.FEET_SITES)."""
+GYRO_SENSOR = "imu_ang_vel"
+"""The pelvis gyro of ``g1.xml`` (mjlab: ``robot/imu_ang_vel``)."""
+
+_INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+                "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT, "rk4": mujoco.mjtIntegrator.mjINT_RK4}
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG, "pgs": mujoco.mjtSolver.mjSOL_PGS}
+_JACOBIANS = {"auto": mujoco.mjtJacobian.mjJAC_AUTO, "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+              "sparse": mujoco.mjtJacobian.mjJAC_SPARSE}
+
+
+def kinematic_chains(model: mujoco.MjModel, root: str = "pelvis", sites: tuple[str, ...] = SOLE_SITES,
+                     prefix: str = "") -> dict:
+  """Body chains from ``root`` to each site (``deploy.kinematics``); ``prefix``: the entity's name prefix
+  in the model (mjlab's scene: ``"robot/"``), dropped from the names."""
+
+  def name(obj, i: int) -> str:
+    n = mujoco.mj_id2name(model, obj, i) or ""
+    return n[len(prefix):] if prefix and n.startswith(prefix) else n
+
+  root_id = model.body(prefix + root).id
+  out = {}
+  for site in sites:
+    sid = model.site(prefix + site).id
+    chain, b = [], int(model.site_bodyid[sid])
+    while b != root_id:
+      if b == 0:
+        raise ValueError(f"site {site!r} is not below body {root!r}")
+      joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] == b]
+      if len(joints) > 1 or any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
+        raise ValueError(f"body {name(mujoco.mjtObj.mjOBJ_BODY, b)!r}: only one hinge joint per body is supported")
+      link = {"body": name(mujoco.mjtObj.mjOBJ_BODY, b), "pos": model.body_pos[b].tolist(),
+              "quat": model.body_quat[b].tolist(), "joint": None}
+      if joints:
+        j = joints[0]
+        link.update(joint=name(mujoco.mjtObj.mjOBJ_JOINT, j), joint_pos=model.jnt_pos[j].tolist(),
+                    axis=model.jnt_axis[j].tolist())
+      chain.append(link)
+      b = int(model.body_parentid[b])
+    out[site] = {"links": chain[::-1], "site_pos": model.site_pos[sid].tolist(),
+                 "site_quat": model.site_quat[sid].tolist()}
+  return {"root": root, "sites": out}
+
+
+def robot_geoms(model: mujoco.MjModel, prefix: str = "robot/") -> dict:
+  """Collision properties of the robot's colliding geoms, by name without ``prefix``."""
+  out = {}
+  for g in range(model.ngeom):
+    n = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+    if not n.startswith(prefix) or (model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0):
+      continue
+    out[n[len(prefix):]] = {"contype": int(model.geom_contype[g]), "conaffinity": int(model.geom_conaffinity[g]),
+                            "condim": int(model.geom_condim[g]), "priority": int(model.geom_priority[g]),
+                            "friction": model.geom_friction[g].tolist()}
+  return out
+
+
+def _apply_options(model: mujoco.MjModel, physics: dict) -> None:
+  opt = dict(physics.get("option") or {})
+  model.opt.timestep = float(physics["timestep"])
+  if "integrator" in opt:
+    model.opt.integrator = _INTEGRATORS[opt["integrator"]]
+  if "cone" in opt:
+    model.opt.cone = _CONES[opt["cone"]]
+  if "solver" in opt:
+    model.opt.solver = _SOLVERS[opt["solver"]]
+  if "jacobian" in opt:
+    model.opt.jacobian = _JACOBIANS[opt["jacobian"]]
+  for k in ("impratio", "tolerance", "ls_tolerance"):
+    if k in opt:
+      setattr(model.opt, k, float(opt[k]))
+  for k in ("iterations", "ls_iterations", "ccd_iterations"):
+    if k in opt:
+      setattr(model.opt, k, int(opt[k]))
+  if "gravity" in opt:
+    model.opt.gravity[:] = opt["gravity"]
+  for flag in opt.get("disableflags") or ():
+    model.opt.disableflags |= int(getattr(mujoco.mjtDisableBit, f"mjDSBL_{flag.upper()}"))
+  for flag in opt.get("enableflags") or ():
+    model.opt.enableflags |= int(getattr(mujoco.mjtEnableBit, f"mjENBL_{flag.upper()}"))
+
+
+def build_physics_spec(policy: PolicySpec, terrain: TerrainSpec) -> mujoco.MjSpec:
+  """The editable scene with the policy's actuators, armature and robot collisions applied."""
+  spec = build_spec(terrain)
+  for name, kp, kd, effort, arm in zip(policy.joint_names, policy.stiffness, policy.damping, policy.effort_limit,
+                                       policy.armature):
+    joint = spec.joint(name)
+    if joint is None:
+      raise ValueError(f"the policy's joint {name!r} is not in the G1 model")
+    joint.armature = float(arm)
+    a = spec.add_actuator(name=name, target=name)
+    a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+    a.dyntype = mujoco.mjtDyn.mjDYN_NONE
+    a.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+    a.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+    a.gainprm[0] = float(kp)
+    a.biasprm[1] = -float(kp)
+    a.biasprm[2] = -float(kd)
+    a.inheritrange = 0.0
+    a.ctrllimited = False
+    a.forcelimited = True
+    a.forcerange[:] = [-float(effort), float(effort)]
+  geoms = dict(policy.physics.get("robot_geoms") or {})
+  world = spec.worldbody
+  terrain_geoms = {id(g) for g in world.geoms}
+  for g in spec.geoms:
+    if id(g) in terrain_geoms:
+      continue
+    p = geoms.get(g.name)
+    if p is None:
+      g.contype = g.conaffinity = 0
+      continue
+    g.contype, g.conaffinity, g.condim, g.priority = p["contype"], p["conaffinity"], p["condim"], p["priority"]
+    g.friction[:] = p["friction"]
+  return spec
+
+
+def build_physics_model(policy: PolicySpec, terrain: TerrainSpec) -> mujoco.MjModel:
+  """Compiled model of the policy's G1 on ``terrain`` with the training physics options."""
+  model = build_physics_spec(policy, terrain).compile()
+  _apply_options(model, policy.physics)
+  return model
+
+
+class PhysicsG1:
+  """The simulated robot: takes joint commands, steps the physics, gives the robot state."""
+
+  def __init__(self, model: mujoco.MjModel):
+    self.model = model
+    self.data = mujoco.MjData(model)
+    hinges = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    self.joint_names = tuple(model.joint(j).name for j in hinges)
+    """The robot's joint order (the MJCF's)."""
+    self._qadr = np.array([model.jnt_qposadr[j] for j in hinges])
+    self._dadr = np.array([model.jnt_dofadr[j] for j in hinges])
+    self._act = np.array([model.actuator(n).id for n in self.joint_names])
+    free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE][0]
+    self._free_q, self._free_d = int(model.jnt_qposadr[free]), int(model.jnt_dofadr[free])
+    sid = model.sensor(GYRO_SENSOR).id
+    self._gyro = slice(int(model.sensor_adr[sid]), int(model.sensor_adr[sid]) + 3)
+    self._soles = np.array([model.site(s).id for s in SOLE_SITES])
+    self.t = 0.0
+
+  def reset(self, base_pos: np.ndarray, base_quat: np.ndarray, joint_pos: np.ndarray | None = None) -> None:
+    """Place the robot (pelvis pose, joints in the robot's order; None: zeros) at rest, t = 0."""
+    mujoco.mj_resetData(self.model, self.data)
+    d = self.data
+    d.qpos[self._free_q:self._free_q + 3] = base_pos
+    d.qpos[self._free_q + 3:self._free_q + 7] = np.asarray(base_quat) / np.linalg.norm(base_quat)
+    if joint_pos is not None:
+      d.qpos[self._qadr] = joint_pos
+      d.ctrl[self._act] = joint_pos
+    self.t = 0.0
+    mujoco.mj_forward(self.model, d)
+
+  def apply(self, cmd: JointCommand) -> None:
+    """Set the PD law MuJoCo computes at every physics step: gains and target of each joint (robot order)."""
+    m, a = self.model, self._act
+    m.actuator_gainprm[a, 0] = cmd.kp
+    m.actuator_biasprm[a, 1] = -np.asarray(cmd.kp)
+    m.actuator_biasprm[a, 2] = -np.asarray(cmd.kd)
+    self.data.ctrl[a] = cmd.q
+    self.data.qfrc_applied[self._dadr] = cmd.tau_ff + np.asarray(cmd.kd) * np.asarray(cmd.dq)
+
+  def step(self, n: int = 1) -> None:
+    """n physics steps, then the derived quantities (sensors, site poses) of the new state."""
+    for _ in range(n):
+      mujoco.mj_step(self.model, self.data)
+    mujoco.mj_forward(self.model, self.data)
+    self.t += n * self.model.opt.timestep
+
+  def state(self) -> RobotState:
+    """What the robot's low-level interface reports now."""
+    d = self.data
+    return RobotState(self.t, d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(),
+                      d.qpos[self._free_q + 3:self._free_q + 7].copy(), d.sensordata[self._gyro].copy())
+
+  def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+    d = self.data
+    return d.qpos[self._free_q:self._free_q + 3].copy(), d.qpos[self._free_q + 3:self._free_q + 7].copy()
+
+  def base_lin_vel_b(self) -> np.ndarray:
+    """Pelvis linear velocity in the pelvis frame (MuJoCo's free joint velocity is in the world frame)."""
+    from omnistair.perception.frames import quat_to_mat
+
+    _, q = self.base_pose()
+    return quat_to_mat(q).T @ self.data.qvel[self._free_d:self._free_d + 3]
+
+  def sole_positions(self) -> np.ndarray:
+    return self.data.site_xpos[self._soles].copy()
