@@ -6,7 +6,7 @@ import tyro
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json", help="print JSON instead of a table")]
 """`--json`: machine-readable output (keys documented in docs/cli.md)."""
-JsonLineFlag = Annotated[bool, tyro.conf.arg(name="json", help="one line of JSON instead of indented JSON")]
+JsonLineFlag = Annotated[bool, tyro.conf.arg(name="json", help="print the JSON on one line")]
 """`--json` of a command whose output is JSON either way (one document on stdout)."""
 
 

@@ -61,14 +61,25 @@ def for_tyro(fn: Callable) -> Callable:
 
 
 def fill_without_orphans(text: str, width: int, min_width: int = 40) -> list[str]:
-  """``text`` wrapped to at most ``width`` columns; narrower (down to ``min_width``) when the last
-  line would hold a single word."""
-  words = text.split()
-  for w in range(width, min_width - 1, -1):
-    lines = textwrap.wrap(text, w, break_on_hyphens=False)
-    if len(lines) < 2 or len(words) < 4 or len(lines[-1].split()) > 1:
-      return lines
-  return textwrap.wrap(text, width, break_on_hyphens=False)
+  """``text`` wrapped to at most ``width`` columns with two or more words on the last line: the
+  previous line's last word moves down when it fits, else the text wraps narrower (down to
+  ``min_width``)."""
+  def wrap(w: int) -> list[str]:
+    return textwrap.wrap(text, w, break_on_hyphens=False)
+
+  def orphan(lines: list[str]) -> bool:
+    return len(lines) >= 2 and len(lines[-1].split()) == 1
+
+  lines = wrap(width)
+  if not orphan(lines) or len(text.split()) < 4:
+    return lines
+  prev = lines[-2].split()
+  if len(prev) >= 2 and len(prev[-1]) + 1 + len(lines[-1]) <= width:
+    return lines[:-2] + [" ".join(prev[:-1]), f"{prev[-1]} {lines[-1]}"]
+  for w in range(width - 1, min_width - 1, -1):
+    if not orphan(narrower := wrap(w)):
+      return narrower
+  return lines
 
 
 def description(fn: Callable) -> str:
@@ -137,6 +148,52 @@ def wrap_usage(line: str, width: int) -> str:
   return "\n".join(lines)
 
 
+def reflow_orphans(text: str) -> str:
+  """tyro's options box with every flag entry whose last line would hold a single word (mostly a
+  default, "(default:" / "True)") re-wrapped a little narrower so that it holds two or more.
+
+  The description column is that of ``-h, --help``; a re-wrapped entry is printed without colours.
+  """
+  lines = text.split("\n")
+  plain = [_ANSI.sub("", x) for x in lines]
+  h = next((i for i, x in enumerate(plain) if "-h, --help" in x and "show this help" in x), None)
+  if h is None:
+    return text
+  left, col = plain[h].index("-h, --help"), plain[h].index("show this help")
+  border = plain[h].endswith("│")
+  end = len(plain[h]) - 2 if border else len(plain[h])
+
+  def is_flag(i: int) -> bool:
+    return len(plain[i]) > left and plain[i][left] == "-" and not plain[i][:left].strip(" │")
+
+  def is_continuation(i: int) -> bool:
+    x = plain[i]
+    return len(x) > col and not x[:col].strip(" │") and x[col:end].strip() != "" and x[:1] in ("│", " ")
+
+  out, i = [], 0
+  while i < len(lines):
+    if not is_flag(i):
+      out.append(lines[i])
+      i += 1
+      continue
+    j = i + 1
+    while j < len(lines) and not is_flag(j) and is_continuation(j):
+      j += 1
+    inline = plain[i][col:end].strip() != "" and plain[i][col - 1] == " "  # description beside the flag
+    parts = ([plain[i][col:end]] if inline else []) + [plain[k][col:end] for k in range(i + 1, j)]
+    words = " ".join(parts).split()
+    if len(parts) > 1 and len(parts[-1].split()) == 1 and len(words) >= 3:
+      filled = fill_without_orphans(" ".join(words), end - col, min_width=max(20, (end - col) // 2))
+      pad = lambda t: t.ljust(end) + (" │" if border else "")
+      new = [pad(plain[i][:col] + filled[0])] if inline else [lines[i]]
+      new += [pad(("│" if border else "").ljust(col) + x) for x in (filled[1:] if inline else filled)]
+      out += new
+    else:
+      out += lines[i:j]
+    i = j
+  return "\n".join(out)
+
+
 class _Capture(io.StringIO):
   """Collects the help; reports the real stdout's tty-ness and encoding, from which tyro picks its
   colours and box characters."""
@@ -166,7 +223,7 @@ def print_help(fn: Callable, prog: str, args: list[str]) -> int:
     except SystemExit as e:
       code = e.code if isinstance(e.code, int) else 0
   usage, _, text = cap.getvalue().partition("\n")
-  text = wrap_usage(usage, width) + "\n" + text
+  text = wrap_usage(usage, width) + "\n" + reflow_orphans(text)
   desc = wrap_description(description(fn), width)
   text = text.replace(_MARKER + "\n", desc + "\n" if desc else "")
   sys.stdout.write(text)

@@ -200,6 +200,37 @@ def test_every_flag_has_a_description_and_the_help_fits_80_columns(name, capsys,
   assert _undescribed_flags(name, capsys) == []
 
 
+def _entry_lines(help_text: str) -> list[list[str]]:
+  """The lines of each flag's entry in tyro's options box."""
+  entries: list[list[str]] = []
+  for line in help_text.splitlines():
+    body = line.strip().strip("│").strip()
+    if re.match(r"^(│| ) -", line):
+      entries.append([body])
+    elif entries and body and not line.strip().startswith(("╰", "─", "-" * 5)) and line[:1] in ("│", " "):
+      entries[-1].append(body)
+    else:
+      entries.append([]) if entries and entries[-1] else None
+  return [e for e in entries if e]
+
+
+@pytest.mark.parametrize("name", list(COMMANDS))
+@pytest.mark.parametrize("columns", ["80", "100"])
+def test_no_help_entry_leaves_a_word_alone_on_its_last_line(name, columns, capsys, monkeypatch):
+  monkeypatch.setenv("COLUMNS", columns)
+  assert main([*name.split(), "--help"]) == 0
+  for e in _entry_lines(capsys.readouterr().out):
+    assert len(e) == 1 or len(e[-1].split()) > 1, e
+
+
+def test_fill_without_orphans_moves_a_word_down_or_narrows():
+  from omnistair.cli.helptext import fill_without_orphans
+
+  assert fill_without_orphans("aaa bbb ccc (default: x/y/z.onnx)", 22) == ["aaa bbb ccc", "(default: x/y/z.onnx)"]
+  assert fill_without_orphans("one two three four", 14) == ["one two", "three four"]
+  assert fill_without_orphans("short text", 40) == ["short text"]
+
+
 def test_a_flag_without_a_description_is_found(fake_command, capsys, monkeypatch):
   monkeypatch.setenv("COLUMNS", "80")
   assert _undescribed_flags(fake_command, capsys) == ["--undocumented"]
