@@ -20,6 +20,7 @@ from mjlab.tasks.velocity.rl import VelocityOnPolicyRunner
 from omnistair import strict_json
 from omnistair.errors import InputFileError, UsageError
 from omnistair.grid import GRID
+from omnistair.tasks.policy_metadata import policy_metadata
 
 
 def check_task(task: str) -> None:
@@ -180,7 +181,7 @@ def export(checkpoint: str, task: str, out: str | None = None, device: str = "cp
   path = Path(out) if out else Path(checkpoint).with_suffix(".onnx")
   path.parent.mkdir(parents=True, exist_ok=True)
   runner.export_policy_to_onnx(str(path.parent), path.name)
-  meta = deployment_metadata(env, task)
+  meta = {**deployment_metadata(env, task), **policy_metadata(env, task)}
   attach_metadata_to_onnx(str(path), meta)
   policy = runner.alg.get_policy().as_onnx(verbose=False)
   env.close()
