@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # and run `make setup TORCH_SPEC=` to keep it.
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup demo test test-fast bench figures clean
 
 setup: $(STAMP)
 
@@ -32,6 +32,11 @@ bench: setup
 	$(BIN)/omnistair bench lidar
 	$(BIN)/omnistair bench mapping
 	$(BIN)/omnistair bench soak --minutes 2
+
+# docs/img from the shipped EGAU model (omnistair/assets/egau.onnx): the demo's figures and the
+# reconstruction figures of docs/recon.md; each PNG records the model's SHA-256 (tests/test_figures.py).
+figures: setup
+	$(BIN)/python scripts/figures.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
