@@ -116,17 +116,22 @@ def run(name: str, rest: list[str], debug: bool = False) -> int:
     except KeyboardInterrupt:
       print(f"{prog}: interrupted", file=sys.stderr)
       return 130
-    except (UserError, *_OS_USER_ERRORS) as e:
-      if isinstance(e, OSError) and not isinstance(e, UserError) and e.filename is None:
+    except UserError as e:
+      return _user_error(prog, _one_line(e), debug)
+    except _OS_USER_ERRORS as e:
+      if e.filename is None:
         return _internal(prog, e)
-      if debug:
-        traceback.print_exc()
-      msg = f"{e.strerror}: {e.filename}" if isinstance(e, OSError) and not isinstance(e, UserError) else _one_line(e)
-      print(f"{prog}: error: {msg}", file=sys.stderr)
-      return 2
+      return _user_error(prog, f"{e.strerror or type(e).__name__}: {e.filename}", debug)
     except Exception as e:
       return _internal(prog, e)
   return int(result) if isinstance(result, int) and not isinstance(result, bool) else 0
+
+
+def _user_error(prog: str, message: str, debug: bool) -> int:
+  if debug:
+    traceback.print_exc()
+  print(f"{prog}: error: {message}", file=sys.stderr)
+  return 2
 
 
 def _internal(prog: str, e: BaseException) -> int:
