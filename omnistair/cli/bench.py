@@ -95,6 +95,8 @@ def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, ray_c
   from omnistair.perception.prob_map import ProbElevationMap
   from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 
+  if frames < 2:
+    raise UsageError(f"--frames must be >= 2 (pairs of frames make the 24k-point frames), got {frames}")
   rec = record_frames(frames, seed)
   cfg = RollingMapCfg(cell_quadrants=cell_quadrants, ray_ceilings=ray_ceilings)
   ours = _time_map(lambda: RollingMap(cfg), rec, True)
@@ -190,6 +192,8 @@ def lidar(frames: int = 50, seed: int = 0, json_out: JsonFlag = False) -> int:
   """
   from omnistair.sim.lidar import bench_lidar
 
+  if frames < 1:
+    raise UsageError(f"--frames must be >= 1, got {frames}")
   _print(bench_lidar(n_frames=frames, seed=seed), json_out, "bench lidar")
   return 0
 

@@ -85,6 +85,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
   from omnistair.replay import ReplayCfg, replay
 
+  if not nominal_base_height > 0:
+    raise UsageError(f"--nominal-base-height must be a positive height in m, got {nominal_base_height}")
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)  # a missing or unreadable bag fails here
   runner = None

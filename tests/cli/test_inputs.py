@@ -203,3 +203,13 @@ def test_loco_flags_are_checked_before_mjlab_is_imported(args, message):
   rc, err, imported = _run_without_mjlab(args)
   assert rc == 2 and not imported
   one_error_line(err, " ".join(args[:2]), message)
+
+
+@pytest.mark.parametrize("args,message", [
+  (["bench", "mapping", "--frames", "1"], "--frames must be >= 2"),
+  (["bench", "lidar", "--frames", "0"], "--frames must be >= 1, got 0"),
+  (["replay", "--bag", "x", "--nominal-base-height", "0"], "--nominal-base-height must be a positive height"),
+])
+def test_bench_and_replay_flag_values_are_checked(args, message, capsys):
+  assert main(args) == 2
+  one_error_line(capsys.readouterr().err, " ".join(args[:2]) if args[0] == "bench" else args[0], message)
