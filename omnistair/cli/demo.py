@@ -96,7 +96,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   from rich.progress import Progress
 
   from omnistair import viz
-  from omnistair.cli.output import dumps
+  from omnistair.strict_json import dumps
   from omnistair.errors import InputFileError, UsageError
   from omnistair.machine import machine_info, machine_label
   from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner, rolling_map_cfg

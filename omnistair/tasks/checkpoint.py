@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import sys
 from dataclasses import asdict
 from types import SimpleNamespace
@@ -24,6 +23,7 @@ from types import SimpleNamespace
 import torch
 
 from omnistair.grid import GRID
+from omnistair.strict_json import dumps
 from omnistair.tasks.stairs_env_cfg import ACTOR_PROPRIO, MAP_HISTORY
 
 G1_NUM_JOINTS = 29
@@ -94,7 +94,7 @@ def main(task: str = "Omnistair-Stairs-Unitree-G1") -> int:
   """Print :func:`checkpoint_size` as one JSON document."""
   with contextlib.redirect_stdout(sys.stderr):
     res = checkpoint_size(task)
-  print(json.dumps(res, allow_nan=False))
+  print(dumps(res))
   return 0
 
 

@@ -9,10 +9,11 @@ terms. ``python -m omnistair.tasks.standing`` prints it (JSON on stdout, the env
 from __future__ import annotations
 
 import contextlib
-import json
 import sys
 
 import torch
+
+from omnistair.strict_json import dumps
 
 TASK = "Omnistair-Stairs-Unitree-G1"
 
@@ -70,7 +71,7 @@ def main(task: str = TASK, num_envs: int = 4, settle_steps: int = 10, steps: int
   """Print :func:`standing_rewards` as one JSON document."""
   with contextlib.redirect_stdout(sys.stderr):  # mjlab's manager tables, Warp's module loads
     res = standing_rewards(task, num_envs, settle_steps, steps, seed)
-  print(json.dumps(res, allow_nan=False))
+  print(dumps(res))
   return 0
 
 
