@@ -87,7 +87,7 @@ def train(task: TaskId = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, ma
           joint_torques_weight: float | None = None, json_out: JsonLineFlag = False) -> int:
   """PPO training of a stair task (rsl_rl through mjlab); optional wall-clock limit and resume.
 
-  Writes model_<iteration>.pt checkpoints, the ONNX policy, terrain_levels.csv (Fig. 3b) and
+  Writes model_<iteration>.pt checkpoints, the ONNX policy, terrain_levels.csv (Fig. 5 (b)) and
   summary.json to --log-dir, and prints the summary.
 
   Args:
@@ -124,7 +124,7 @@ def evaluate(checkpoint: str | None = None, policy: Literal["checkpoint", "zero"
              heights: tuple[float, ...] = (0.05, 0.095, 0.14, 0.185, 0.23), tread: float = 0.3,
              duration_s: float = 10.0, repeats: int = 1, out_dir: str = "logs/omnistair/eval",
              device: str = "auto", plots: bool = True, settle_s: float = 0.5, json_out: JsonLineFlag = False) -> int:
-  """Safe stepping rate vs stair height per direction (Fig. 3a) and velocity tracking (Fig. 3c).
+  """Safe stepping rate vs stair height per direction (Fig. 5 (a)) and velocity tracking (Fig. 5 (c)).
 
   One env per (stair height, ascent/descent, direction, repeat) on a grid of pyramid stairs with a
   fixed tread; writes loco_eval.json (and figures) to --out-dir and prints the result.

@@ -1,4 +1,4 @@
-"""Safe stepping evaluation (paper Sec. IV-B-1, Fig. 3 (a) and (c)).
+"""Safe stepping evaluation (paper Sec. IV-B-1, Fig. 5 (a) and (c)).
 
 One env per (stair height, ascent/descent, direction, repeat) on a dedicated grid of pyramid
 stairs with a fixed tread; each env keeps a fixed command (forward/backward 0.7 m/s, lateral
@@ -25,7 +25,7 @@ from omnistair.tasks.safety import FootstepHazardCounter, SoleCfg, riser_contact
 from omnistair.tasks.tools import load_policy, make_env, make_runner, pick_device
 
 DIRECTIONS = {"forward": (0.7, 0.0), "backward": (-0.7, 0.0), "lateral": (0.0, 0.5)}
-"""Commands of Fig. 3 (m/s, base frame)."""
+"""Commands of Fig. 5 (m/s, base frame)."""
 TRACKING_HEIGHT = 0.15
 TRACKING_SPEED = 0.7
 

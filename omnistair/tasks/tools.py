@@ -111,7 +111,7 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   runner, agent = make_runner(env, task, str(out), device, overrides)
   if resume:
     load_policy(runner, resume, task, device, "--resume")
-  # Training curve: mean terrain level of all envs after each iteration (Fig. 3b), and the mean
+  # Training curve: mean terrain level of all envs after each iteration (Fig. 5 (b)), and the mean
   # return and length of the last 100 finished episodes (NaN before the first one ends).
   curve: list[tuple[int, float, float, float]] = []
   terrain = env.scene.terrain
