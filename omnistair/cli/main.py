@@ -41,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "loco train": ("omnistair.cli.loco:train", "PPO training of a stair task"),
   "loco eval": ("omnistair.cli.loco:evaluate", "safe stepping rate and velocity tracking"),
   "loco export": ("omnistair.cli.loco:export", "ONNX export of a policy"),
+  "deploy sim": ("omnistair.cli.deploy:sim", "the onboard controller driving the G1 in MuJoCo (sim2sim)"),
 }
 
 

@@ -54,8 +54,15 @@ class OnboardPerception:
       self.fusion = AsyncFusion(self.map).start()
     else:
       self.map.warmup()
+    if recon is not None:  # onnxruntime's first run allocates and is slow: not in the first tick
+      recon.reconstruct(LocalMap.empty(0.0, **{k: v for k, v in self._zero_cells().items()}))
     self.stats = {"clouds": 0, "clouds_without_pose": 0, "bad_clouds": 0, "fuse_ms_total": 0.0}
     self.last_fuse_ms = float("nan")
+
+  def _zero_cells(self) -> dict:
+    from omnistair.perception.local_map import zero_cell_inputs
+
+    return zero_cell_inputs(self.recon.cell_inputs) if self.recon is not None else {}
 
   @property
   def mode(self) -> str:

@@ -89,6 +89,7 @@ class PolicyRunner:
     self._check_io(src)
     self.assembler = ObservationAssembler(self.spec, tuple(dict.fromkeys(g for _, gs in self.spec.inputs for g in gs)))
     self.last_action = np.zeros(self.spec.num_joints, np.float32)
+    self.warmup()
 
   def _check_io(self, src: str) -> None:
     ins = {i.name: i for i in self.session.get_inputs()}
@@ -122,6 +123,14 @@ class PolicyRunner:
   @property
   def damping(self) -> np.ndarray:
     return self.joints.to_robot(self.spec.damping)
+
+  def warmup(self) -> None:
+    """One inference on zeros (onnxruntime's first run allocates and is slow), then :meth:`reset`."""
+    feeds = {name: np.zeros((1, *self.spec.groups[gs[0]].out_shape[:-1],
+                             sum(self.spec.groups[g].out_shape[-1] for g in gs)), np.float32)
+             for name, gs in self.spec.inputs}
+    self.session.run([self._output], feeds)
+    self.reset()
 
   def reset(self) -> None:
     """Before the first step of an episode: zero last action, histories refilled by the next frame."""

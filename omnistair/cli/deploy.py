@@ -1,0 +1,194 @@
+"""`omnistair deploy sim|eval` and `omnistair bench deploy`: the onboard controller in closed loop.
+
+Flags and files are checked before anything is built; the policy file is read by the onboard runtime
+itself (omnistair.deploy.policy), so a file it cannot run is a one-line error naming the file and
+the metadata key. No torch and no mjlab are imported.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Literal
+
+from omnistair.cli.flags import JsonFlag
+from omnistair.cli.output import print_json
+from omnistair.errors import UsageError
+
+MapMode = Literal["egau", "raw", "gt"]
+
+
+def _positive(flag: str, value: float | int, strict: bool = True) -> None:
+  if not (value > 0 if strict else value >= 0) or not math.isfinite(value):
+    raise UsageError(f"{flag} must be {'>' if strict else '>='} 0, got {value}")
+
+
+def _check_policy(policy: Path) -> None:
+  from omnistair.deploy.policy import PolicyRunner
+
+  PolicyRunner(policy)  # raises PolicyModelError / PolicyMetadataError naming the file
+
+
+def _terrain(terrain_spec: Path | None):
+  from omnistair.sim.courses import DEMO_COURSE
+  from omnistair.terrain.spec import load_terrain
+
+  return load_terrain(DEMO_COURSE if terrain_spec is None else terrain_spec)
+
+
+def _fmt(v) -> str:
+  return "-" if v is None else f"{v:.2f}"
+
+
+def _print_run(res: dict) -> None:
+  st = res["stage_ms"]
+  print(f"{res['policy']} on {res['terrain']} ({res['maps']} maps): {res['ticks']} ticks "
+        f"({res['simulated_s']:.2f} s simulated in {res['wall_s']:.1f} s), {res['policy_ticks']} under the policy")
+  print(f"falls: {res['falls']}" + (f" at {res['fell_at']:.2f} s ({res['fall_cause']})" if res["falls"] else "")
+        + f"; distance {res['distance_m']:.2f} m; deadline misses {res['deadline_misses']}; final mode "
+        f"{res['final_mode']}")
+  print(f"{'stage (ms)':<12}{'p50':>8}{'p99':>8}{'max':>8}")
+  for k in ("extraction", "egau", "policy", "tick"):
+    print(f"{k:<12}{_fmt(st[k]['p50']):>8}{_fmt(st[k]['p99']):>8}{_fmt(st[k]['max']):>8}")
+  print("transitions:")
+  for tr in res["transitions"]:
+    print(f"  {tr['t']:7.2f} s  {tr['from']} -> {tr['to']}: {tr['cause']}")
+
+
+def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, realtime: bool = False,
+        maps: MapMode = "egau", recon_model: Path | None = None, vx: float = 0.5, vy: float = 0.0, wz: float = 0.0,
+        start_x: float = 0.0, start_y: float = 0.0, start_yaw: float = 0.0, walk_at: float = 0.6, seed: int = 0,
+        json_out: JsonFlag = False) -> int:
+  """Closed-loop sim2sim: the onboard controller drives the G1 in plain MuJoCo with the simulated
+  Mid-360 and drifting odometry; prints ticks, falls, supervisor transitions, stage times, distance.
+
+  Args:
+    policy: policy ONNX of `omnistair loco export` (everything the controller needs is in its metadata).
+    terrain_spec: YAML/JSON terrain; default: the built-in demo course (stairs 1 m ahead).
+    seconds: simulated seconds.
+    realtime: pace the simulation to the wall clock (default: lockstep, as fast as the CPU allows).
+    maps: the policy's map: egau (rolling map + EGAU, the deployment), raw (rolling map), gt (ground truth).
+    recon_model: reconstruction ONNX for --maps egau (default: the shipped EGAU).
+    vx: forward velocity command after the walk request (m/s, base frame).
+    vy: lateral velocity command (m/s).
+    wz: yaw rate command (rad/s).
+    start_x: start position x (m).
+    start_y: start position y (m).
+    start_yaw: start heading (rad).
+    walk_at: time of the walk request (s); before it the supervisor ramps to the default pose and holds.
+    seed: seed of the sensor noise and odometry drift.
+  """
+  _positive("--seconds", seconds)
+  _positive("--walk-at", walk_at, strict=False)
+  if recon_model is not None and maps != "egau":
+    raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
+  _check_policy(policy)
+  terrain = _terrain(terrain_spec)
+  from omnistair.deploy.commands import CommandSegment
+  from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim
+
+  cfg = ClosedLoopCfg(seconds=seconds, maps=maps, recon_model=None if recon_model is None else str(recon_model),
+                      start_xy=(start_x, start_y), start_yaw=start_yaw, walk_at=walk_at,
+                      command=(CommandSegment(1e9, vx, vy, wz),), seed=seed, realtime=realtime)
+  s = ClosedLoopSim(policy, terrain, cfg)
+  res = s.summary(s.run())
+  if json_out:
+    print_json(res)
+  else:
+    _print_run(res)
+  return 0
+
+
+def evaluate(policy: Path, maps: tuple[MapMode, ...] = ("gt", "raw", "egau"),
+         heights: tuple[float, ...] = (0.05, 0.10, 0.15, 0.20), tread: float = 0.3, duration_s: float = 8.0,
+         settle_s: float = 1.0, recon_model: Path | None = None, seed: int = 0, out_dir: Path | None = None,
+         json_out: JsonFlag = False) -> int:
+  """The safe stepping evaluation (paper Fig. 3a) with perception in the loop: forward, backward and
+  lateral, ascent and descent, per riser height and map source; safe stepping rate, falls, tracking.
+
+  Args:
+    policy: policy ONNX of `omnistair loco export`.
+    maps: map sources, one row set each: gt (perfect perception), raw (rolling map), egau (rolling map + EGAU).
+    heights: stair riser heights (m).
+    tread: tread depth of every stair (m).
+    duration_s: simulated seconds per case (from the walk request on).
+    settle_s: footsteps are counted from this many seconds after the walk request.
+    recon_model: reconstruction ONNX for the egau rows (default: the shipped EGAU).
+    seed: seed of the sensor noise and odometry drift.
+    out_dir: folder for deploy_eval.json and safe_stepping.png (default: nothing written).
+  """
+  if not maps:
+    raise UsageError("--maps needs at least one of gt, raw, egau")
+  if not heights:
+    raise UsageError("--heights needs at least one riser height")
+  for h in heights:
+    _positive("--heights", h)
+  _positive("--tread", tread)
+  _positive("--duration-s", duration_s)
+  _positive("--settle-s", settle_s, strict=False)
+  if settle_s >= duration_s:
+    raise UsageError(f"--settle-s ({settle_s}) must be shorter than --duration-s ({duration_s})")
+  _check_policy(policy)
+  from omnistair.sim.deploy_eval import EvalCfg, evaluate
+
+  res = evaluate(policy, EvalCfg(maps=tuple(maps), heights=tuple(heights), tread=tread, duration_s=duration_s,
+                                 settle_s=settle_s, recon_model=None if recon_model is None else str(recon_model),
+                                 seed=seed), out_dir=out_dir, progress=not json_out)
+  if json_out:
+    print_json(res)
+  else:
+    print(f"{'maps':<6}{'case':<18}{'riser':>7}{'steps':>7}{'hazards':>9}{'safe %':>8}{'fell':>6}")
+    for m, cases in res["safe_stepping"].items():
+      for case, rows in cases.items():
+        for r in rows:
+          rate = "-" if r["safe_rate"] is None else f"{100 * r['safe_rate']:.1f}"
+          print(f"{m:<6}{case:<18}{r['height']:>7.3f}{r['steps']:>7}{r['hazards']:>9}{rate:>8}{r['fell']:>6}")
+    for m, s in res["summary"].items():
+      rate = "-" if s["safe_rate"] is None else f"{100 * s['safe_rate']:.1f} %"
+      print(f"{m}: safe stepping {rate} over {s['steps']} steps, {s['falls']} falls in {s['cases']} cases")
+  return 0
+
+
+def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, int8_model: Path | None = None,
+          terrain_spec: Path | None = None, seed: int = 0, json_out: JsonFlag = False) -> int:
+  """Per-tick time of extraction + EGAU + policy on one core (onnxruntime with one thread), p50 / p99
+  and deadline misses of the 20 ms tick over --minutes simulated, with the float and the int8 EGAU.
+  The JSON records the machine under "machine".
+
+  Args:
+    policy: policy ONNX of `omnistair loco export`.
+    minutes: simulated minutes per EGAU model.
+    recon_model: float EGAU ONNX (default: the shipped egau.onnx).
+    int8_model: int8 EGAU ONNX (default: the shipped egau_int8.onnx).
+    terrain_spec: YAML/JSON terrain (default: the demo course).
+    seed: seed of the sensor noise and odometry drift.
+  """
+  _positive("--minutes", minutes)
+  _check_policy(policy)
+  terrain = _terrain(terrain_spec)
+  from omnistair.machine import machine_info, machine_label
+  from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_MODEL
+  from omnistair.sim.deploy_eval import bench_ticks
+
+  models = {"float": recon_model or SHIPPED_MODEL, "int8": int8_model or SHIPPED_INT8_MODEL}
+  for name, path in models.items():
+    if not Path(path).exists():
+      raise UsageError(f"the {name} EGAU model {path} does not exist (give --{'recon' if name == 'float' else 'int8'}-model)")
+  res = {"policy": str(policy), "terrain": terrain.name, "minutes": minutes, "machine": machine_info(threads=1),
+         "models": {}}
+  for name, path in models.items():
+    if not json_out:
+      print(f"bench deploy: {name} EGAU ({path}), {minutes:g} simulated min ...", file=sys.stderr)
+    res["models"][name] = bench_ticks(policy, terrain, str(path), minutes * 60.0, seed)
+  if json_out:
+    print_json(res)
+  else:
+    print(f"machine: {machine_label(res['machine'])}")
+    print(f"{'EGAU':<7}{'ticks':>7}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}{'misses':>8}{'p99 1st/last min':>19}")
+    for name, r in res["models"].items():
+      t = r["tick_ms"]
+      drift = f"{_fmt(r['first_minute_p99'])}/{_fmt(r['last_minute_p99'])}"
+      print(f"{name:<7}{t['n']:>7}{_fmt(t['p50']):>9}{_fmt(t['p99']):>9}{_fmt(t['max']):>9}{r['deadline_misses']:>8}"
+            f"{drift:>19}")
+  return 0
