@@ -42,6 +42,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "loco eval": ("omnistair.cli.loco:evaluate", "safe stepping rate and velocity tracking"),
   "loco export": ("omnistair.cli.loco:export", "ONNX export of a policy"),
   "deploy sim": ("omnistair.cli.deploy:sim", "the onboard controller driving the G1 in MuJoCo (sim2sim)"),
+  "deploy eval": ("omnistair.cli.deploy:evaluate", "safe stepping rate with perception in the loop"),
+  "bench deploy": ("omnistair.cli.deploy:bench", "tick time of extraction + EGAU + policy, one core"),
 }
 
 
