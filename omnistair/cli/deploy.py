@@ -59,7 +59,7 @@ def _print_run(res: dict) -> None:
 def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, realtime: bool = False,
         maps: MapMode = "egau", recon_model: Path | None = None, vx: float = 0.5, vy: float = 0.0, wz: float = 0.0,
         start_x: float = 0.0, start_y: float = 0.0, start_yaw: float = 0.0, walk_at: float = 0.6, seed: int = 0,
-        json_out: JsonFlag = False) -> int:
+        out: Path | None = None, json_out: JsonFlag = False) -> int:
   """Closed-loop sim2sim: the onboard controller drives the G1 in plain MuJoCo with the simulated
   Mid-360 and drifting odometry; prints ticks, falls, supervisor transitions, stage times, distance.
 
@@ -78,6 +78,8 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
     start_yaw: start heading (rad).
     walk_at: time of the walk request (s); before it the supervisor ramps to the default pose and holds.
     seed: seed of the sensor noise and odometry drift.
+    out: folder for timeline.csv (one row per tick: mode, base pose, command, map age, stage times) and
+      summary.json (the JSON printed).
   """
   _positive("--seconds", seconds)
   _positive("--walk-at", walk_at, strict=False)
@@ -86,13 +88,19 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
   _check_policy(policy)
   terrain = _terrain(terrain_spec)
   from omnistair.deploy.commands import CommandSegment
-  from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim
+  from omnistair import strict_json
+  from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim, write_timeline
 
   cfg = ClosedLoopCfg(seconds=seconds, maps=maps, recon_model=None if recon_model is None else str(recon_model),
                       start_xy=(start_x, start_y), start_yaw=start_yaw, walk_at=walk_at,
                       command=(CommandSegment(1e9, vx, vy, wz),), seed=seed, realtime=realtime)
   s = ClosedLoopSim(policy, terrain, cfg)
-  res = s.summary(s.run())
+  run = s.run()
+  res = s.summary(run)
+  if out is not None:
+    out.mkdir(parents=True, exist_ok=True)
+    write_timeline(run, out / "timeline.csv")
+    (out / "summary.json").write_text(strict_json.dumps(res, indent=2))
   if json_out:
     print_json(res)
   else:

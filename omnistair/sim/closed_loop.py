@@ -11,7 +11,8 @@ kinematics) and returns a joint command every 20 ms tick.
 Per tick at time t (a multiple of the control period): odometry at t, the cloud at t (every 0.1 s),
 the robot state at t, then the controller's tick and its command, then the physics to t + 0.02 with
 an odometry sample half way. Lockstep by default (deterministic for a seed, as fast as the CPU
-allows); ``realtime`` sleeps so that simulated time keeps pace with the wall clock.
+allows, fusion on the caller's thread); ``realtime`` sleeps so that simulated time keeps pace with the
+wall clock and fuses on the fusion thread, as on the robot (not deterministic).
 
 Start-up as on the robot: the first state puts the supervisor in damping, ``stand`` is requested at
 the next tick (ramp to the default pose, 0.5 s here), ``walk`` at ``walk_at`` s (retried each tick
@@ -39,7 +40,7 @@ from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception, PolicyMap
 from omnistair.deploy.policy import PolicyRunner
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
-from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_to_quat
+from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_from_quat, yaw_to_quat
 from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
 from omnistair.terrain.ground_truth import ground_truth_map
@@ -106,6 +107,7 @@ class ClosedLoopRun:
 
   ticks: list[TickRecord] = field(default_factory=list)
   base_xy: list[np.ndarray] = field(default_factory=list)
+  base_pose: list[np.ndarray] = field(default_factory=list)  # [x, y, z, yaw] per tick (true)
   fell_at: float | None = None
   fall_cause: str | None = None
   wall_s: float = 0.0
@@ -141,7 +143,7 @@ class ClosedLoopSim:
       recon = None
       if cfg.maps == "egau":
         recon = ReconRunner(cfg.recon_model if cfg.recon_model is not None else SHIPPED_MODEL, num_threads=cfg.threads)
-      self.maps = OnboardPerception(buffer, recon)
+      self.maps = OnboardPerception(buffer, recon, asynchronous=cfg.realtime)
     self.command = ScriptedCommand(cfg.command, start=cfg.walk_at, ranges=spec.command.get("ranges"))
     self.controller = Controller(self.policy, self.maps, self.command, cfg.supervisor, odometry=buffer)
     self._place()
@@ -204,7 +206,9 @@ class ClosedLoopSim:
         if rec.command is not None:
           self.robot.apply(rec.command)
         out.ticks.append(rec)
-        out.base_xy.append(self.robot.base_pose()[0][:2])
+        pos, quat = self.robot.base_pose()
+        out.base_xy.append(pos[:2])
+        out.base_pose.append(np.array([*pos, yaw_from_quat(quat)]))
         if observer is not None:
           observer(rec, self)
         fell = self._fallen()
@@ -255,3 +259,21 @@ class ClosedLoopSim:
                                                  if k in ("fused_frames", "points_fused", "extractions", "resets")}}
       res["recon_model"] = None if self.maps.recon is None else str(self.maps.recon.path)
     return res
+
+
+TIMELINE_COLUMNS = ("t", "mode", "x", "y", "z", "yaw", "cmd_vx", "cmd_vy", "cmd_wz", "map_age", "extract_ms", "egau_ms",
+                    "policy_ms", "tick_ms", "deadline_miss")
+
+
+def write_timeline(run: ClosedLoopRun, path: Path) -> None:
+  """One CSV row per tick: time, mode, true base pose, velocity command, map age, stage times (ms)."""
+  import csv
+
+  with open(path, "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(TIMELINE_COLUMNS)
+    for r, p in zip(run.ticks, run.base_pose):
+      age = r.policy_map.age if r.policy_map is not None else None
+      w.writerow([f"{r.t:.3f}", r.mode, *(f"{v:.4f}" for v in p), *(f"{v:.3f}" for v in r.velocity_command),
+                  "" if age is None else f"{age:.3f}", f"{r.extract_ms:.3f}", f"{r.recon_ms:.3f}", f"{r.policy_ms:.3f}",
+                  f"{r.total_ms:.3f}", int(r.deadline_miss)])

@@ -92,12 +92,16 @@ def _cli(*args):
   return subprocess.run([sys.executable, "-m", "omnistair.cli.main", *args], capture_output=True, text=True)
 
 
-def test_cli_json_is_one_strict_document(policy_file):
-  r = _cli("deploy", "sim", "--policy", policy_file, "--seconds", "0.4", "--maps", "raw", "--json")
+def test_cli_json_is_one_strict_document(policy_file, tmp_path):
+  r = _cli("deploy", "sim", "--policy", policy_file, "--seconds", "0.4", "--maps", "raw", "--out", str(tmp_path),
+           "--json")
   assert r.returncode == 0, r.stderr
   doc = json.loads(r.stdout)  # the whole of stdout
   assert doc["ticks"] == 20 and doc["maps"] == "raw" and doc["terrain"] == "demo"
   assert set(doc["stage_ms"]) == {"extraction", "egau", "policy", "tick"} and doc["stage_ms"]["policy"]["p50"] is None
+  rows = (tmp_path / "timeline.csv").read_text().splitlines()
+  assert rows[0].startswith("t,mode,x,y,z,yaw") and len(rows) == 21 and rows[1].split(",")[1] == "damping"
+  assert json.loads((tmp_path / "summary.json").read_text())["ticks"] == 20
 
 
 @pytest.mark.parametrize("args,words", [
@@ -118,3 +122,8 @@ def test_cli_policy_missing_a_key_names_it(tmp_path):
   path = write_policy(tmp_path / "p.onnx", drop=("deploy.joint_damping",))
   r = _cli("deploy", "sim", "--policy", path, "--seconds", "0.2")
   assert r.returncode == 2 and "'deploy.joint_damping'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_realtime_keeps_pace_with_the_wall_clock(policy_file):
+  _, run, res = _run(policy_file, "raw", seconds=0.5, realtime=True)  # fusion on the fusion thread
+  assert res["ticks"] == 25 and run.wall_s >= 0.48 and res["perception"]["clouds"] == 5
