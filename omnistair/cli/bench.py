@@ -79,33 +79,27 @@ def _time_map(make_map, frames: list[RecordedFrame], extract_with_base: bool) ->
   return out
 
 
-def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, ray_ceilings: bool = False,
-            json_out: JsonFlag = False) -> int:
+def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
   """Per-frame fusion and extraction time of the rolling map and the probabilistic baseline, one thread.
 
   Args:
     frames: number of real 24k-ray Mid-360 frames (demo course, demo route) to fuse.
     seed: simulation seed.
-    cell_quadrants: time the extraction with each cell's quadrants too (RollingMapCfg.cell_quadrants,
-      as for data generation or a network taking sub_cells).
-    ray_ceilings: time fusion and extraction with the rays' ceilings too (RollingMapCfg.ray_ceilings,
-      as for `data generate --ray-ceilings`).
     json_out: print JSON instead of a table.
   """
   from omnistair.perception.prob_map import ProbElevationMap
-  from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
+  from omnistair.perception.rolling_map import RollingMap
 
   if frames < 2:
     raise UsageError(f"--frames must be >= 2 (pairs of frames make the 24k-point frames), got {frames}")
   rec = record_frames(frames, seed)
-  cfg = RollingMapCfg(cell_quadrants=cell_quadrants, ray_ceilings=ray_ceilings)
-  ours = _time_map(lambda: RollingMap(cfg), rec, True)
+  ours = _time_map(RollingMap, rec, True)
   base = _time_map(ProbElevationMap, rec, False)
   # A real frame returns about half of its 24,000 rays (sky, range, drop, self-filter); two
   # consecutive frames merged and cut at 24,000 points give the "24k-point frame" figures.
   merged = [dataclasses.replace(a, points=np.vstack([a.points, b.points])[:24_000])
             for a, b in zip(rec[::2], rec[1::2])]
-  ours24 = _time_map(lambda: RollingMap(cfg), merged, True)
+  ours24 = _time_map(RollingMap, merged, True)
   base24 = _time_map(ProbElevationMap, merged, False)
   result = dict(ours)
   result.update({f"baseline_{k}": v for k, v in base.items()})
@@ -114,8 +108,6 @@ def mapping(frames: int = 60, seed: int = 0, cell_quadrants: bool = False, ray_c
     result[f"{prefix}fusion_ms_p99_24k"] = r["fusion_ms_p99"]
     result[f"{prefix}points_per_frame_24k"] = r["points_per_frame"]
   result["frames"] = len(rec)
-  result["cell_quadrants"] = cell_quadrants
-  result["ray_ceilings"] = ray_ceilings
   result["targets"] = {"fusion_ms_median_24k": 2.0, "points_per_s": 1e7, "extract_ms_median": 0.5}
   result["targets_met"] = {"fusion_24k": ours24["fusion_ms_median"] <= 2.0,
                            "points_per_s_10M": ours["points_per_s"] >= 1e7,

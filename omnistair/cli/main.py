@@ -37,7 +37,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "recon ablation": ("omnistair.cli.recon:ablation", "the five rows of Table II"),
   "recon compare": ("omnistair.cli.recon:compare", "paired terrain bootstrap of models' Table II metrics"),
   "recon curves": ("omnistair.cli.recon:curves", "validation curves of training runs side by side"),
-  "recon cells": ("omnistair.cli.recon:cells", "how well each cell input marks edge cells read on the wrong tread"),
   "loco train": ("omnistair.cli.loco:train", "PPO training of a stair task"),
   "loco eval": ("omnistair.cli.loco:evaluate", "safe stepping rate and velocity tracking"),
   "loco export": ("omnistair.cli.loco:export", "ONNX export of a policy"),

@@ -39,8 +39,7 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
           threads: int = 0, max_minutes: float | None = None, train_frames: int | None = None,
           lambda_e: float = 1.0, lambda_r: float = 1.0, lambda_s: float = 5.0, lambda_g: float = 5.0,
           alpha: float = 1.0, support_radius: int | None = None, ema_decay: float | None = None,
-          eval_every: int = 250, cell_inputs: str = "", max_cell_offset: float | None = None,
-          off_centre_beside_holes: bool = True, off_centre_input: bool = False, ceiling_margin: float | None = None,
+          eval_every: int = 250, max_cell_offset: float | None = None, off_centre_input: bool = False,
           resume: bool = False, progress: bool = True) -> int:
   """Train EGAU or the late-branching baseline on a dataset from `omnistair data generate`.
 
@@ -72,22 +71,12 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
     ema_decay: also keep an exponential moving average of the weights (e.g. 0.999); load it as
       <out>/last.pt#ema in eval, compare and export.
     eval_every: validation metrics every N steps.
-    cell_inputs: per-cell map arrays fed to the network as extra inputs, comma separated subset of
-      height_range (the range of the returns a cell holds), cell_offset (where in the cell the returns
-      its height came from lie), sub_cells (the cell's 2 x 2 quadrants: height off the cell's, seen or
-      not); the data must have them (datasets made since they existed). The
-      exported ONNX file takes them as extra inputs.
     max_cell_offset: take a measured cell as unmeasured when the centroid of its returns lies farther
       than this from its centre (cells, e.g. 0.25: the returns cover at most the far half), so a cell
       whose height comes from a sliver of the next tread is filled like a hole (needs cell_offset in
       the data; the exported file takes it as an input). Only a cell beside a step or a hole.
-    off_centre_beside_holes: with --max-cell-offset, also such cells beside a hole, not only beside
-      a step (--no-off-centre-beside-holes spares the flat cells beside the holes of sparse maps).
     off_centre_input: with --max-cell-offset, keep those cells measured and mark them in one more
       0/1 input channel instead (the network decides whether to trust them).
-    ceiling_margin: mark, in one more 0/1 input channel, the measured cells that read more than this
-      (m) above the lowest ray that passed over them (needs ray_ceiling in the data: `data generate
-      --ray-ceilings`; the exported file takes it as an input and the rolling map must record the rays).
     resume: continue from <out>/last.pt.
     progress: show a progress bar.
   """
@@ -101,8 +90,6 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
       raise ValueError(f"--max-cell-offset must be a positive number of cells, got {max_cell_offset}")
     if off_centre_input and max_cell_offset is None:
       raise ValueError("--off-centre-input needs --max-cell-offset (the rule whose cells it marks)")
-    if ceiling_margin is not None and not ceiling_margin >= 0:
-      raise ValueError(f"--ceiling-margin must be a height >= 0 (m), got {ceiling_margin}")
     widths, dec_widths = _widths(channels, "--channels"), _widths(decoder_channels, "--decoder-channels")
   except ValueError as e:
     print(f"omnistair recon train: error: {e}", file=sys.stderr)
@@ -112,9 +99,8 @@ def train(data: str, model: str = "egau", losses: str = "h,e,r,s,g", out: str | 
                     loss=loss, steps=steps, batch_size=batch_size,
                     lr=lr, seed=seed, device=device, threads=threads, max_minutes=max_minutes,
                     train_frames=train_frames, eval_every=eval_every, ckpt_every=eval_every, ema_decay=ema_decay,
-                    cell_inputs=comma_list(cell_inputs), max_cell_offset=max_cell_offset,
-                    off_centre_beside_holes=off_centre_beside_holes, off_centre_input=off_centre_input,
-                    ceiling_margin=ceiling_margin, resume=resume, progress=progress)
+                    max_cell_offset=max_cell_offset, off_centre_input=off_centre_input, resume=resume,
+                    progress=progress)
   try:
     summary = run_train(cfg)
   except ValueError as e:
@@ -170,57 +156,6 @@ def evaluate(data: str, checkpoint: str | None = None, onnx: str | None = None, 
         print()
         print(region_markdown(entry["regions"], title=f"{s}: {name} G-MSE per region (parts sum to G-MSE; "
                                                       "raw: the input map on its measured cells)"))
-  return 0
-
-
-def cells(data: str, split: str = "test", max_cell_offset: float | None = 0.25, off_centre_beside_holes: bool = True,
-          ceiling_margin: float | None = 0.03, json: bool = False) -> int:
-  """How well each per-cell input of a dataset tells the measured lower edge cells the raw map reads
-  more than 5 cm high from the upper edge cells it reads right (AUC; 0.5 is chance), and how often
-  measured flat cells have empty quadrants.
-
-  Args:
-    data: dataset directory (comma-separated for several).
-    split: the split to score.
-    max_cell_offset: also say which share of each group a network trained with this
-      --max-cell-offset takes as unmeasured (needs cell_offset in the data).
-    off_centre_beside_holes: as in `recon train`: the rule also takes off-centre cells beside holes.
-    ceiling_margin: also say which share of each group a network trained with this --ceiling-margin
-      marks (reads more than this (m) above the lowest ray that passed over the cell; needs
-      ray_ceiling in the data: `data generate --ray-ceilings`).
-    json: print JSON instead of Markdown.
-  """
-  from omnistair.recon.cell_diagnostics import cell_input_separation
-  from omnistair.recon.dataset import load_splits
-
-  fr = load_splits(data, split)
-  res = cell_input_separation(fr, max_cell_offset, off_centre_beside_holes, ceiling_margin)
-  if json:
-    print(_dumps(res, indent=1))
-    return 0
-  print(f"{split} split, {len(fr)} frames: {res['wrong_lower']} measured lower edge cells read > 5 cm high, "
-        f"{res['right_upper']} upper edge cells read right")
-  print()
-  print("| cell input | score | AUC |")
-  print("|---|---|---|")
-  what = {"cell_offset": "return centroid's offset uphill", "height_range": "height range",
-          "sub_cells": "share of downhill quadrants empty", "ray_ceiling": "height above the lowest ray over the cell"}
-  for k, v in res["auc"].items():
-    print(f"| {k} | {what[k]} | {v:.3f} |")
-  if "flat_empty_quadrants" in res:
-    shares = " / ".join(f"{v:.3f}" for v in res["flat_empty_quadrants"])
-    print(f"\nmeasured flat cells with 0 / 1 / 2 / 3 / 4 empty quadrants: {shares}")
-  rules = {"off_centre": f"--max-cell-offset {max_cell_offset}" + (
-    "" if off_centre_beside_holes else " --no-off-centre-beside-holes"),
-           "above_ceiling": f"--ceiling-margin {ceiling_margin}"}
-  rules["either"] = f"{rules['off_centre']} or {rules['above_ceiling']}"
-  for key, rule in rules.items():
-    if key in res:
-      o = res[key]
-      verb = {"off_centre": "takes as unmeasured", "above_ceiling": "marks"}.get(key, "picks")
-      print(f"\n{rule} {verb}: {o['wrong_lower']:.3f} of the lower cells read "
-            f"high, {o['right_upper']:.3f} of the upper cells read right, {o['flat']:.4f} of the measured flat cells, "
-            f"{o['measured']:.4f} of all measured cells")
   return 0
 
 

@@ -11,53 +11,30 @@ from omnistair.grid import GRID
 
 @dataclass(frozen=True)
 class CellArray:
-  """One per-cell array a rolling map may give (``LocalMap.info[name]``) and a dataset may store."""
+  """One per-cell array a rolling map gives (``LocalMap.info[name]``), a dataset stores and a network may take."""
   shape: tuple[int, ...]
   """Its shape after [NX, NY]."""
   holds: str
   """What it holds, in words (the ONNX input metadata)."""
-  network_input: bool = True
-  """A network may take it as an input channel; otherwise it reads it only through a rule."""
-  map_flag: str | None = None
-  """The ``RollingMapCfg`` flag (off by default) that makes the rolling map give it; None: always given."""
   unmeasured: str = "invalid cells must hold 0"
   """What it holds where there is nothing to say."""
-  y_half_axis: int | None = None
-  """The axis (of ``shape``) that splits each cell into its right and left halves (swapped in a mirrored map)."""
   xy_vector: bool = False
   """Its last axis is an (x, y) vector in the map frame (y flips sign in a mirrored map)."""
 
 
 CELL_ARRAYS = {
-  "height_range": CellArray((), "height range of the returns the cell's statistic was taken over (m)"),
   "cell_offset": CellArray((2,), "xy centroid of the chosen returns relative to the cell centre (cells)",
                            xy_vector=True),
-  "sub_cells": CellArray((2, 2, 2), "per 2 x 2 quadrant [x half, y half]: height minus the cell's (m), holds "
-                         "points 0/1", map_flag="cell_quadrants", y_half_axis=1),
-  "ray_ceiling": CellArray((2, 2), "per quadrant [x half, y half], the lowest height a ray passed over it at, in "
-                           "the foot frame (m)", network_input=False, map_flag="ray_ceilings", y_half_axis=1,
-                           unmeasured="cells no ray passed over must hold NO_CEILING (100 m)"),
 }
-"""Every per-cell array a rolling map may give; ``ray_ceiling`` (``kernels.NO_CEILING`` where no ray passed, also
-in invalid cells) is read by a network only through its ceiling rule (``NetConfig.ceiling_margin``)."""
+"""Every per-cell array a rolling map gives besides height and mask."""
 
 CELL_ARRAY_SHAPES = {n: a.shape for n, a in CELL_ARRAYS.items()}
-CELL_INPUT_SHAPES = {n: a.shape for n, a in CELL_ARRAYS.items() if a.network_input}
-"""The per-cell arrays a reconstruction network may take as input channels, with their shapes after [NX, NY]."""
-MAP_FLAGS = {n: a.map_flag for n, a in CELL_ARRAYS.items() if a.map_flag}
-"""The ``RollingMapCfg`` flag (off by default) that makes the rolling map give each of these arrays."""
-KEPT_IN_INVALID_CELLS = {n: a.unmeasured for n, a in CELL_ARRAYS.items() if a.unmeasured != CellArray.unmeasured}
-"""Per-cell arrays that hold a value in unmeasured cells too (rays pass over cells that hold no return)."""
 
 
-def network_cell_inputs(cell_inputs, max_cell_offset: float | None = None,
-                        ceiling_margin: float | None = None) -> tuple[str, ...]:
-  """The ``LocalMap.info`` arrays a reconstruction network needs at every call: its ``cell_inputs``,
-  ``cell_offset`` when it takes off-centre cells as unmeasured (``max_cell_offset``), and ``ray_ceiling``
-  when it marks the cells that read above the rays (``ceiling_margin``)."""
-  names = tuple(cell_inputs)
-  rules = (("cell_offset", max_cell_offset), ("ray_ceiling", ceiling_margin))
-  return names + tuple(n for n, v in rules if v is not None and n not in names)
+def network_cell_inputs(max_cell_offset: float | None = None) -> tuple[str, ...]:
+  """The ``LocalMap.info`` arrays a reconstruction network needs at every call: ``cell_offset`` when it
+  takes off-centre cells as unmeasured or marks them (``max_cell_offset``), none otherwise."""
+  return () if max_cell_offset is None else ("cell_offset",)
 
 
 def zero_cell_inputs(names, lead: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
@@ -94,5 +71,7 @@ class LocalMap:
 
   @staticmethod
   def empty(t: float = 0.0, **info) -> "LocalMap":
-    """An all-invalid map (no data, no pose)."""
-    return LocalMap(np.zeros(GRID.shape, np.float32), np.ones(GRID.shape, bool), t, dict(info))
+    """An all-invalid map (no data, no pose); its info holds every cell array, all zero as in invalid cells, so
+    a network that takes them runs on it (the map before the first cloud)."""
+    return LocalMap(np.zeros(GRID.shape, np.float32), np.ones(GRID.shape, bool), t,
+                    {**zero_cell_inputs(CELL_ARRAYS), **info})

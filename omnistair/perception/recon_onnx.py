@@ -1,10 +1,10 @@
 """Onboard reconstruction runtime: an exported EGAU/baseline ONNX file run with onnxruntime (no torch).
 
 The ONNX file (``omnistair recon export``) has inputs ``sparse_height`` float32 [B, 28, 20] (metres in the
-foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], then one float32 input per cell input
-the network takes (``net_config.cell_inputs``, named as in ``LocalMap.info``: ``height_range``
-[B, 28, 20], ``cell_offset`` [B, 28, 20, 2], ``sub_cells`` [B, 28, 20, 2, 2, 2]), and outputs ``height``
-float32 [B, 28, 20] (metres) and ``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
+foot frame, 0 in invalid cells) and ``invalid`` bool [B, 28, 20], then ``cell_offset`` float32
+[B, 28, 20, 2] (``LocalMap.info["cell_offset"]``) when the network takes it (``net_config.max_cell_offset``
+set, as in the shipped ``egau.onnx``), and outputs ``height`` float32 [B, 28, 20] (metres) and
+``edge_prob`` float32 [B, 28, 20]. Its metadata records the grid
 convention, the omnistair version, the normalisation and the network config; the runner refuses a
 file whose grid differs from :data:`omnistair.grid.GRID`.
 
@@ -14,7 +14,6 @@ sets onnxruntime's intra-op threads (0: onnxruntime's default, all cores).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,8 +22,7 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
-from omnistair.perception.local_map import (CELL_ARRAY_SHAPES, CELL_ARRAYS, MAP_FLAGS, LocalMap,
-                                            network_cell_inputs)
+from omnistair.perception.local_map import CELL_ARRAY_SHAPES, CELL_ARRAYS, LocalMap, network_cell_inputs
 from omnistair.perception.rolling_map import RollingMapCfg
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
@@ -92,11 +90,13 @@ class ReconRunner:
       raise ReconModelError(f"{self.path}: model grid {grid} differs from omnistair.grid.GRID {want}")
     try:
       net = json.loads(meta.get("omnistair.net_config", "{}"))
-      cells = network_cell_inputs(net.get("cell_inputs", ()), net.get("max_cell_offset"), net.get("ceiling_margin"))
+      cells = network_cell_inputs(net.get("max_cell_offset"))
+      unknown = [*net.get("cell_inputs", ())] + (["ray_ceiling"] if net.get("ceiling_margin") is not None else [])
     except (json.JSONDecodeError, TypeError, AttributeError) as e:
       raise ReconModelError(f"{self.path}: malformed omnistair.net_config metadata ({e})") from e
-    if any(c not in CELL_ARRAY_SHAPES for c in cells):
-      raise ReconModelError(f"{self.path}: unknown cell inputs {list(cells)}, known {list(CELL_ARRAY_SHAPES)}")
+    if unknown:
+      raise ReconModelError(f"{self.path}: takes the cell inputs {unknown}, which the rolling map does not give "
+                            f"(it gives {list(CELL_ARRAY_SHAPES)})")
     self.cell_inputs = cells
     """The per-cell inputs the model takes besides map and mask (names of ``LocalMap.info`` arrays)."""
     ins = [i.name for i in self.session.get_inputs()]
@@ -141,10 +141,8 @@ class ReconRunner:
   @staticmethod
   def _check_cell_input(name: str, x, map_shape: tuple[int, ...]) -> np.ndarray:
     if x is None:
-      flag = MAP_FLAGS.get(name)
-      hint = f"; RollingMapCfg({flag}=True) makes the rolling map give it" if flag else ""
       raise ReconInputError(f"this model takes the cell input {name!r} (LocalMap.info[{name!r}] of the rolling "
-                            f"map); none was given{hint}")
+                            "map); none was given")
     a = np.asarray(x)
     want = map_shape + CELL_ARRAY_SHAPES[name]
     if a.shape != want:
@@ -171,11 +169,6 @@ class ReconRunner:
     out_h, out_e = self.session.run(None, feeds)
     return Reconstruction(out_h[0], out_e[0]) if single else Reconstruction(out_h, out_e)
 
-  def map_cfg(self, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:
-    """``cfg`` with the quadrant pass on only if this model takes ``sub_cells``, the ray pass only if it takes
-    ``ray_ceiling`` (:data:`~omnistair.perception.local_map.MAP_FLAGS`)."""
-    return dataclasses.replace(cfg, **{flag: name in self.cell_inputs for name, flag in MAP_FLAGS.items()})
-
   def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
     """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map (its
     ``info`` supplies the cell inputs the model takes)."""
@@ -185,6 +178,6 @@ class ReconRunner:
 
 
 def rolling_map_cfg(runner: ReconRunner | None, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:
-  """The rolling-map config for a pipeline that feeds ``runner`` (:meth:`ReconRunner.map_cfg`), ``cfg`` as
-  it is without one."""
-  return cfg if runner is None else runner.map_cfg(cfg)
+  """The rolling-map config for a pipeline that feeds ``runner``: ``cfg`` as it is, with or without one
+  (every rolling map gives ``cell_offset``, the one cell input a model takes)."""
+  return cfg

@@ -88,21 +88,6 @@ class RollingMapCfg(FrameInputCfg):
   """'level' (default), 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
   level_gap: float = 0.03
   """'level' statistic: a jump above this between sorted heights starts a new level (m)."""
-  cell_quadrants: bool = False
-  """Also give each cell's 2 x 2 quadrants at extraction (``LocalMap.info['sub_cells']``), for networks
-  that take them and for data generation (which turns it on); off, the 50 Hz path skips that pass and
-  the info has no ``sub_cells``."""
-  ray_ceilings: bool = False
-  """Also record where the rays passed (:func:`~omnistair.perception.kernels.carve_rays`: per storage
-  column the lowest height a ray passed over it at) and give each cell quadrant's lowest ceiling at
-  extraction (``LocalMap.info['ray_ceiling']``): an upper bound on the ground there, also where no return
-  landed. Ceilings decay as points do, and inside the protection zone they are locked as its points are.
-  Off, fusion skips the ray pass and the info has no ``ray_ceiling``."""
-  ceiling_step: float = 0.0125
-  """Horizontal spacing of the ray samples (m; half a storage column)."""
-  ceiling_skip: float = 0.05
-  """Rays are not sampled within this horizontal distance of their return (m), so range noise
-  (1.5-2 cm) does not put a ray under the surface it hit."""
 
   def __post_init__(self):
     if self.cell_statistic not in CELL_STATISTICS:
@@ -120,8 +105,6 @@ class MapSnapshot:
   t: float
   base_pos: np.ndarray  # [3]
   version: int
-  ceil_xyz: np.ndarray  # [C, 3] float32, live column ray ceilings (centre x, y, height); C = 0 without the ray pass
-  ceil_t: np.ndarray  # [C] float64, when each ceiling was set
 
   def confidence(self, t: float, tau: float) -> np.ndarray:
     """Confidence of every point at time t, [M]."""
@@ -149,14 +132,12 @@ class RollingMap:
     self._slot_xyz = np.zeros((w, w, k, 3), np.float32)
     self._slot_t = np.full((w, w, k), -np.inf)
     self._slot_n = np.zeros((w, w, k), np.int16)
-    self._col_ceil = np.zeros((w, w), np.float32)
-    self._col_ceil_t = np.full((w, w), -np.inf)
     self._lock = threading.Lock()
     self._snapshot: MapSnapshot | None = None
     self._last_t = -math.inf
     self._last_base: np.ndarray | None = None
     self._expire_row = 0
-    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS + ("ray_samples",)}
+    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS}
 
   @property
   def max_age(self) -> float:
@@ -169,17 +150,15 @@ class RollingMap:
 
   def memory_bytes(self) -> int:
     """Bytes held by the map storage and the current snapshot."""
-    arrays = (self._col_gx, self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, self._col_ceil,
-              self._col_ceil_t)
+    arrays = (self._col_gx, self._col_gy, self._slot_xyz, self._slot_t, self._slot_n)
     snap = self._snapshot
-    extra = 0 if snap is None else sum(a.nbytes for a in (snap.xyz, snap.t_obs, snap.count, snap.protected,
-                                                          snap.ceil_xyz, snap.ceil_t))
+    extra = 0 if snap is None else sum(a.nbytes for a in (snap.xyz, snap.t_obs, snap.count, snap.protected))
     return int(sum(a.nbytes for a in arrays) + extra)
 
   def warmup(self) -> None:
     """Compile (or load from the on-disk cache) every kernel on a throwaway map, so the first real
     fusion and extraction run at full speed."""
-    scratch = RollingMap(RollingMapCfg(window_size=1.0, ray_ceilings=True), self.grid)
+    scratch = RollingMap(RollingMapCfg(window_size=1.0), self.grid)
     pts = np.array([[0.1, 0.1, 0.0], [0.1, 0.1, 0.0]])
     for t, dtype in ((1.0, np.float32), (2.0, np.float64)):
       scratch.fuse(pts.astype(dtype), np.array([0.0, 0.0, 1.0]), np.zeros(3), t)
@@ -195,7 +174,6 @@ class RollingMap:
     self._col_gy.fill(kernels.EMPTY_KEY)
     self._slot_t.fill(-np.inf)
     self._slot_n.fill(0)
-    self._col_ceil_t.fill(-np.inf)
     self._snapshot = None
     self._last_base = None
 
@@ -229,13 +207,7 @@ class RollingMap:
     t_exp = t - self.max_age
     n_bad, n_range, n_out = kernels.fuse_points(
       pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
-      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp,
-      self._col_ceil_t)
-    if c.ray_ceilings:
-      st["ray_samples"] += kernels.carve_rays(
-        pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx, self._col_gy, self._slot_t,
-        self._slot_n, self._col_ceil, self._col_ceil_t, res, base[0], base[1], base[2], c.snapshot_radius,
-        c.ceiling_step, c.ceiling_skip, t_exp)
+      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp)
     st["dropped_nonfinite"] += n_bad
     st["dropped_range"] += n_range
     st["dropped_outside"] += n_out
@@ -253,14 +225,14 @@ class RollingMap:
 
   def _publish(self, cgx, cgy, base, t, t_exp) -> None:
     c = self.cfg
-    xyz, t_obs, cnt, prot, ceil_xyz, ceil_t = kernels.gather_snapshot(
+    xyz, t_obs, cnt, prot = kernels.gather_snapshot(
       cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._slot_xyz,
       self._slot_t, self._slot_n, c.column_resolution, c.snapshot_radius, t_exp,
-      c.protect_radius, c.protect_depth, self._col_ceil, self._col_ceil_t, c.ray_ceilings)
-    for a in (xyz, t_obs, cnt, prot, ceil_xyz, ceil_t):
+      c.protect_radius, c.protect_depth)
+    for a in (xyz, t_obs, cnt, prot):
       a.setflags(write=False)
     version = 0 if self._snapshot is None else self._snapshot.version + 1
-    self._snapshot = MapSnapshot(xyz, t_obs, cnt, prot, t, base.copy(), version, ceil_xyz, ceil_t)  # atomic swap
+    self._snapshot = MapSnapshot(xyz, t_obs, cnt, prot, t, base.copy(), version)  # atomic swap
 
   # ---------------------------------------------------------------- extraction (>= 50 Hz)
   def extract(self, frame: FootFrame, t: float, base_pos: np.ndarray | None = None) -> LocalMap:
@@ -280,17 +252,11 @@ class RollingMap:
     if base is None:
       base = np.array([frame.x, frame.y, snap.base_pos[2]])
     c, g = self.cfg, self.grid
-    height, invalid, conf, height_range, offset, sub_cells = kernels.rasterize(
+    height, invalid, conf, offset = kernels.rasterize(
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap, c.cell_quadrants)
+      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap)
     info = {"status": "ok", "version": snap.version, "snapshot_t": snap.t, "n_points": int(snap.xyz.shape[0]),
-            "confidence": conf.astype(np.float32), "height_range": height_range, "cell_offset": offset}
-    if c.cell_quadrants:
-      info["sub_cells"] = sub_cells
-    if c.ray_ceilings:
-      info["ray_ceiling"] = kernels.rasterize_ceilings(
-        snap.ceil_xyz, snap.ceil_t, frame.x, frame.y, frame.z, math.cos(frame.yaw), math.sin(frame.yaw), float(t),
-        c.tau, c.min_confidence, g.nx, g.ny, g.resolution, g.x_min, g.y_min)
+            "confidence": conf.astype(np.float32), "cell_offset": offset}
     return LocalMap(height, invalid, float(t), info)

@@ -9,17 +9,11 @@ Layout of a dataset directory::
 * ``invalid`` bool [N, NX, NY]; ``gt`` float32 [N, NX, NY]: ground truth in the same frame;
 * ``edge`` bool [N, NX, NY]: ``M_edge`` of ``gt`` (metrics.EDGE_THRESHOLD);
 * ``terrain`` int32 [N]: index into ``meta["terrains"]``; ``t`` float32 [N]: frame time (s);
-* ``height_range`` float32 [N, NX, NY], optional (datasets made since it existed): the height range
-  of the returns each cell's statistic was taken over (``LocalMap.info["height_range"]``), 0 in
-  invalid cells;
-* ``cell_offset`` float32 [N, NX, NY, 2], optional: the xy centroid of the returns the statistic
-  chose, relative to the cell centre, in cells (``LocalMap.info["cell_offset"]``), 0 in invalid cells;
-* ``sub_cells`` float32 [N, NX, NY, 2, 2, 2], optional: each cell's 2 x 2 quadrants (median height
-  minus the cell's height, holds points 0/1; ``LocalMap.info["sub_cells"]``), 0 in invalid cells;
-* ``ray_ceiling`` float32 [N, NX, NY, 2, 2], optional: per quadrant the lowest height (foot frame) at
-  which a ray passed over it (``LocalMap.info["ray_ceiling"]``), ``kernels.NO_CEILING`` where none.
+* ``cell_offset`` float32 [N, NX, NY, 2], optional (the pipeline source writes it, the synthetic one
+  does not): the xy centroid of the returns the statistic chose, relative to the cell centre, in cells
+  (``LocalMap.info["cell_offset"]``), 0 in invalid cells.
 
-A split has an optional array only if every shard has it.
+A split has an optional array only if every shard has it; other arrays a shard holds are not read.
 
 Splits are by terrain: every terrain (one terrain seed, one motion seed) belongs to exactly one
 of ``train``, ``val``, ``test``; ``heldout`` holds terrain families never used in training (narrow
@@ -62,10 +56,7 @@ class FrameArrays:
   edge: np.ndarray
   terrain: np.ndarray
   t: np.ndarray
-  height_range: np.ndarray | None = None
   cell_offset: np.ndarray | None = None
-  sub_cells: np.ndarray | None = None
-  ray_ceiling: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.raw.shape[0])

@@ -26,7 +26,6 @@ import json
 import numpy as np
 
 from omnistair.grid import GRID
-from omnistair.perception.local_map import KEPT_IN_INVALID_CELLS
 from omnistair.perception.metrics import edge_flat_masks
 from omnistair.recon.dataset import FORMAT_VERSION, OPTIONAL_FIELDS, SPLITS, FrameArrays, write_shard
 from omnistair.terrain.curriculum import (FAMILIES, NUM_LEVELS, CurriculumTerrainCfg, make_stairs,
@@ -81,11 +80,6 @@ class GenerateConfig:
   noiseless: bool = False
   """Pipeline source: no range noise and a perfect pose (``sim.pipeline.noiseless_sensing``; ray drop
   and occlusion kept), to measure what the rasterization and the sensor's view alone leave."""
-  ray_ceilings: bool = False
-  """Pipeline source: also store each cell quadrant's ray ceiling (``ray_ceiling``, ``RollingMapCfg.ray_ceilings``;
-  16 bytes per cell and frame, and about 3 s more per terrain; read by ``recon cells`` and by networks
-  trained with ``--ceiling-margin``)."""
-
   splits: tuple[str, ...] | None = None
   """Generate only the terrains of these splits (None: all). The plan is unchanged, so e.g. the test
   split alone holds the same terrains, routes and frames as the test split of the full dataset;
@@ -97,8 +91,6 @@ class GenerateConfig:
       raise ValueError(f"splits must be a non-empty subset of {','.join(SPLITS)}; got {self.splits!r}")
     if self.noiseless and self.source != "pipeline":
       raise ValueError(f"noiseless needs the pipeline source (the {self.source} source has no sensor)")
-    if self.ray_ceilings and self.source != "pipeline":
-      raise ValueError(f"ray_ceilings needs the pipeline source (the {self.source} source has no sensor)")
 
   def resolved_warmup(self) -> float:
     """The warm-up in seconds: ``warmup``, else :data:`STEADY_STATE_WARMUP` with a walk-in and the
@@ -228,8 +220,7 @@ def _source(name: str) -> Callable:
 
 
 def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
-            walk_in: bool = False, warmup: float | None = None, noiseless: bool = False,
-            ray_ceilings: bool = False) -> FrameArrays:
+            walk_in: bool = False, warmup: float | None = None, noiseless: bool = False) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
   from omnistair.terrain.spec import parse_terrain
 
@@ -241,12 +232,11 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
     from omnistair.sim.pipeline import noiseless_sensing
 
     kw["lidar_cfg"], kw["odom_cfg"] = noiseless_sensing()
-  if source == "pipeline" and (cell_statistic is not None or ray_ceilings):
+  if source == "pipeline" and cell_statistic is not None:
     from omnistair.perception.rolling_map import RollingMapCfg
     from omnistair.sim.pipeline import PipelineCfg
 
-    stat = {} if cell_statistic is None else {"cell_statistic": cell_statistic}
-    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(ray_ceilings=ray_ceilings, **stat))
+    kw["cfg"] = PipelineCfg(with_baseline=False, map=RollingMapCfg(cell_statistic=cell_statistic))
   raws, invs, gts, ts = [], [], [], []
   optional = {f: [] for f in OPTIONAL_FIELDS}
   for fr in _source(source)(spec, job.motion_seed, job.n_frames, randomize_motion=randomize_motion, **kw):
@@ -263,8 +253,7 @@ def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic
   if not (np.isfinite(raw).all() and np.isfinite(gt).all()):
     raise RuntimeError(f"terrain {job.index}: source {source} produced NaN/inf heights")
   edge, _ = edge_flat_masks(gt)
-  kept = {f: np.stack(got).astype(np.float32) if f in KEPT_IN_INVALID_CELLS else _zero_invalid(np.stack(got), inv)
-          for f, got in optional.items() if all(a is not None for a in got)}
+  kept = {f: _zero_invalid(np.stack(got), inv) for f, got in optional.items() if all(a is not None for a in got)}
   return FrameArrays(raw, inv, gt, edge, np.full(len(raws), job.index, np.int32), np.asarray(ts, np.float32), **kept)
 
 
@@ -319,8 +308,7 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
   total = sum(j.n_frames for j in jobs)
   t0 = time.perf_counter()
   stat, warmup = cfg.resolved_cell_statistic(), cfg.resolved_warmup()
-  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup, cfg.noiseless, cfg.ray_ceilings)
-          for j in jobs]
+  args = [(j, cfg.source, cfg.randomize_motion, stat, cfg.walk_in, warmup, cfg.noiseless) for j in jobs]
   bar = tqdm(total=total, unit="frame", desc="data generate", disable=not progress)
   ctx = mp.get_context("fork")
   pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None

@@ -1,8 +1,8 @@
 """Reconstruction networks on the 28 x 20 grid: EGAU (Eq. (11)) and the late-branching baseline.
 
 Both take ``height`` [B, NX, NY] (metres, 0 in invalid cells) and ``invalid`` [B, NX, NY] (bool or
-0/1), with ``cell_inputs`` also a dict of those per-cell arrays (:data:`CELL_INPUTS`), and return
-``(height_pred [B, NX, NY] metres, edge_logit [B, NX, NY])``.
+0/1), with ``cell_inputs`` also a dict holding ``cell_offset`` [B, NX, NY, 2] when the network takes it
+(``NetConfig.max_cell_offset``), and return ``(height_pred [B, NX, NY] metres, edge_logit [B, NX, NY])``.
 
 Input normalisation (shared, recorded in the ONNX metadata): the network sees two channels,
 ``valid * height / height_scale`` and ``invalid``. With ``residual_input`` the height output is
@@ -29,21 +29,18 @@ height and edge heads split only after the last decoder level (a 3 x 3 conv bloc
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from omnistair.errors import UsageError
+
 from omnistair.grid import GRID
-from omnistair.perception.local_map import CELL_ARRAYS, CELL_INPUT_SHAPES, network_cell_inputs, zero_cell_inputs
+from omnistair.perception.local_map import CELL_ARRAYS, network_cell_inputs, zero_cell_inputs
 
 MODEL_NAMES = ("egau", "baseline")
-CELL_INPUTS = {name: math.prod(shape) for name, shape in CELL_INPUT_SHAPES.items()}
-"""Optional per-cell inputs of the rolling map (``LocalMap.info``) a network may take, with their
-channel counts: ``height_range`` [B, NX, NY] (m), ``cell_offset`` [B, NX, NY, 2] (cells) and
-``sub_cells`` [B, NX, NY, 2, 2, 2] (quadrant height off the cell's (m), quadrant holds points)."""
 
 
 NEAR_STEP = 0.05
@@ -51,42 +48,19 @@ NEAR_STEP = 0.05
 this (m; :func:`off_centre_cells`)."""
 
 
-def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.Tensor, limit: float,
-                     beside_holes: bool = True) -> torch.Tensor:
+def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.Tensor, limit: float) -> torch.Tensor:
   """Measured cells [B, NX, NY] whose returns' centroid ``offset`` [B, NX, NY, 2] (cells) lies farther than
   ``limit`` from the centre and whose 3 x 3 neighbourhood holds measured heights more than
-  :data:`NEAR_STEP` apart or (``beside_holes``) an unmeasured cell: the cells whose height may come
-  from a sliver of the next tread or whose own part the sensor did not see. On open flat ground, where
-  sampling alone moves the centroid, none; without ``beside_holes`` also none beside the holes of a
-  sparse map."""
+  :data:`NEAR_STEP` apart or an unmeasured cell: the cells whose height may come from a sliver of the
+  next tread or whose own part the sensor did not see. On open flat ground, where sampling alone
+  moves the centroid, none."""
   big = 1e4  # stands for infinity (finite for ONNX)
   pool = lambda x: F.max_pool2d(x[:, None], 3, stride=1, padding=1)[:, 0]  # noqa: E731  pads with -inf
   hi = pool(torch.where(invalid, torch.full_like(height, -big), height))
   lo = -pool(torch.where(invalid, torch.full_like(height, -big), -height))
   far = (offset * offset).sum(-1) > limit * limit
-  beside = hi - lo > NEAR_STEP
-  if beside_holes:
-    beside = beside | (pool(invalid.to(height.dtype)) > 0)  # the grid's border is not a hole
+  beside = (hi - lo > NEAR_STEP) | (pool(invalid.to(height.dtype)) > 0)  # the grid's border is not a hole
   return far & ~invalid & beside
-
-
-def above_lowest_ray(height: torch.Tensor, invalid: torch.Tensor, ray_ceiling: torch.Tensor,
-                     margin: float) -> torch.Tensor:
-  """Measured cells [B, NX, NY] that read more than ``margin`` (m) above the lowest ray that passed over
-  one of their quadrants (``ray_ceiling`` [B, NX, NY, 2, 2], foot frame): a ray went below the reading
-  there, so part of the cell is lower than its returns say (a lower cell holding a sliver of the upper
-  tread; on the upper side of a nosing, range noise)."""
-  return ~invalid & (height > ray_ceiling.amin((-1, -2)) + margin)
-
-
-def cell_input_scale(name: str, height_scale: float) -> tuple[float, ...]:
-  """Per-channel factor of a cell input into the network: metres / ``height_scale``, a cell offset in
-  [-0.5, 0.5] cells times 2, a quadrant's 0/1 occupancy as is."""
-  if name == "height_range":
-    return (1.0 / height_scale,)
-  if name == "cell_offset":
-    return (2.0, 2.0)
-  return (1.0 / height_scale, 1.0) * 4  # sub_cells: (height, occupancy) per quadrant
 
 
 @dataclass(frozen=True)
@@ -103,33 +77,60 @@ class NetConfig:
   residual_input: bool = True
   head_channels: int = 32
   """Baseline only: width of the 3 x 3 conv block of each late head."""
-  cell_inputs: tuple[str, ...] = ()
-  """Extra input channels from :data:`CELL_INPUTS`, in the order given (:func:`cell_input_scale`):
-  ``height_range`` (marks the cells a riser crosses), ``cell_offset`` (where in the cell its returns
-  lie), ``sub_cells`` (the cell's quadrants), 0 in invalid cells; the network then needs them at
-  every call."""
   max_cell_offset: float | None = None
   """Take a measured cell as unmeasured when the centroid of its chosen returns (``cell_offset``) lies
   farther than this from its centre (cells; 0.25: the returns cover at most the far half of the cell)
   and it borders a hole or a step (:func:`off_centre_cells`), so a cell whose height comes from a
   sliver of the next tread is filled like a hole; the network then needs ``cell_offset`` at every
   call. None: off."""
-  off_centre_beside_holes: bool = True
-  """With ``max_cell_offset``: also take off-centre cells beside a hole, not only beside a step (False
-  spares the flat cells beside the many holes of a sparse map)."""
   off_centre_input: bool = False
   """With ``max_cell_offset``: keep the off-centre cells measured and mark them in one more 0/1 input
   channel instead, so the network itself decides whether to trust them (the rule as a hint, not a
   verdict: beside the gaps of a sparse map most of them are right)."""
-  ceiling_margin: float | None = None
-  """Mark, in one more 0/1 input channel, the measured cells that read more than this (m) above the
-  lowest ray that passed over them (:func:`above_lowest_ray`; a hint as ``off_centre_input``); the
-  network then needs ``ray_ceiling`` at every call. None: off."""
+
+  def __post_init__(self):
+    if self.model not in MODEL_NAMES:
+      raise UsageError(f"NetConfig.model must be one of {MODEL_NAMES}, got {self.model!r}")
+    for name in ("encoder_channels", "decoder_channels"):
+      ch = getattr(self, name)
+      if not ch or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 1 for c in ch):
+        raise UsageError(f"{name} must be positive integer widths, full resolution first; got {ch}")
+    if len(self.encoder_channels) != len(self.decoder_channels):
+      raise UsageError("encoder_channels and decoder_channels must have one width per level, got "
+                       f"{self.encoder_channels} and {self.decoder_channels}")
+    if self.max_cell_offset is not None and not self.max_cell_offset > 0.0:
+      raise UsageError(f"max_cell_offset must be a positive number of cells or None, got {self.max_cell_offset}")
+    if self.off_centre_input and self.max_cell_offset is None:
+      raise UsageError("off_centre_input needs max_cell_offset (the rule whose cells it marks)")
+
+  @staticmethod
+  def from_dict(d: dict) -> "NetConfig":
+    """The config a checkpoint or an ONNX file records (``asdict``); the keys of options this omnistair
+    does not have are accepted only holding the value that leaves them off."""
+    d = dict(d)
+    for key, off in RETIRED_OPTIONS.items():
+      if key in d and d.pop(key) not in off:
+        raise UsageError(f"the network config sets {key!r}, an option omnistair does not have "
+                         f"(the network cannot be built)")
+    known = {f.name for f in fields(NetConfig)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+      raise UsageError(f"the network config has unknown keys {unknown}")
+    for k in ("encoder_channels", "decoder_channels"):
+      if k in d:
+        d[k] = tuple(d[k])
+    return NetConfig(**d)
 
   @property
   def runtime_inputs(self) -> tuple[str, ...]:
     """The cell inputs it needs at every call (:func:`~omnistair.perception.local_map.network_cell_inputs`)."""
-    return network_cell_inputs(self.cell_inputs, self.max_cell_offset, self.ceiling_margin)
+    return network_cell_inputs(self.max_cell_offset)
+
+
+RETIRED_OPTIONS = {"cell_inputs": ([], ()), "off_centre_beside_holes": (True,), "ceiling_margin": (None,),
+                   "input_height_range": (False,)}
+"""Keys a recorded network config may hold for options omnistair does not have, with the values that leave
+them off (a config holding another value describes a network this code cannot build)."""
 
 
 def doubling_widths(width: int) -> tuple[int, ...]:
@@ -212,47 +213,25 @@ class _ReconNet(nn.Module):
 
   def __init__(self, cfg: NetConfig):
     super().__init__()
-    if len(cfg.encoder_channels) != len(cfg.decoder_channels):
-      raise ValueError("encoder_channels and decoder_channels must have one width per level")
-    unknown = [n for n in cfg.cell_inputs if n not in CELL_INPUTS]
-    if unknown or len(set(cfg.cell_inputs)) != len(cfg.cell_inputs):
-      raise ValueError(f"cell_inputs must be distinct names of {tuple(CELL_INPUTS)}, got {cfg.cell_inputs}")
-    if cfg.max_cell_offset is not None and not 0.0 < cfg.max_cell_offset:
-      raise ValueError(f"max_cell_offset must be a positive number of cells or None, got {cfg.max_cell_offset}")
     self.cfg = cfg
-    if cfg.off_centre_input and cfg.max_cell_offset is None:
-      raise ValueError("off_centre_input needs max_cell_offset (the rule whose cells it marks)")
-    if cfg.ceiling_margin is not None and not cfg.ceiling_margin >= 0.0:
-      raise ValueError(f"ceiling_margin must be a height >= 0 (m) or None, got {cfg.ceiling_margin}")
-    n_in = 2 + sum(CELL_INPUTS[n] for n in cfg.cell_inputs) + int(cfg.off_centre_input) + int(
-      cfg.ceiling_margin is not None)
-    self.encoder = Encoder(n_in, cfg.encoder_channels)
+    self.encoder = Encoder(2 + int(cfg.off_centre_input), cfg.encoder_channels)
 
   def _inputs(self, height: torch.Tensor, invalid: torch.Tensor,
               cell_inputs: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor]:
     for name in self.cfg.runtime_inputs:
       if cell_inputs is None or cell_inputs.get(name) is None:
-        raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given "
-                         "(datasets made before it existed lack it)")
+        raise ValueError(f"this network takes the cell input {name!r} (cell_inputs); none was given")
     suspect = None
     if self.cfg.max_cell_offset is not None:
       off = cell_inputs["cell_offset"].to(height.dtype)  # [B, NX, NY, 2]
-      suspect = off_centre_cells(height, invalid, off, self.cfg.max_cell_offset, self.cfg.off_centre_beside_holes)
+      suspect = off_centre_cells(height, invalid, off, self.cfg.max_cell_offset)
       if not self.cfg.off_centre_input:
         invalid = invalid | suspect
     inv = invalid.to(height.dtype)
-    valid = 1.0 - inv
-    measured = height * valid
+    measured = height * (1.0 - inv)
     ch = [measured / self.cfg.height_scale, inv]
     if self.cfg.off_centre_input:
       ch.append(suspect.to(height.dtype))
-    if self.cfg.ceiling_margin is not None:
-      ceiling = cell_inputs["ray_ceiling"].to(height.dtype)  # [B, NX, NY, 2, 2]
-      ch.append(above_lowest_ray(height, invalid, ceiling, self.cfg.ceiling_margin).to(height.dtype))
-    for name in self.cfg.cell_inputs:
-      x = cell_inputs[name].to(height.dtype).reshape(*height.shape, CELL_INPUTS[name])  # [B, NX, NY, C]
-      scale = cell_input_scale(name, self.cfg.height_scale)
-      ch.extend(scale[k] * x[..., k] * valid for k in range(CELL_INPUTS[name]))
     return torch.stack(ch, dim=1), measured
 
   def _height_out(self, head: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
@@ -327,19 +306,14 @@ class LateBranchUNet(_ReconNet):
 
 def mirror_cell_input(name: str, x: torch.Tensor) -> torch.Tensor:
   """A cell input [B, NX, NY, ...] of the left-right mirrored map (y -> -y: an offset's y flips sign,
-  a cell's left and right quadrants swap; ``CellArray.y_half_axis`` / ``xy_vector``)."""
+  ``CellArray.xy_vector``)."""
   a = CELL_ARRAYS[name]
-  k = len(a.shape)
-  x = x.flip((-1 - k,) + (() if a.y_half_axis is None else (a.y_half_axis - k,)))  # NY, then the y halves
+  x = x.flip(-1 - len(a.shape))  # NY
   return x * x.new_tensor([1.0, -1.0]) if a.xy_vector else x
 
 
 def build_model(cfg: NetConfig) -> _ReconNet:
-  if cfg.model == "egau":
-    return EGAU(cfg)
-  if cfg.model == "baseline":
-    return LateBranchUNet(cfg)
-  raise ValueError(f"NetConfig.model must be one of {MODEL_NAMES}, got {cfg.model!r}")
+  return EGAU(cfg) if cfg.model == "egau" else LateBranchUNet(cfg)
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -359,7 +333,7 @@ def count_macs(model: nn.Module) -> int:
   was_training = model.training
   model.eval()
   with torch.no_grad():
-    cells = {k: torch.from_numpy(v) for k, v in zero_cell_inputs(model.cfg.cell_inputs, (1,)).items()}
+    cells = {k: torch.from_numpy(v) for k, v in zero_cell_inputs(model.cfg.runtime_inputs, (1,)).items()}
     model(torch.zeros(1, *GRID.shape), torch.zeros(1, *GRID.shape), cells)
   model.train(was_training)
   for h in hs:

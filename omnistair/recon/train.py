@@ -25,7 +25,7 @@ from omnistair import __version__
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
 from omnistair.perception.metrics import map_metrics
-from omnistair.recon.dataset import FrameArrays, load_splits
+from omnistair.recon.dataset import DatasetError, FrameArrays, load_splits
 from omnistair.recon.losses import LOSS_TERMS, LossConfig, region_loss
 from omnistair.recon.models import (NetConfig, build_model, count_parameters, default_config, doubling_widths,
                                      mirror_cell_input)
@@ -70,17 +70,10 @@ class TrainConfig:
   max_minutes: float | None = None
   ema_decay: float | None = None
   """Keep an exponential moving average of the weights with this decay (e.g. 0.999), or none."""
-  cell_inputs: tuple[str, ...] = ()
-  """Per-cell map arrays fed to the network as extra inputs (``NetConfig.cell_inputs``: 'height_range',
-  'cell_offset', 'sub_cells'); the data must have them."""
   max_cell_offset: float | None = None
   """Take cells whose returns lie off-centre as unmeasured (``NetConfig.max_cell_offset``, cells)."""
-  off_centre_beside_holes: bool = True
-  """``NetConfig.off_centre_beside_holes``: the rule also takes off-centre cells beside holes."""
   off_centre_input: bool = False
   """``NetConfig.off_centre_input``: mark the rule's cells in an input channel instead of emptying them."""
-  ceiling_margin: float | None = None
-  """``NetConfig.ceiling_margin``: mark the cells that read this far above the lowest ray over them (m)."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
@@ -88,9 +81,8 @@ class TrainConfig:
 
 
 def net_config_for(cfg: TrainConfig) -> NetConfig:
-  net = dataclasses.replace(default_config(cfg.model), cell_inputs=tuple(cfg.cell_inputs),
-                            max_cell_offset=cfg.max_cell_offset, off_centre_beside_holes=cfg.off_centre_beside_holes,
-                            off_centre_input=cfg.off_centre_input, ceiling_margin=cfg.ceiling_margin)
+  net = dataclasses.replace(default_config(cfg.model), max_cell_offset=cfg.max_cell_offset,
+                            off_centre_input=cfg.off_centre_input)
   n_levels = len(net.encoder_channels)
   if cfg.width is not None or cfg.channels is not None:
     ch = _level_widths(tuple(cfg.channels) if cfg.channels is not None else doubling_widths(cfg.width), n_levels,
@@ -157,12 +149,7 @@ def _loss_config_from(d: dict) -> LossConfig:
 
 
 def _net_config_from(d: dict) -> NetConfig:
-  d = dict(d)
-  for k in ("encoder_channels", "decoder_channels"):
-    d[k] = tuple(d[k])
-  legacy_range = d.pop("input_height_range", False)  # checkpoints from before cell_inputs
-  d["cell_inputs"] = ("height_range",) if legacy_range else tuple(d.get("cell_inputs", ()))
-  return NetConfig(**d)
+  return NetConfig.from_dict(d)
 
 
 class WeightAverage:
@@ -293,8 +280,8 @@ def train(cfg: TrainConfig) -> dict:
   missing = [k for k in net.runtime_inputs
              if k not in train_fr.cell_inputs() or (len(val_fr) and k not in val_fr.cell_inputs())]
   if missing:
-    raise ValueError(f"{cfg.data}: the data has no {', '.join(missing)} (made before it existed); "
-                     f"generate it again to train with cell inputs {missing}")
+    raise DatasetError(f"{cfg.data}: the data has no {', '.join(missing)}, which this network takes; "
+                       "`omnistair data generate` (the pipeline source) writes it")
   raw, inv, gt, cells = _tensors(train_fr, device, net.runtime_inputs)
   n = len(train_fr)
   writer = SummaryWriter(log_dir=str(out))

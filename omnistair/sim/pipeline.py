@@ -199,10 +199,7 @@ class FrameSample:
   gt: np.ndarray  # [NX, NY] float32
   t: float
   info: dict
-  height_range: np.ndarray | None = None  # [NX, NY] float32, height range of each cell's returns (0 where invalid)
   cell_offset: np.ndarray | None = None  # [NX, NY, 2] float32, chosen returns' centroid off the cell centre (cells)
-  sub_cells: np.ndarray | None = None  # [NX, NY, 2, 2, 2] float32, quadrant heights off the cell's (m), occupancy
-  ray_ceiling: np.ndarray | None = None  # [NX, NY, 2, 2] float32, lowest ray over each quadrant (m), NO_CEILING if none
 
 
 def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float, float], float]:
@@ -272,10 +269,10 @@ def generate_frames(spec: TerrainSpec, seed: int, n_frames: int, randomize_motio
   from omnistair.sim.motion import random_route
 
   cfg = cfg or PipelineCfg(with_baseline=False)
-  cfg = dataclasses.replace(cfg, map=dataclasses.replace(cfg.map, cell_quadrants=True))  # samples hold sub_cells
   sim = MappingSim(spec, cfg, seed=seed, lidar_cfg=lidar_cfg, odom_cfg=odom_cfg)
   rng = np.random.default_rng([seed, 1])
-  # Same float expression as before walk-ins existed, so cold-start data stays byte-identical.
+  # The route's length: the recorded frames and 1 s to spare, after the warm-up unless a walk-in is the warm-up
+  # (summed in this order: the float sum fixes the route, so a dataset's bytes depend on it).
   duration = (n_frames * every * cfg.control_dt + 1.0) if walk_in_warmup else (
     warmup + n_frames * every * cfg.control_dt + 1.0)
   ok = False

@@ -29,9 +29,7 @@ def test_bench_mapping_json_keys():
   for k in ("fusion_ms_median", "fusion_ms_p99", "extract_ms_median", "extract_ms_p99", "points_per_s",
             "memory_mb", "baseline_fusion_ms_median", "baseline_extract_ms_median"):
     assert doc[k] > 0, k
-  assert doc["cell_quadrants"] is False and doc["ray_ceilings"] is False
-  both = json.loads(run("bench", "mapping", "--frames", "2", "--cell-quadrants", "--ray-ceilings", "--json"))
-  assert both["cell_quadrants"] is True and both["ray_ceilings"] is True and both["fusion_ms_median"] > 0
+  assert doc["frames"] == 4
 
 
 @pytest.mark.slow

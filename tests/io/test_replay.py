@@ -31,8 +31,7 @@ def test_replayed_bag_matches_the_live_pipeline(tmp_path):
                        extrinsic=g1_mid360_extrinsic(), reconstruct=reconstruct))
   assert stats["bad_messages"] == 0
   assert len(seen) == len(frames) and all(np.array_equal(f.recon, f.height + 1.0) for f in frames)
-  assert all(lm.info["cell_offset"].shape == (28, 20, 2) and lm.info["height_range"].shape == (28, 20)
-             for lm in seen if lm.info.get("status") == "ok")
+  assert all(lm.info["cell_offset"].shape == (28, 20, 2) for lm in seen if lm.info.get("status") == "ok")
   assert any(lm.info.get("status") == "ok" for lm in seen)
   assert len(frames) == len(live)
   compared = 0

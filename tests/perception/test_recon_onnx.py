@@ -29,7 +29,7 @@ def real_frames():
   raw = np.stack([f.raw for f in fr])
   inv = np.stack([f.invalid for f in fr])
   gt = np.stack([f.gt for f in fr])
-  cells = {k: np.stack([getattr(f, k) for f in fr]) for k in ("height_range", "cell_offset", "sub_cells")}
+  cells = {"cell_offset": np.stack([f.cell_offset for f in fr])}
   assert inv.any() and (~inv).any()
   return raw, inv, gt, cells
 
@@ -112,107 +112,8 @@ def test_bad_inputs_name_the_problem(exported):
     r.run(bad, m)
 
 
-@pytest.fixture(scope="module")
-def exported_cells(tmp_path_factory, train_and_export):
-  """A small EGAU taking all three cell inputs (random ones in training) after 2 training steps, exported."""
-  rng = np.random.default_rng(0)
-
-  def add(fr):
-    fr.height_range = np.where(fr.invalid, 0.0, rng.uniform(0, 0.2, fr.raw.shape)).astype(np.float32)
-    off = rng.uniform(-0.5, 0.5, fr.raw.shape + (2,))
-    fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
-    sub = rng.uniform(-0.1, 0.1, fr.raw.shape + (2, 2, 2))
-    sub[..., 1] = rng.random(sub[..., 1].shape) < 0.8
-    fr.sub_cells = np.where(fr.invalid[..., None, None, None], 0.0, sub).astype(np.float32)
-
-  return _synthetic_train_and_export(tmp_path_factory.mktemp("onnx_cells"), train_and_export, add, width=8,
-                                     cell_inputs=("height_range", "cell_offset", "sub_cells"))
-
-
-def test_a_model_with_cell_inputs_exports_runs_at_parity_and_asks_for_them(exported_cells, real_frames):
-  from omnistair.recon.train import load_checkpoint, predict
-
-  ckpt, path = exported_cells
-  raw, inv, _, cells = real_frames
-  model, _ = load_checkpoint(ckpt)
-  th, te = predict(model, raw, inv, cells)
-  r = ReconRunner(path, num_threads=1)
-  assert r.cell_inputs == ("height_range", "cell_offset", "sub_cells")
-  assert r.map_cfg().cell_quadrants  # the rolling map must give it the quadrants
-  assert rolling_map_cfg(r, RollingMapCfg(tau=2.0)) == RollingMapCfg(tau=2.0, cell_quadrants=True)
-  assert rolling_map_cfg(None, RollingMapCfg(tau=2.0)) == RollingMapCfg(tau=2.0)  # no network: as given
-  assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "height_range", "cell_offset",
-                                                     "sub_cells"]
-  out = r.run(raw, inv, cells)
-  assert np.abs(out.height - th).max() <= PARITY and np.abs(out.edge_prob - te).max() <= PARITY
-  moved = r.run(raw, inv, {**cells, "cell_offset": np.zeros_like(cells["cell_offset"])})
-  assert not np.array_equal(moved.height, out.height)  # the offsets are used
-  flat = r.run(raw, inv, {**cells, "sub_cells": np.zeros_like(cells["sub_cells"])})
-  assert not np.array_equal(flat.height, out.height)  # and the quadrants
-  one = r.run(raw[0], inv[0], {k: v[0] for k, v in cells.items()})
-  assert np.abs(one.height - th[0]).max() <= PARITY
-  lm = LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()})
-  dense, _ = r.reconstruct(lm)  # the rolling map's info supplies them
-  assert np.abs(dense.height - th[0]).max() <= PARITY
-  with pytest.raises(ReconInputError, match="takes the cell input 'height_range'"):
-    r.run(raw, inv)
-  with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
-    r.reconstruct(LocalMap(raw[0], inv[0], info={"height_range": cells["height_range"][0]}))
-  with pytest.raises(ReconInputError, match=r"'cell_offset' must be \[12, 28, 20, 2\]"):
-    r.run(raw, inv, {**cells, "cell_offset": cells["cell_offset"][..., 0]})
-  with pytest.raises(ReconInputError, match=r"'sub_cells' must be \[12, 28, 20, 2, 2, 2\]"):
-    r.run(raw, inv, {**cells, "sub_cells": cells["sub_cells"].reshape(12, 28, 20, 8)})
-  with pytest.raises(ReconInputError, match="'height_range' dtype must be float32"):
-    r.run(raw, inv, {**cells, "height_range": cells["height_range"].astype(np.int8)})
-  bad = cells["height_range"].copy()
-  bad[0, 1, 2] = np.inf
-  with pytest.raises(ReconInputError, match="'height_range' contains 1 NaN/inf values; invalid cells must hold 0"):
-    r.run(raw, inv, {**cells, "height_range": bad})
-  # a model without cell inputs ignores those given
-  plain = ReconRunner(SHIPPED_LIGHT_MODEL, num_threads=1)
-  assert not plain.map_cfg().cell_quadrants
-  assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
-
-
-@pytest.fixture(scope="module")
-def exported_ceiling(tmp_path_factory, train_and_export):
-  """A small EGAU marking the cells above the lowest ray (random ceilings in training), exported."""
-  rng = np.random.default_rng(1)
-
-  def add(fr):
-    fr.ray_ceiling = (fr.raw[..., None, None] + rng.uniform(-0.1, 0.3, fr.raw.shape + (2, 2))).astype(np.float32)
-
-  return _synthetic_train_and_export(tmp_path_factory.mktemp("onnx_ceiling"), train_and_export, add, width=8,
-                                     ceiling_margin=0.03)
-
-
-def test_a_model_marking_cells_above_the_rays_exports_at_parity_and_asks_for_them(exported_ceiling, real_frames):
-  from omnistair.perception.kernels import NO_CEILING
-  from omnistair.recon.train import load_checkpoint, predict
-
-  ckpt, path = exported_ceiling
-  raw, inv, _, _ = real_frames
-  ceil = raw[..., None, None] + np.random.default_rng(2).uniform(-0.1, 0.3, raw.shape + (2, 2))
-  ceil = np.where(np.random.default_rng(3).random(ceil.shape) < 0.2, NO_CEILING, ceil).astype(np.float32)
-  model, _ = load_checkpoint(ckpt)
-  th, te = predict(model, raw, inv, {"ray_ceiling": ceil})
-  r = ReconRunner(path, num_threads=1)
-  assert r.cell_inputs == ("ray_ceiling",) and r.map_cfg().ray_ceilings and not r.map_cfg().cell_quadrants
-  assert "; ray_ceiling float32 [B,28,20,2,2] (LocalMap.info: per quadrant" in r.metadata["omnistair.inputs"]
-  assert r.metadata["omnistair.inputs"].endswith("cells no ray passed over must hold NO_CEILING (100 m))")
-  out = r.run(raw, inv, {"ray_ceiling": ceil})
-  assert np.abs(out.height - th).max() <= PARITY and np.abs(out.edge_prob - te).max() <= PARITY
-  with pytest.raises(ReconInputError, match=r"'ray_ceiling'.*RollingMapCfg\(ray_ceilings=True\)"):
-    r.run(raw, inv)
-  with pytest.raises(ReconInputError, match=r"'ray_ceiling' must be \[12, 28, 20, 2, 2\]"):
-    r.run(raw, inv, {"ray_ceiling": ceil[..., 0]})
-  with pytest.raises(ReconInputError, match=r"'ray_ceiling' contains 1 NaN/inf.*must hold NO_CEILING \(100 m\)"):
-    r.run(raw, inv, {"ray_ceiling": np.where(np.arange(ceil.size).reshape(ceil.shape) == 7, np.nan, ceil)})
-
-
-@pytest.mark.parametrize("beside_holes", [True, False])
-def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity(tmp_path, real_frames,
-                                                                                   beside_holes, train_and_export):
+def test_a_model_that_fills_off_centre_cells_takes_the_offset_runs_at_parity_and_asks_for_it(
+    tmp_path, real_frames, train_and_export):
   from omnistair.recon.train import load_checkpoint, predict
 
   def add(fr):
@@ -220,11 +121,14 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
     off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
-  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add, width=8, max_cell_offset=0.25,
-                                           off_centre_beside_holes=beside_holes)
+  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add, width=8, max_cell_offset=0.25)
   raw, inv, _, cells = real_frames
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",)
+  assert [i.name for i in r.session.get_inputs()] == ["sparse_height", "invalid", "cell_offset"]
+  assert r.metadata["omnistair.inputs"].endswith("; cell_offset float32 [B,28,20,2] (LocalMap.info: xy centroid "
+                                                 "of the chosen returns relative to the cell centre (cells); "
+                                                 "invalid cells must hold 0)")
   th, _ = predict(load_checkpoint(ckpt)[0], raw, inv, cells)
   assert np.abs(r.run(raw, inv, cells).height - th).max() <= PARITY
   import torch
@@ -232,13 +136,31 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_and_runs_at_parity
   from omnistair.recon.models import off_centre_cells
 
   far = off_centre_cells(torch.from_numpy(raw), torch.from_numpy(inv), torch.from_numpy(cells["cell_offset"]),
-                         0.25, beside_holes).numpy()
+                         0.25).numpy()
   assert far.any()  # real frames have off-centre cells beside holes or steps
   centred = {"cell_offset": np.zeros_like(cells["cell_offset"])}  # the same cells as holes, nothing else off centre
   as_holes = r.run(np.where(far, 0.0, raw).astype(np.float32), inv | far, centred).height
   np.testing.assert_allclose(r.run(raw, inv, cells).height, as_holes, atol=1e-6)
+  one = r.run(raw[0], inv[0], {k: v[0] for k, v in cells.items()})
+  assert np.abs(one.height - th[0]).max() <= PARITY
+  dense, _ = r.reconstruct(LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()}))
+  assert np.abs(dense.height - th[0]).max() <= PARITY  # the rolling map's info supplies the offset
   with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
     r.run(raw, inv)
+  with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
+    r.reconstruct(LocalMap(raw[0], inv[0], info={}))
+  off = cells["cell_offset"]
+  with pytest.raises(ReconInputError, match=r"'cell_offset' must be \[12, 28, 20, 2\]"):
+    r.run(raw, inv, {"cell_offset": off[..., 0]})
+  with pytest.raises(ReconInputError, match="'cell_offset' dtype must be float32"):
+    r.run(raw, inv, {"cell_offset": off.astype(np.int8)})
+  bad = off.copy()
+  bad[0, 1, 2, 0] = np.inf
+  with pytest.raises(ReconInputError, match="'cell_offset' contains 1 NaN/inf values; invalid cells must hold 0"):
+    r.run(raw, inv, {"cell_offset": bad})
+  # a model without cell inputs ignores those given
+  plain = ReconRunner(SHIPPED_LIGHT_MODEL, num_threads=1)
+  assert plain.cell_inputs == () and np.array_equal(plain.run(raw, inv, cells).height, plain.run(raw, inv).height)
 
 
 def test_a_model_that_marks_off_centre_cells_in_an_input_runs_at_parity(tmp_path, real_frames, train_and_export):
@@ -306,8 +228,23 @@ def test_default_runner_is_the_shipped_full_model():
   assert ReconRunner().path == SHIPPED_MODEL and SHIPPED_MODEL.stat().st_size < 15e6
 
 
-def test_every_map_flag_is_an_off_by_default_rolling_map_option_for_a_known_cell_array():
-  from omnistair.perception.local_map import CELL_ARRAY_SHAPES, MAP_FLAGS
+def test_every_model_runs_on_the_rolling_map_as_configured():
+  assert rolling_map_cfg(ReconRunner(), RollingMapCfg(tau=2.0)) == RollingMapCfg(tau=2.0)
+  assert rolling_map_cfg(None, RollingMapCfg(tau=2.0)) == RollingMapCfg(tau=2.0)
 
-  assert set(MAP_FLAGS) <= set(CELL_ARRAY_SHAPES)
-  assert all(getattr(RollingMapCfg(), flag) is False for flag in MAP_FLAGS.values())
+
+@pytest.mark.parametrize("net_config,named", [({"cell_inputs": ["height_range"]}, "'height_range'"),
+                                              ({"ceiling_margin": 0.03}, "'ray_ceiling'")])
+def test_a_model_taking_a_cell_input_the_rolling_map_does_not_give_is_refused(tmp_path, exported, net_config,
+                                                                              named):
+  import onnx
+
+  proto = onnx.load(str(exported[1]))
+  for p in proto.metadata_props:
+    if p.key == "omnistair.net_config":
+      p.value = json.dumps({**json.loads(p.value), **net_config})
+  path = tmp_path / "cells.onnx"
+  onnx.save(proto, path)
+  with pytest.raises(ReconModelError, match=f"takes the cell inputs \\[{named}\\], which the rolling map does not "
+                                            r"give \(it gives \['cell_offset'\]\)"):
+    ReconRunner(path)

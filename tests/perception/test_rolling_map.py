@@ -50,21 +50,6 @@ def test_one_step_of_known_height_in_foot_frame():
   assert np.all(np.abs(lm2.height[xs > -0.2 + 0.025]) < 1e-6)
 
 
-def test_height_range_flags_the_cells_a_riser_crosses():
-  m = RollingMap()
-  step = lambda x, y: np.where(x >= 0.215, 0.15, 0.0)  # inside the cell [0.20, 0.25)
-  for k in range(3):
-    m.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
-  lm = m.extract(frame_at(), 0.3)
-  xs = GRID.x_centers()
-  crossed = np.isclose(xs, 0.225)
-  np.testing.assert_allclose(lm.info["height_range"][crossed], 0.15, atol=1e-5)  # both treads' returns
-  np.testing.assert_allclose(lm.info["height_range"][~crossed], 0.0, atol=1e-5)  # one tread each
-  assert lm.info["height_range"].dtype == np.float32 and lm.info["height_range"].shape == GRID.shape
-  far = m.extract(frame_at(x=5.0), 0.3)  # nothing mapped there: invalid cells height_range 0
-  assert far.invalid.all() and (far.info["height_range"] == 0).all()
-
-
 def test_single_outlier_does_not_change_a_cell():
   m = RollingMap()
   for k in range(3):
@@ -312,145 +297,14 @@ def test_unknown_cell_statistic_is_a_clear_error():
   with pytest.raises(ValueError, match="cell_statistic"):
     RollingMapCfg(cell_statistic="mean")
 
-QUADRANTS = RollingMapCfg(cell_quadrants=True)
 
-
-def test_sub_cells_give_each_quadrants_height_off_the_cell_and_whether_it_was_seen():
-  m = RollingMap(QUADRANTS)
-  for k in range(3):
-    m.fuse(plane_points(lambda x, y: np.full_like(x, 0.1), seed=k), SENSOR, BASE, 0.1 * (k + 1))
-  sub = m.extract(frame_at(), 0.3).info["sub_cells"]
-  assert sub.dtype == np.float32 and sub.shape == GRID.shape + (2, 2, 2)
-  # a plane seen everywhere: every quadrant at the cell's height and holding points
-  np.testing.assert_allclose(sub[..., 0], 0.0, atol=1e-6)
-  assert sub[..., 1].mean() > 0.95 and set(np.unique(sub[..., 1])) <= {0.0, 1.0}
-  # returns at one spot a quarter cell forward and right of the centre of the cell [0.20, 0.25) x
-  # [0.00, 0.05): only its front-right quadrant (x half 1, y half 0) holds points; 0 in every other cell
-  m2 = RollingMap(QUADRANTS)
-  m2.fuse(np.tile([0.2375, 0.0125, 0.1], (10, 1)), SENSOR, BASE, 0.1)
-  lm = m2.extract(frame_at(), 0.1)
-  i = int(np.flatnonzero(np.isclose(GRID.x_centers(), 0.225))[0])
-  j = int(np.flatnonzero(np.isclose(GRID.y_centers(), 0.025))[0])
-  want = np.zeros((2, 2, 2), np.float32)
-  want[1, 0, 1] = 1.0
-  np.testing.assert_array_equal(lm.info["sub_cells"][i, j], want)
-  assert (np.delete(lm.info["sub_cells"].reshape(-1, 8), i * GRID.ny + j, 0) == 0).all()
-  # a 0.15 m riser on the centre line of the row of cells at x = 0.225: the front quadrants read
-  # 0.15 m above the rear ones, whichever tread the cell's height was taken from; the other rows are flat
-  m3 = RollingMap(QUADRANTS)
-  step = lambda x, y: np.where(x >= 0.225, 0.15, 0.0)
-  for k in range(3):
-    m3.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
-  lm3 = m3.extract(frame_at(), 0.3)
-  s3 = lm3.info["sub_cells"]
-  np.testing.assert_allclose(s3[i, :, 1, :, 0] - s3[i, :, 0, :, 0], 0.15, atol=1e-5)
-  np.testing.assert_allclose(lm3.height[i][:, None] + s3[i, :, 0, :, 0], 0.0, atol=1e-5)
-  np.testing.assert_allclose(np.delete(s3[..., 0], i, 0), 0.0, atol=1e-6)
-
-
-def test_without_cell_quadrants_the_extraction_gives_the_same_map_and_no_sub_cells():
-  on, off = RollingMap(QUADRANTS), RollingMap()
-  step = lambda x, y: np.where(x >= 0.225, 0.15, 0.0)
-  for k in range(3):
-    for m in (on, off):
-      m.fuse(plane_points(step, seed=k), SENSOR, BASE, 0.1 * (k + 1))
-  a, b = on.extract(frame_at(), 0.3), off.extract(frame_at(), 0.3)
-  assert "sub_cells" in a.info and "sub_cells" not in b.info
-  assert np.array_equal(a.height, b.height) and np.array_equal(a.invalid, b.invalid)
-  for key in ("height_range", "cell_offset", "confidence"):
-    assert np.array_equal(a.info[key], b.info[key])
-
-
-CEILINGS = RollingMapCfg(ray_ceilings=True)
-
-
-def _cell_quadrant(x, y):
-  """(i, j, x half, y half) of the quadrant holding a foot-frame point (x, y)."""
-  fi, fj = (x - GRID.x_min) / GRID.resolution, (y - GRID.y_min) / GRID.resolution
-  i, j = int(fi), int(fj)
-  return i, j, int(fi - i >= 0.5), int(fj - j >= 0.5)
-
-
-def test_ray_ceilings_are_the_height_of_the_rays_over_each_quadrant():
-  # one return at (1.0, 0, 0) seen from (0.00625, 0, 1.2) (half a ray step behind x = 0, so that no sample
-  # falls on a column border): the ray is sampled every 1.25 cm at x = 0.00625 + 0.0125 k, and at
-  # distance d it is 1.2 (1 - d / 0.99375) m high. The column x in [0.5, 0.525) takes its lowest sample,
-  # at x = 0.51875 (d = 0.5125), and the quadrant holding it reads that height (the map 0.3 m ahead, to
-  # see x up to 1.0 m).
-  origin = np.array([0.00625, 0.0, 1.2])
-  m = RollingMap(CEILINGS)
-  m.fuse(np.array([[1.0, 0.0, 0.0]]), origin, BASE, 0.1)
-  ceil = m.extract(frame_at(0.3), 0.1).info["ray_ceiling"]
-  assert ceil.dtype == np.float32 and ceil.shape == GRID.shape + (2, 2)
-  i, j, a, b = _cell_quadrant(0.51 - 0.3, 0.01)
-  assert ceil[i, j, a, b] == pytest.approx(1.2 * (1 - 0.5125 / 0.99375), abs=1e-5)
-  # nothing within ceiling_skip (5 cm) of the return, nothing off the ray
-  i, j, a, b = _cell_quadrant(0.97 - 0.3, 0.01)
-  assert ceil[i, j, a, b] == kernels.NO_CEILING
-  assert (ceil[:, :j] == kernels.NO_CEILING).all() and (ceil[:, j + 1:] == kernels.NO_CEILING).all()
-  assert (ceil[:, j, :, 1] == kernels.NO_CEILING).all()
-  # the heights fall along the ray, which is sampled only below the base (z < 0.78 m: from d = 0.348 m on,
-  # 24 columns up to the 5 cm before the return), and a ray that passes lower replaces them; a higher one
-  # does not
-  row = ceil[:, j, :, 0].reshape(-1)
-  row = row[row < kernels.NO_CEILING]
-  assert len(row) == 24 and (np.diff(row) < 0).all() and row.max() < BASE[2]
-  m.fuse(np.array([[1.0, 0.0, -0.5]]), origin, BASE, 0.2)  # through the same columns, 0.5 m lower at the end
-  m.fuse(np.array([[1.0, 0.0, 0.5]]), origin, BASE, 0.3)
-  lower = m.extract(frame_at(0.3), 0.3).info["ray_ceiling"]
-  i, j, a, b = _cell_quadrant(0.51 - 0.3, 0.01)
-  assert lower[i, j, a, b] == pytest.approx(1.2 - 1.7 * 0.5125 / 0.99375, abs=1e-5)
-
-
-def test_ray_ceilings_expire_with_the_points_and_off_the_map_has_none():
-  m = RollingMap(CEILINGS)
-  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
-  ceil = m.extract(frame_at(), 0.1).info["ray_ceiling"]
-  seen = ceil < kernels.NO_CEILING
-  # rays over a plane at z = 0 pass above it (>= 0 up to noise-free rounding) and cover most quadrants
-  assert seen.mean() > 0.9 and ceil[seen].min() >= 0.0
-  later = m.max_age + 0.2
-  m.fuse(np.empty((0, 3)), SENSOR, BASE, later)
-  assert (m.extract(frame_at(), later).info["ray_ceiling"] == kernels.NO_CEILING).all()
-  off = RollingMap()
-  off.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
-  lm = off.extract(frame_at(), 0.1)
-  assert "ray_ceiling" not in lm.info and off.stats["ray_samples"] == 0 and m.stats["ray_samples"] > 0
-  on_lm = RollingMap(CEILINGS)
-  on_lm.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
-  a = on_lm.extract(frame_at(), 0.1)
-  assert np.array_equal(a.height, lm.height) and np.array_equal(a.invalid, lm.invalid)
-
-
-def test_a_recycled_column_forgets_its_ray_ceiling():
-  cfg = RollingMapCfg(ray_ceilings=True, window_size=2.0, teleport_distance=5.0)  # no re-anchoring
-  m = RollingMap(cfg)
-  m.fuse(np.array([[1.0, 0.01, 0.0]]), SENSOR, BASE, 0.1)
-  # the window is 2 m: a point 2 m further on lands in the same storage column as x = 0.5 did
-  # (80 columns), which it recycles; the ceiling at x = 0.5 must not reappear at x = 2.5
-  shift = np.array([2.0, 0.0, 0.0])
-  m.fuse(np.array([[2.5125, 0.01, 0.3]]), SENSOR + shift, BASE + shift, 0.2)
-  lm = m.extract(FootFrame(2.0, 0.0, 0.0, 0.0), 0.2, BASE + shift)
-  i, j, a, b = _cell_quadrant(0.5125, 0.01)
-  assert lm.info["ray_ceiling"][i, j, a, b] == kernels.NO_CEILING
-  assert not lm.invalid[i, j] and lm.height[i, j] == pytest.approx(0.3, abs=1e-6)
-
-
-def test_ray_ceilings_under_the_robot_are_locked_with_its_points():
-  m = RollingMap(CEILINGS)
-  m.fuse(plane_points(lambda x, y: np.zeros_like(x)), SENSOR, BASE, 0.1)
-  first = m.extract(frame_at(), 0.1).info["ray_ceiling"]
-  t = 0.1
-  while t < m.max_age + 1.0:  # no new returns for longer than a point lives, fusing at 2 Hz
-    t += 0.5
-    m.fuse(np.empty((0, 3)), SENSOR, BASE, t)
-  lm = m.extract(frame_at(), t)
-  ceil = lm.info["ray_ceiling"]
-  x, y = np.meshgrid(GRID.x_centers(), GRID.y_centers(), indexing="ij")
-  r = np.hypot(x, y)[..., None, None] * np.ones((1, 1, 2, 2))
-  inside, outside = r < 0.75 - 0.04, r > 0.75 + 0.04  # a quadrant's column lies within 3.6 cm of the cell centre
-  low = inside & (first <= BASE[2])  # in the zone: within 0.75 m of the base and below it (rays near the
-  # head pass above it)
-  assert low.sum() > 0.9 * inside.sum() and (ceil[low] == first[low]).all()
-  assert (ceil[outside] == kernels.NO_CEILING).all()
-  assert (~lm.invalid[r[..., 0, 0] < 0.7]).all() and lm.invalid[r[..., 0, 0] > 0.8].all()  # as the points
+@pytest.mark.parametrize("dx,dy,z,inside", [
+  (0.75, 0.0, 0.78, True),  # on the rim, at the base height
+  (0.0, 0.0, 0.78 - 1.3, True),  # on the axis, at the bottom
+  (0.6, 0.45, 0.0, True),  # 0.6^2 + 0.45^2 = 0.5625 = 0.75^2: on the rim
+  (0.6, 0.46, 0.0, False),  # just outside the rim
+  (0.0, 0.0, 0.79, False),  # above the base
+  (0.0, 0.0, 0.78 - 1.31, False),  # below the zone
+])
+def test_the_protection_zone_is_the_closed_cylinder_under_the_base(dx, dy, z, inside):
+  assert kernels.in_protection_zone(dx, dy, z, 0.78, 0.75 ** 2, 1.3) == inside

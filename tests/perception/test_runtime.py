@@ -87,6 +87,6 @@ def test_a_million_point_cloud_does_not_stall_extraction():
   assert m.stats["decimated_points"] == 800_000 and m.snapshot.t == 0.2
   # and a fusion running leaves the interpreter to the extraction: its compiled kernels release the GIL
   # (how long an extraction takes meanwhile is a benchmark's figure, not a test's)
-  for kernel in (kernels.fuse_points, kernels.carve_rays, kernels.expire_rows, kernels.gather_snapshot,
+  for kernel in (kernels.fuse_points, kernels.expire_rows, kernels.gather_snapshot,
                  kernels.rasterize):
     assert kernel.targetoptions["nogil"], kernel

@@ -88,13 +88,10 @@ def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
   med = run_job(job, "pipeline", True, "median")
   lev = run_job(job, "pipeline", True, "level")
   assert (med.invalid == lev.invalid).all() and (med.gt == lev.gt).all()  # same route, same cells
-  # the rolling map's cell height range comes along: 0 in invalid cells, about a riser where one crosses
-  assert lev.height_range.shape == lev.raw.shape and (lev.height_range[lev.invalid] == 0).all()
-  assert 0.1 < lev.height_range.max() < 0.2 and np.median(lev.height_range[~lev.invalid]) < 0.02
+  # the rolling map's cell offsets come along: 0 in invalid cells, within half a cell elsewhere
+  assert lev.cell_offset.shape == lev.raw.shape + (2,) and (lev.cell_offset[lev.invalid] == 0).all()
+  assert np.abs(lev.cell_offset).max() <= 0.5 and np.abs(lev.cell_offset[~lev.invalid]).max() > 0
   assert not np.array_equal(med.raw, lev.raw)  # cells crossed by a riser read differently
-  # datasets hold the quadrants, which the runtime's rolling map skips by default
-  for fr in (lev, run_job(job, "pipeline", True)):  # with and without a cell statistic given
-    assert fr.sub_cells is not None and fr.sub_cells[..., 1].max() == 1.0
   assert _cfg(tmp_path, source="pipeline", cell_statistic="level").resolved_cell_statistic() == "level"
   assert _cfg(tmp_path, source="pipeline").resolved_cell_statistic() in ("median", "level")
   assert _cfg(tmp_path).resolved_cell_statistic() is None  # synthetic frames have no map
@@ -181,51 +178,24 @@ def test_noiseless_sensing_reads_a_floor_exactly(tmp_path):
     _cfg(tmp_path, noiseless=True)
 
 
-def test_ray_ceilings_are_stored_on_request_and_lie_above_a_floor(tmp_path):
-  from omnistair.perception.kernels import NO_CEILING
-  from omnistair.recon.generate import TerrainJob, run_job
-  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
-
-  # flat floor, motion seed 1, 2.5 s walk-in (part of the map unseen), perfect sensor and pose: the
-  # rays pass above the floor everywhere they pass, also over cells that hold no return
-  job = TerrainJob(0, "train", "flat", 0, 1, 1, terrain_to_dict(TerrainSpec((), name="flat")))
-  plain = run_job(job, "pipeline", True, "level", True, 2.5, True)
-  rays = run_job(job, "pipeline", True, "level", True, 2.5, True, True)
-  assert plain.ray_ceiling is None and rays.ray_ceiling.shape == rays.raw.shape + (2, 2)
-  assert np.array_equal(plain.raw, rays.raw) and np.array_equal(plain.invalid, rays.invalid)  # the map unchanged
-  seen = rays.ray_ceiling < NO_CEILING
-  assert seen.any() and (rays.ray_ceiling[seen] > -1e-4).all()  # floor at 0 in the foot frame
-  unmeasured = np.broadcast_to(rays.invalid[..., None, None], seen.shape)
-  assert (seen & unmeasured).any()  # kept where the cell holds no return
-  with pytest.raises(ValueError, match="ray_ceilings needs the pipeline source"):
-    _cfg(tmp_path, ray_ceilings=True)
-
-
-def test_shards_keep_the_height_range_when_every_part_has_it(tmp_path):
-  from omnistair.recon.dataset import FrameArrays, write_shard
+def test_shards_keep_the_cell_offset_when_every_part_has_it_and_ignore_other_arrays(tmp_path):
+  from omnistair.recon.dataset import FrameArrays, write_npz_deterministic, write_shard
 
   generate_dataset(_cfg(tmp_path / "d", frames=20), progress=False)
   fr = load_split(tmp_path / "d", "train")
-  assert fr.height_range is None  # the synthetic source has no map
-  hr = np.where(fr.invalid, 0.0, 0.01).astype(np.float32)
-  with_range = FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr)
-  write_shard(tmp_path / "s.npz", with_range)
-  back = read_shard(tmp_path / "s.npz")
-  assert np.array_equal(back.height_range, hr) and np.array_equal(back.subset(np.arange(3)).height_range, hr[:3])
-  assert np.array_equal(FrameArrays.concat([with_range, with_range]).height_range, np.concatenate([hr, hr]))
-  assert FrameArrays.concat([with_range, fr]).height_range is None  # not every part has it
-  write_shard(tmp_path / "bad.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr[:, :3]))
-  with pytest.raises(DatasetError, match="height_range must have shape"):
-    read_shard(tmp_path / "bad.npz")
+  assert fr.cell_offset is None  # the synthetic source has no map
   off = np.zeros(fr.raw.shape + (2,), np.float32)
   off[..., 1] = np.where(fr.invalid, 0.0, -0.25)
-  with_offset = FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, hr, off)
+  with_offset = FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, off)
   write_shard(tmp_path / "o.npz", with_offset)
-  assert np.array_equal(read_shard(tmp_path / "o.npz").cell_offset, off)
-  assert set(read_shard(tmp_path / "o.npz").cell_inputs()) == {"height_range", "cell_offset"}
-  only = read_shard(tmp_path / "o.npz", ("cell_offset",))  # a training run loads only what its network takes
-  assert set(only.cell_inputs()) == {"cell_offset"} and read_shard(tmp_path / "o.npz", ()).cell_inputs() == {}
-  write_shard(tmp_path / "bad2.npz",
-              FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, None, off[..., 0]))
+  back = read_shard(tmp_path / "o.npz")
+  assert np.array_equal(back.cell_offset, off) and np.array_equal(back.subset(np.arange(3)).cell_offset, off[:3])
+  assert set(back.cell_inputs()) == {"cell_offset"} and read_shard(tmp_path / "o.npz", ()).cell_inputs() == {}
+  assert np.array_equal(FrameArrays.concat([with_offset, with_offset]).cell_offset, np.concatenate([off, off]))
+  assert FrameArrays.concat([with_offset, fr]).cell_offset is None  # not every part has it
+  arrays = {f: getattr(with_offset, f) for f in ("raw", "invalid", "gt", "edge", "terrain", "t", "cell_offset")}
+  write_npz_deterministic(tmp_path / "more.npz", {**arrays, "height_range": np.zeros(fr.raw.shape, np.float32)})
+  assert np.array_equal(read_shard(tmp_path / "more.npz").cell_offset, off)  # an array it does not know: not read
+  write_shard(tmp_path / "bad.npz", FrameArrays(fr.raw, fr.invalid, fr.gt, fr.edge, fr.terrain, fr.t, off[..., 0]))
   with pytest.raises(DatasetError, match=r"cell_offset must have shape \(\d+, 28, 20, 2\)"):
-    read_shard(tmp_path / "bad2.npz")
+    read_shard(tmp_path / "bad.npz")

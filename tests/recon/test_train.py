@@ -118,9 +118,8 @@ def test_weight_average_leaves_the_trained_weights_alone_and_loads_with_ema_suff
     train(_cfg(synthetic_data, tmp_path / "plain", ema_decay=0.9, resume=True, steps=8))
 
 
-def _with_cell_inputs(src, dst):
-  """A copy of a dataset whose shards also hold cell inputs: a height range (|raw - gt| on measured
-  cells), a cell offset (the sign of raw - gt as an x offset) and quadrants (gt - raw in front, all seen)."""
+def _with_cell_offset(src, dst):
+  """A copy of a dataset whose shards also hold a cell offset (the sign of raw - gt as an x offset)."""
   import shutil
 
   import numpy as np
@@ -130,58 +129,40 @@ def _with_cell_inputs(src, dst):
   shutil.copytree(src, dst)
   for p in sorted(dst.rglob("*.npz")):
     fr = read_shard(p)
-    fr.height_range = np.where(fr.invalid, 0.0, np.abs(fr.raw - fr.gt)).astype(np.float32)
     off = np.zeros(fr.raw.shape + (2,), np.float32)
-    off[..., 0] = np.where(fr.invalid, 0.0, 0.25 * np.sign(fr.raw - fr.gt))
+    off[..., 0] = np.where(fr.invalid, 0.0, 0.4 * np.sign(fr.raw - fr.gt))
     fr.cell_offset = off
-    sub = np.zeros(fr.raw.shape + (2, 2, 2), np.float32)
-    sub[..., 1, :, 0] = (fr.gt - fr.raw)[..., None]
-    sub[..., 1] = 1.0
-    fr.sub_cells = np.where(fr.invalid[..., None, None, None], 0.0, sub).astype(np.float32)
     write_shard(p, fr)
   return dst
 
 
-def test_training_with_cell_inputs(synthetic_data, tmp_path):
-  from omnistair.recon.dataset import load_split
+def test_training_a_network_that_takes_the_cell_offset(synthetic_data, tmp_path):
+  from omnistair.recon.dataset import DatasetError, load_split
   from omnistair.recon.evaluate import checkpoint_predictor
   from omnistair.recon.export import export_onnx
 
-  both = ("height_range", "cell_offset", "sub_cells")
-  with pytest.raises(ValueError, match="the data has no height_range, cell_offset, sub_cells"):
-    train(_cfg(synthetic_data, tmp_path / "a", cell_inputs=both))
-  data = _with_cell_inputs(synthetic_data, tmp_path / "ci")
+  with pytest.raises(DatasetError, match="the data has no cell_offset, which this network takes"):
+    train(_cfg(synthetic_data, tmp_path / "a", max_cell_offset=0.25))
+  data = _with_cell_offset(synthetic_data, tmp_path / "ci")
   fr = load_split(data, "test")
-  assert set(fr.cell_inputs()) == set(both) and fr.cell_offset.shape == fr.raw.shape + (2,)
-  assert fr.sub_cells.shape == fr.raw.shape + (2, 2, 2)
-  s = train(_cfg(data, tmp_path / "b", cell_inputs=both))
+  assert set(fr.cell_inputs()) == {"cell_offset"}
+  s = train(_cfg(data, tmp_path / "b", max_cell_offset=0.25, off_centre_input=True))
   model, ck = load_checkpoint(s["checkpoint"])
-  assert tuple(ck["net_config"]["cell_inputs"]) == both and model.encoder.blocks[0][0].in_channels == 13
+  assert ck["net_config"]["max_cell_offset"] == 0.25 and model.encoder.blocks[0][0].in_channels == 3
   pred, _ = checkpoint_predictor(s["checkpoint"])
   h1 = pred(fr.raw, fr.invalid, fr.cell_inputs())[0]
-  h2 = pred(fr.raw, fr.invalid, {**fr.cell_inputs(), "cell_offset": 0 * fr.cell_offset})[0]
+  h2 = pred(fr.raw, fr.invalid, {"cell_offset": 0 * fr.cell_offset})[0]
   assert h1.shape == fr.raw.shape and not (h1 == h2).all()
-  with pytest.raises(ValueError, match="takes the cell input 'height_range'"):
+  with pytest.raises(ValueError, match="takes the cell input 'cell_offset'"):
     pred(fr.raw, fr.invalid)
-  export_onnx(s["checkpoint"], tmp_path / "m.onnx")  # the ONNX file takes them as named inputs (parity:
+  export_onnx(s["checkpoint"], tmp_path / "m.onnx")  # the ONNX file takes it as a named input (parity:
   # tests/perception)
   from omnistair.perception.recon_onnx import ReconRunner
-  assert ReconRunner(tmp_path / "m.onnx").cell_inputs == both
-  with pytest.raises(ValueError, match="cell_inputs must be distinct names"):
-    train(_cfg(data, tmp_path / "d", cell_inputs=("normals",)))
-  # a plain network trained on the same data ignores them
+  assert ReconRunner(tmp_path / "m.onnx").cell_inputs == ("cell_offset",)
+  # a plain network trained on the same data ignores it
   p = train(_cfg(data, tmp_path / "c"))
   plain, _ = checkpoint_predictor(p["checkpoint"])
   assert (plain(fr.raw, fr.invalid, fr.cell_inputs())[0] == plain(fr.raw, fr.invalid)[0]).all()
-
-
-def test_checkpoints_from_before_cell_inputs_load_their_height_range_input():
-  from omnistair.recon.train import _net_config_from
-
-  old = {"model": "egau", "encoder_channels": [8, 16, 32, 64], "decoder_channels": [8, 16, 32, 64],
-         "input_height_range": True}
-  assert _net_config_from(old).cell_inputs == ("height_range",)
-  assert _net_config_from({**old, "input_height_range": False}).cell_inputs == ()
 
 
 def test_per_level_widths_override_the_base_width(tmp_path):
