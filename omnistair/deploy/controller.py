@@ -84,6 +84,7 @@ class Controller:
     self.state: RobotState | None = None
     self._ramp_start: np.ndarray | None = None
     self._prev_mode = WAIT
+    self._last_map_age: float | None = None
     self.stats = {"ticks": 0, "policy_steps": 0, "deadline_misses": 0, "errors": 0, "bad_states": 0}
     self.last_error: str | None = None
 
@@ -110,8 +111,6 @@ class Controller:
     return self.supervisor.walk(t, self._health(t, self._last_map_age))
 
   # ---------------------------------------------------------------- tick
-  _last_map_age: float | None = None
-
   def _health(self, t: float, map_age: float | None) -> Health:
     s = self.state
     h = Health(state_age=None if s is None else float(t - s.t))
