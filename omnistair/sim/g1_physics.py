@@ -108,7 +108,7 @@ def _apply_options(model: mujoco.MjModel, physics: dict) -> None:
 
 
 def build_physics_spec(policy: PolicySpec, terrain: TerrainSpec) -> mujoco.MjSpec:
-  """The editable scene with the policy's actuators, armature and robot collisions applied."""
+  """The editable scene with the policy's actuators and armature applied."""
   spec = build_spec(terrain)
   for name, kp, kd, effort, arm in zip(policy.joint_names, policy.stiffness, policy.damping, policy.effort_limit,
                                        policy.armature):
@@ -128,24 +128,28 @@ def build_physics_spec(policy: PolicySpec, terrain: TerrainSpec) -> mujoco.MjSpe
     a.ctrllimited = False
     a.forcelimited = True
     a.forcerange[:] = [-float(effort), float(effort)]
-  geoms = dict(policy.physics.get("robot_geoms") or {})
-  world = spec.worldbody
-  terrain_geoms = {id(g) for g in world.geoms}
-  for g in spec.geoms:
-    if id(g) in terrain_geoms:
-      continue
-    p = geoms.get(g.name)
-    if p is None:
-      g.contype = g.conaffinity = 0
-      continue
-    g.contype, g.conaffinity, g.condim, g.priority = p["contype"], p["conaffinity"], p["condim"], p["priority"]
-    g.friction[:] = p["friction"]
   return spec
+
+
+def _apply_robot_geoms(model: mujoco.MjModel, geoms: dict) -> None:
+  """The robot's collision properties by geom name; robot geoms not listed collide with nothing (terrain
+  geoms, on the world body, are left as built)."""
+  for g in range(model.ngeom):
+    if model.geom_bodyid[g] == 0:
+      continue
+    p = geoms.get(model.geom(g).name)
+    if p is None:
+      model.geom_contype[g] = model.geom_conaffinity[g] = 0
+      continue
+    model.geom_contype[g], model.geom_conaffinity[g] = p["contype"], p["conaffinity"]
+    model.geom_condim[g], model.geom_priority[g] = p["condim"], p["priority"]
+    model.geom_friction[g] = p["friction"]
 
 
 def build_physics_model(policy: PolicySpec, terrain: TerrainSpec) -> mujoco.MjModel:
   """Compiled model of the policy's G1 on ``terrain`` with the training physics options."""
   model = build_physics_spec(policy, terrain).compile()
+  _apply_robot_geoms(model, dict(policy.physics.get("robot_geoms") or {}))
   _apply_options(model, policy.physics)
   return model
 

@@ -13,6 +13,7 @@ from omnistair.deploy.messages import JointCommand
 from omnistair.deploy.policy import PolicyRunner
 from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
+from omnistair.sim.deploy_eval import flight
 from omnistair.terrain.spec import TerrainSpec
 
 FLAT = TerrainSpec((), name="flat")
@@ -38,6 +39,21 @@ def test_physics_model_carries_the_policys_actuators_armature_and_contacts(polic
                                                                             geoms[name]["priority"])
     else:  # visual meshes collide with nothing
       assert m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0
+
+
+def test_terrain_always_collides(policy_file):
+  """Every build keeps the terrain's contacts (an earlier build matched geoms by the id() of MjSpec wrappers,
+  which Python reuses: now and then the ground lost its collision and the robot fell through it)."""
+  spec = PolicyRunner(policy_file).spec
+  for k in range(10):
+    terrain = flight(0.1 + 0.01 * k, 0.3, k % 2 == 1)  # ground + 6 treads (+ a landing): 58 of 60 such
+    m = build_physics_model(spec, terrain)              # builds lost at least one, the old way
+    world = np.flatnonzero(m.geom_bodyid == 0)
+    assert len(world) >= 7 and (m.geom_contype[world] == 1).all() and (m.geom_conaffinity[world] == 1).all()
+  robot = PhysicsG1(m)
+  robot.reset(np.array([0.0, 0.0, 0.80]), np.array([1.0, 0, 0, 0]), PolicyRunner(policy_file).default_pose)
+  robot.step(20)
+  assert robot.data.ncon > 0 and robot.base_pose()[0][2] > 0.6
 
 
 def test_pd_law_from_the_latest_command(policy_file):
