@@ -168,3 +168,15 @@ def test_cloud_is_fused_at_its_stamps_pose():
   assert p.add_cloud(Cloud(0.5, pts_sensor, sensor_b, np.eye(3))) == "no_pose"  # beyond the odometry
   assert p.add_cloud(Cloud(0.06, pts_sensor[:, :2], sensor_b, np.eye(3))) == "bad_cloud"
   assert p.stats["clouds_without_pose"] == 1 and p.stats["bad_clouds"] == 1
+
+
+def test_nan_odometry_is_dropped_then_stale_is_damping(tmp_path):
+  ctl, _ = make(tmp_path)
+  _, t = run_to_policy(ctl, np.zeros(J))
+  for k in range(1, 7):  # 120 ms of NaN odometry: every sample dropped and counted
+    tk = t + 0.02 * k
+    ctl.on_state(RobotState(tk, ctl.policy.default_pose, np.zeros(J), UP, np.zeros(3)))
+    ctl.on_odometry(OdometrySample(tk, np.array([np.nan, 0.0, 0.78]), UP))
+    rec = ctl.tick(tk)
+  assert ctl.odometry.stats["dropped_nonfinite"] == 6
+  assert rec.mode == DAMPING and ctl.supervisor.faults == {"odom_stale": 1}
