@@ -1,38 +1,64 @@
 """Replay recorded data through the onboard pipeline: clouds + odometry -> rolling map -> EGAU.
 
-Works on a stream of :class:`omnistair.io.ros2.BagEvent` (from a ROS 2 bag, or any source):
+Works on a stream of :class:`omnistair.io.ros2.BagEvent` (from a bag, or any source):
 
 * each cloud is put in the odometry frame with the odometry pose nearest to its stamp (within
   ``max_pose_gap`` s; otherwise the cloud is dropped and counted) and the base-to-sensor
   extrinsic (clouds already in the odometry frame, e.g. DLIO's deskewed output, skip that
   transform; the extrinsic still places the sensor origin for the range check);
+* a cloud waits for an odometry stamp at or after its own, but at most ``max_pending_clouds`` clouds
+  wait: when more arrive, the oldest is matched at once (or dropped, counted), so clouds whose clock
+  runs ahead of the odometry's never pile up;
 * at ``extract_rate`` Hz of odometry time the local map is extracted for the latest pose, with
   the foot frame's support height at ``base_z - nominal_base_height`` (no joint states are read);
 * a reconstructor (the ONNX runner) fills each raw map when given.
+
+Bad input is counted in :class:`ReplayStats`, never raised: an odometry pose with a non-finite position
+or quaternion, or a quaternion of (near) zero norm, is dropped (``bad_poses``); a cloud without a pose
+near its stamp is dropped (``clouds_without_pose``); the rolling map counts its own drops
+(``ReplayStats.map``, see :mod:`omnistair.perception.rolling_map`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
 import numpy as np
 
+from omnistair.errors import InputWarning
 from omnistair.perception.frames import G1_NOMINAL_BASE_HEIGHT, FootFrame, quat_to_mat
+from omnistair.perception.inputs import finite_vector
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg, sensor_to_odom
 
 
-def g1_mid360_extrinsic() -> tuple[np.ndarray, np.ndarray]:
-  """(xyz [3], rotation [3, 3]) of the Mid-360 in the pelvis frame, G1 in its default pose."""
+def _g1_default_model():
   from omnistair.sim.robot import KinematicG1
   from omnistair.sim.scene import build_scene
   from omnistair.terrain.spec import TerrainSpec
 
   robot = KinematicG1(build_scene(TerrainSpec()))
   robot.set_state(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
-  pos, mat = robot.sensor_pose()
+  return robot
+
+
+def g1_mid360_extrinsic() -> tuple[np.ndarray, np.ndarray]:
+  """(xyz [3], rotation [3, 3]) of the Mid-360 in the pelvis frame, G1 in its default pose."""
+  pos, mat = _g1_default_model().sensor_pose()
   return pos, mat
+
+
+def g1_body_in_pelvis(body: str) -> tuple[np.ndarray, np.ndarray]:
+  """(xyz [3], rotation [3, 3]) of a G1 body (e.g. ``torso_link``) in the pelvis frame, default pose."""
+  robot = _g1_default_model()
+  try:
+    b = robot.model.body(body)
+  except KeyError as e:
+    raise KeyError(f"the G1 model has no body {body!r}") from e
+  return robot.data.xpos[b.id].copy(), robot.data.xmat[b.id].reshape(3, 3).copy()
 
 
 @dataclass(frozen=True)
@@ -45,6 +71,13 @@ class ReplayCfg:
   """Pelvis height above the support surface used for the foot frame (m)."""
   max_pose_gap: float = 0.05
   """A cloud farther than this from every odometry stamp is dropped (s)."""
+  max_pending_clouds: int = 10
+  """Most clouds waiting for a later odometry stamp (10: 1 s of a 10 Hz lidar)."""
+  cloud_time_offset: float = 0.0
+  """Added to every cloud stamp (s), for a lidar clock offset from the odometry's."""
+  cloud_frame_ids: tuple[str, ...] = ()
+  """The cloud ``header.frame_id`` values the extrinsic is for ('sensor'); a cloud in another frame is
+  warned about once (InputWarning). Empty: not checked. With 'odom' the odometry's frame is expected."""
   map: RollingMapCfg = field(default_factory=RollingMapCfg)
 
 
@@ -65,7 +98,34 @@ class ReplayStats:
   fused: int = 0
   odometry: int = 0
   clouds_without_pose: int = 0
+  bad_poses: int = 0
+  """Odometry messages dropped: non-finite position or quaternion, or a quaternion of norm < 1e-6."""
+  clouds_queue_full: int = 0
+  """Clouds matched before an odometry stamp at or after them arrived (more than max_pending_clouds waited)."""
   fuse_ms: list = field(default_factory=list)
+  cloud_t: list = field(default_factory=lambda: [np.inf, -np.inf])
+  """[first, last] cloud stamp seen (s, after cloud_time_offset)."""
+  odom_t: list = field(default_factory=lambda: [np.inf, -np.inf])
+  """[first, last] usable odometry stamp (s)."""
+  cloud_frames: dict = field(default_factory=dict)
+  """Clouds per header.frame_id."""
+  odom_frames: dict = field(default_factory=dict)
+  """Odometry messages per header.frame_id."""
+  map: dict = field(default_factory=dict)
+  """The rolling map's counters at the end (RollingMap.stats)."""
+
+
+def clean_pose(pos, quat) -> tuple[np.ndarray, np.ndarray] | None:
+  """(position [3], unit quaternion [4] wxyz) of an odometry pose, or None when it cannot be used."""
+  p, q = finite_vector(pos, 3), finite_vector(quat, 4)
+  if p is None or q is None:
+    return None
+  n = float(np.linalg.norm(q))
+  return (p, q / n) if n > 1e-6 else None
+
+
+def _span(r: list, t: float) -> None:
+  r[0], r[1] = min(r[0], t), max(r[1], t)
 
 
 def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.ndarray, np.ndarray] | None = None,
@@ -80,16 +140,20 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
   if cfg.cloud_frame not in ("sensor", "odom"):
     raise ValueError(f"cloud_frame must be 'sensor' or 'odom', got {cfg.cloud_frame!r}")
   p_bs, r_bs = extrinsic if extrinsic is not None else g1_mid360_extrinsic()
-  stats = ReplayStats()
+  stats = ReplayStats(map=m.stats)
   poses: list[tuple[float, np.ndarray, np.ndarray]] = []  # recent odometry, oldest first
   pending: list = []  # clouds waiting for an odometry stamp at or after them
   next_extract = -np.inf
   period = 1.0 / cfg.extract_rate
+  warned: set = set()
 
   def fuse(cloud) -> None:
+    if not poses:
+      stats.clouds_without_pose += 1
+      return
     stamps = np.array([p[0] for p in poses])
     k = int(np.argmin(np.abs(stamps - cloud.t)))
-    if abs(stamps[k] - cloud.t) > cfg.max_pose_gap:
+    if not abs(stamps[k] - cloud.t) <= cfg.max_pose_gap:
       stats.clouds_without_pose += 1
       return
     _, pos, quat = poses[k]
@@ -101,21 +165,52 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
     stats.fuse_ms.append((time.perf_counter() - t0) * 1e3)
     stats.fused += 1
 
+  def check_frame_id(cloud) -> None:
+    fid = cloud.frame_id
+    if fid in warned:
+      return
+    if cfg.cloud_frame == "sensor" and cfg.cloud_frame_ids and fid not in cfg.cloud_frame_ids:
+      hint = (" (the odometry's frame: are the clouds already in the odometry frame? --cloud-frame odom)"
+              if fid in stats.odom_frames else "")
+      warnings.warn(f"clouds are in frame {fid!r}, the sensor extrinsic is for {list(cfg.cloud_frame_ids)}{hint}; "
+                    "a cloud from another mount lands in the wrong place (give its extrinsic with --extrinsic)",
+                    InputWarning, stacklevel=2)
+      warned.add(fid)
+    elif cfg.cloud_frame == "odom" and stats.odom_frames and fid not in stats.odom_frames:
+      warnings.warn(f"clouds are in frame {fid!r}, the odometry in {sorted(stats.odom_frames)}: with --cloud-frame "
+                    "odom they are taken as odometry-frame points", InputWarning, stacklevel=2)
+      warned.add(fid)
+
   for ev in events:
     if ev.kind == "cloud":
+      if cfg.cloud_time_offset:
+        ev = dataclasses.replace(ev, t=ev.t + cfg.cloud_time_offset)
       stats.clouds += 1
+      _span(stats.cloud_t, ev.t)
+      stats.cloud_frames[ev.frame_id] = stats.cloud_frames.get(ev.frame_id, 0) + 1
+      check_frame_id(ev)
       pending.append(ev)
+      while len(pending) > cfg.max_pending_clouds:
+        stats.clouds_queue_full += 1
+        fuse(pending.pop(0))
     elif ev.kind == "odom":
       stats.odometry += 1
-      poses.append((ev.t, ev.pos, ev.quat))
+      stats.odom_frames[ev.frame_id] = stats.odom_frames.get(ev.frame_id, 0) + 1
+      pose = clean_pose(ev.pos, ev.quat)
+      if pose is None or not np.isfinite(ev.t):
+        stats.bad_poses += 1
+        continue
+      _span(stats.odom_t, ev.t)
+      poses.append((ev.t, *pose))
       del poses[:-20]
     while pending and poses and poses[-1][0] >= pending[0].t:
       fuse(pending.pop(0))
     if ev.kind == "odom" and ev.t >= next_extract - 1e-6:
       next_extract = ev.t + period
-      frame = FootFrame.from_base(ev.pos, ev.quat, nominal_height=cfg.nominal_base_height)
+      pos, quat = poses[-1][1], poses[-1][2]
+      frame = FootFrame.from_base(pos, quat, nominal_height=cfg.nominal_base_height)
       t0 = time.perf_counter()
-      lm = m.extract(frame, ev.t, ev.pos)
+      lm = m.extract(frame, ev.t, pos)
       ext_ms = (time.perf_counter() - t0) * 1e3
       rec, rec_ms = None, float("nan")
       if reconstruct is not None:
@@ -124,6 +219,6 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
         rec_ms = (time.perf_counter() - t0) * 1e3
       yield ReplayFrame(ev.t, frame, lm.height, lm.invalid, rec, ext_ms, rec_ms)
   for cloud in pending:  # clouds after the last odometry message
-    if poses:
-      fuse(cloud)
+    fuse(cloud)
+  stats.map = dict(m.stats)
   return stats

@@ -11,6 +11,7 @@ import numpy as np
 from omnistair.cli.flags import JsonFlag
 from omnistair.cli.output import print_json
 from omnistair.errors import InputWarning, UsageError
+from omnistair.io.storage import BagError
 
 CLOUD_TOPIC = "/livox/lidar"
 ODOM_TOPIC = "/dlio/odom_node/odom"
@@ -65,28 +66,47 @@ def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
 
 
 def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odom_topic: str = ODOM_TOPIC,
-         cloud_frame: Literal["sensor", "odom"] = "sensor", nominal_base_height: float = 0.78,
-         reconstruct: bool = True, recon_model: Path | None = None, json_out: JsonFlag = False) -> int:
-  """Replay a ROS 2 bag through the rolling map (and EGAU): timings, coverage, saved maps.
+         cloud_frame: Literal["sensor", "odom"] = "sensor", extrinsic: Path | None = None,
+         sensor_xyz: tuple[float, float, float] | None = None, sensor_rpy: tuple[float, float, float] | None = None,
+         cloud_time_offset: float = 0.0, nominal_base_height: float = 0.78, reconstruct: bool = True,
+         recon_model: Path | None = None, json_out: JsonFlag = False) -> int:
+  """Replay a bag through the rolling map (and EGAU): timings, coverage, counts of what was dropped, saved maps.
+
+  Reads ROS 2 bags (a folder, or a .db3 / .mcap file) and ROS 1 .bag files; clouds may be
+  sensor_msgs/PointCloud2 or livox_ros_driver2/CustomMsg, poses nav_msgs/Odometry, PoseStamped or
+  PoseWithCovarianceStamped. A damaged bag is read as far as it is readable (storage_errors counts what
+  was not); messages that do not deserialize are counted in bad_messages.
 
   Args:
-    bag: ROS 2 bag folder (e.g. from `omnistair record`, or a real G1 + Mid-360 recording).
-    out: folder for maps.npz (t, raw, invalid, recon, foot frames).
-    cloud_topic: sensor_msgs/PointCloud2 topic.
-    odom_topic: nav_msgs/Odometry topic of the base (pelvis).
+    bag: the bag (e.g. from `omnistair record` or `omnistair convert`, or a real G1 + Mid-360 recording).
+    out: folder for maps.npz (t, raw, invalid, recon, foot frames), maps.png (raw and reconstructed maps
+      of four frames) and timeline.png (coverage and latencies over time).
+    cloud_topic: topic of the clouds (PointCloud2 or Livox CustomMsg).
+    odom_topic: topic of the base (pelvis) pose (Odometry, PoseStamped or PoseWithCovarianceStamped).
     cloud_frame: 'sensor' for raw Livox clouds, 'odom' for clouds already in the odometry frame.
+    extrinsic: YAML file of the sensor pose on the robot (parent, xyz, rpy, frame_id; see
+      docs/recordings.md); default: omnistair's G1 Mid-360 mount.
+    sensor_xyz: sensor origin in the pelvis frame (m), instead of --extrinsic.
+    sensor_rpy: sensor roll, pitch, yaw in the pelvis frame (rad, URDF convention), with --sensor-xyz.
+    cloud_time_offset: seconds added to every cloud stamp (a lidar clock offset from the odometry's).
     nominal_base_height: pelvis height above the soles for the foot frame (m).
     reconstruct: run the shipped EGAU ONNX model on every map.
     recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
       holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
     json_out: print JSON instead of text.
   """
+  import math
+
+  from omnistair.io.extrinsic import resolve_extrinsic
   from omnistair.io.ros2 import read_bag
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
   from omnistair.replay import ReplayCfg, replay
 
   if not nominal_base_height > 0:
     raise UsageError(f"--nominal-base-height must be a positive height in m, got {nominal_base_height}")
+  if not math.isfinite(cloud_time_offset):
+    raise UsageError(f"--cloud-time-offset must be a finite number of seconds, got {cloud_time_offset}")
+  ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)  # a missing or unreadable bag fails here
   runner = None
@@ -98,8 +118,9 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
         raise
       warnings.warn(f"reconstruction skipped: {e}", InputWarning)
   cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height,
-                  map=rolling_map_cfg(runner))
-  gen = replay(events, cfg, reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
+                  cloud_time_offset=cloud_time_offset, cloud_frame_ids=ext.frame_ids, map=rolling_map_cfg(runner))
+  gen = replay(events, cfg, extrinsic=ext.as_tuple(),
+               reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
   frames = []
   while True:
     try:
@@ -107,30 +128,88 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     except StopIteration as stop:
       stats = stop.value
       break
+  if stats.clouds == 0 and stats.odometry == 0 and (bag_stats.get("storage_errors") or bag_stats.get("bad_messages")):
+    why = bag_stats.get("storage_error") or bag_stats.get("bad_message")
+    raise BagError(f"{bag}: nothing readable on {cloud_topic} or {odom_topic} ({bag_stats.get('storage_errors', 0)} "
+                   f"storage errors, {bag_stats.get('bad_messages', 0)} bad messages; last: {why})")
+  if stats.clouds and not stats.fused and stats.odom_t[0] <= stats.odom_t[1]:
+    c0, c1, o0, o1 = (*stats.cloud_t, *stats.odom_t)
+    warnings.warn(f"no cloud found an odometry pose within {cfg.max_pose_gap} s: cloud stamps span [{c0:.3f}, "
+                  f"{c1:.3f}] s, odometry stamps [{o0:.3f}, {o1:.3f}] s (clouds start {c0 - o0:+.3f} s from the "
+                  "odometry; --cloud-time-offset shifts the clouds)", InputWarning)
   cov = np.array([(~f.invalid).mean() for f in frames]) if frames else np.zeros(0)
-  ext = np.array([f.extract_ms for f in frames])
+  ext_ms = np.array([f.extract_ms for f in frames])
   fus = np.array(stats.fuse_ms)
-  doc = {"bag": str(bag), "frames": len(frames), "clouds": stats.clouds, "clouds_fused": stats.fused,
-         "clouds_without_pose": stats.clouds_without_pose, "odometry": stats.odometry,
-         "bad_messages": bag_stats.get("bad_messages", 0),
+  doc = {"bag": str(bag), "storage": bag_stats.get("storage"), "topics": bag_stats.get("topics"),
+         "frames": len(frames), "clouds": stats.clouds, "clouds_fused": stats.fused,
+         "clouds_without_pose": stats.clouds_without_pose, "clouds_queue_full": stats.clouds_queue_full,
+         "odometry": stats.odometry, "bad_poses": stats.bad_poses,
+         "bad_messages": bag_stats.get("bad_messages", 0), "storage_errors": bag_stats.get("storage_errors", 0),
          "coverage_mean": float(cov.mean()) if cov.size else 0.0,
          "fusion_ms_median": float(np.median(fus)) if fus.size else float("nan"),
-         "extract_ms_median": float(np.median(ext)) if ext.size else float("nan"),
-         "extract_ms_p99": float(np.percentile(ext, 99)) if ext.size else float("nan")}
+         "extract_ms_median": float(np.median(ext_ms)) if ext_ms.size else float("nan"),
+         "extract_ms_p99": float(np.percentile(ext_ms, 99)) if ext_ms.size else float("nan")}
   if runner is not None and frames:
     doc["recon_ms_median"] = float(np.median([f.recon_ms for f in frames]))
+  for key in ("bad_message", "storage_error", "truncated", "metadata"):
+    if key in bag_stats:
+      doc[key] = bag_stats[key]
+  doc["clock"] = {"clouds": list(stats.cloud_t) if stats.clouds else None,
+                  "odometry": list(stats.odom_t) if stats.odom_t[0] <= stats.odom_t[1] else None}
+  doc["frame_ids"] = {"clouds": stats.cloud_frames, "odometry": stats.odom_frames}
+  doc["extrinsic"] = {"source": ext.source, "xyz": np.round(ext.xyz, 9).tolist(),
+                      "rotation": (np.round(ext.rot, 9) + 0.0).tolist()}
+  doc["map"] = stats.map
   if out is not None and frames:
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "maps.npz", t=np.array([f.t for f in frames]),
                         raw=np.stack([f.height for f in frames]), invalid=np.stack([f.invalid for f in frames]),
                         recon=np.stack([f.recon for f in frames]) if runner is not None else np.zeros(0),
                         frame=np.array([[f.frame.x, f.frame.y, f.frame.z, f.frame.yaw] for f in frames]))
+    write_figures(out, frames, stats, None if runner is None else runner.path)
     doc["out"] = str(out)
   elif out is not None:
-    warnings.warn(f"no map was extracted (no odometry on {odom_topic}): nothing written to {out}", InputWarning)
+    warnings.warn(f"no map was extracted (no usable odometry on {odom_topic}): nothing written to {out}", InputWarning)
   if json_out:
     print_json(doc, indent=2)
   else:
     for k, v in doc.items():
       print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")
   return 0
+
+
+def write_figures(out: Path, frames: list, stats, model_path: Path | None, n_maps: int = 4) -> None:
+  """maps.png (raw map, and the reconstruction when there is one, of ``n_maps`` frames spread over the run,
+  taken among the frames with measured cells) and timeline.png (coverage, extraction / EGAU / fusion time)."""
+  from omnistair import viz
+  from omnistair.machine import machine_info, machine_label
+
+  meta = {**viz.model_metadata(model_path), viz.MACHINE_KEY: machine_label(machine_info(1))}
+  cov = np.array([(~f.invalid).mean() for f in frames])
+  pool = np.flatnonzero(cov > 0) if (cov > 0).any() else np.arange(len(frames))
+  picks = pool[np.unique(np.linspace(0, len(pool) - 1, min(n_maps, len(pool))).round().astype(int))]
+  rows = 2 if frames[0].recon is not None else 1
+  fig, axes = viz.plt.subplots(rows, len(picks), figsize=(3.0 * len(picks) + 1.0, 3.6 * rows), squeeze=False)
+  valid = [f.height[~f.invalid] for f in frames if (~f.invalid).any()]
+  lo, hi = (float(np.percentile(np.concatenate(valid), 1)), float(np.percentile(np.concatenate(valid), 99))) \
+    if valid else (-0.5, 0.5)
+  hi = max(hi, lo + 0.2)
+  im = None
+  for j, k in enumerate(picks):
+    f = frames[k]
+    raw = np.ma.masked_array(f.height, f.invalid)
+    im = viz._map_axes(axes[0, j], raw, f"raw, t = {f.t:.2f} s\n(coverage {cov[k]:.2f}; white: no data)", lo, hi)
+    if rows == 2:
+      viz._map_axes(axes[1, j], f.recon, f"reconstructed ({Path(model_path).name})", lo, hi)
+    for ax in axes[:, j] if j else ():
+      ax.set_ylabel("")
+  fig.colorbar(im, ax=axes, shrink=0.8, label="height above the foot frame (m)")
+  fig.suptitle(f"{len(picks)} of {len(frames)} replayed frames", fontsize=10)
+  fig.savefig(out / "maps.png", dpi=90, bbox_inches="tight", metadata=meta)
+  viz.plt.close(fig)
+  t = np.array([f.t for f in frames])
+  lat = {"extraction": np.array([f.extract_ms for f in frames])}
+  if rows == 2:
+    lat["EGAU"] = np.array([f.recon_ms for f in frames])
+  viz.timeline_figure(out / "timeline.png", t, {"raw map": cov}, lat, [], machine=meta[viz.MACHINE_KEY],
+                      metadata=meta)

@@ -1,33 +1,57 @@
-"""ROS 2 bag I/O (rosbags, pure Python): PointCloud2 and Odometry in and out.
+"""ROS bags in and out (rosbags, pure Python): clouds and poses of a bag as :class:`BagEvent`, and a writer.
 
-Only the message conversions and the bag walk live here; the replay loop is in
-:mod:`omnistair.replay`.
+Reading (:func:`read_bag`) takes ROS 2 bags (sqlite3 or mcap) and ROS 1 bags alike, through the
+damage-tolerant storage readers of :mod:`omnistair.io.storage`. Cloud topics may be
+``sensor_msgs/msg/PointCloud2`` or ``livox_ros_driver2/msg/CustomMsg`` (decoded with numpy, per-point
+times kept, :mod:`omnistair.io.livox`); pose topics ``nav_msgs/msg/Odometry``,
+``geometry_msgs/msg/PoseStamped`` or ``geometry_msgs/msg/PoseWithCovarianceStamped``. The requested
+topics and their types are checked against the bag before anything is read. A message that does not
+deserialize is counted (``bad_messages``, the last reason in ``bad_message``) and skipped.
+
+Only the message conversions and the bag walk live here; the replay loop is in :mod:`omnistair.replay`.
 """
 
 from __future__ import annotations
 
-import errno
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
-from omnistair.errors import InputFileError
+from omnistair.io import livox
+from omnistair.io.storage import _DECODE_ERRORS, Bag, BagError, TopicInfo, open_storage
 
-_TYPESTORE = None
+__all__ = ["BagError", "BagEvent", "BagWriter", "CLOUD_TYPES", "POSE_TYPES", "open_bag", "read_bag"]
+
+_STORES: dict[str, object] = {}
 
 _PF_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 
+POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
+CLOUD_TYPES = (POINTCLOUD2, livox.MSGTYPE)
+"""Message types a cloud topic may have."""
+POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped")
+"""Message types a pose (odometry) topic may have."""
 
-def typestore():
-  """The ROS 2 Humble type store (messages used here are identical in later distributions)."""
-  global _TYPESTORE
-  if _TYPESTORE is None:
+
+def typestore(encoding: str = "cdr"):
+  """The rosbags type store of ``encoding``: ROS 2 Humble for 'cdr' (the messages used here are identical
+  in later distributions), ROS 1 Noetic for 'ros1'; both with the Livox CustomMsg."""
+  if encoding not in _STORES:
     from rosbags.typesys import Stores, get_typestore
 
-    _TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
-  return _TYPESTORE
+    store = get_typestore(Stores.ROS2_HUMBLE if encoding == "cdr" else Stores.ROS1_NOETIC)
+    livox.register(store)
+    _STORES[encoding] = store
+  return _STORES[encoding]
+
+
+def _serde_errors() -> tuple[type[BaseException], ...]:
+  from rosbags.serde import SerdeError
+
+  return (SerdeError, TypeError, AssertionError, *_DECODE_ERRORS)
 
 
 def stamp_to_s(stamp) -> float:
@@ -59,6 +83,8 @@ def pointcloud2_to_xyz(msg) -> np.ndarray:
     f = fields[k]
     if f.datatype not in _PF_DTYPES:
       raise ValueError(f"PointCloud2 field {k!r} has unknown datatype {f.datatype}")
+    if f.offset + np.dtype(_PF_DTYPES[f.datatype]).itemsize > msg.point_step:
+      raise ValueError(f"PointCloud2 field {k!r} at offset {f.offset} lies outside its {msg.point_step}-byte point")
     names.append(k)
     formats.append(order + _PF_DTYPES[f.datatype])
     offsets.append(f.offset)
@@ -81,6 +107,13 @@ def xyz_to_pointcloud2(points: np.ndarray, t: float, frame_id: str):
 def odometry_to_pose(msg) -> tuple[float, np.ndarray, np.ndarray]:
   """(t, position [3], quaternion [4] wxyz) of a nav_msgs/Odometry."""
   p, q = msg.pose.pose.position, msg.pose.pose.orientation
+  return stamp_to_s(msg.header.stamp), np.array([p.x, p.y, p.z]), np.array([q.w, q.x, q.y, q.z])
+
+
+def _pose_of(msg, msgtype: str) -> tuple[float, np.ndarray, np.ndarray]:
+  """(t, position, quaternion wxyz) of any of :data:`POSE_TYPES`."""
+  pose = msg.pose if msgtype == "geometry_msgs/msg/PoseStamped" else msg.pose.pose
+  p, q = pose.position, pose.orientation
   return stamp_to_s(msg.header.stamp), np.array([p.x, p.y, p.z]), np.array([q.w, q.x, q.y, q.z])
 
 
@@ -107,84 +140,147 @@ class BagEvent:
   pos: np.ndarray | None = None  # [3] for odometry
   quat: np.ndarray | None = None  # [4] wxyz for odometry
   frame_id: str = ""
+  point_dt: np.ndarray | None = None  # [N] s after t at which each point was measured (Livox CustomMsg)
 
 
-class BagError(InputFileError):
-  """A path given as a ROS 2 bag is not one, or lacks a topic asked for; the message names it."""
+def decode_cloud(raw: bytes, msgtype: str, encoding: str = "cdr") -> BagEvent:
+  """A cloud message's event (points in the message's frame); raises on bytes that are not one."""
+  if msgtype == livox.MSGTYPE:
+    c = livox.decode_cdr(raw) if encoding == "cdr" else livox.decode_ros1(raw)
+    return BagEvent("cloud", c.t, points=c.points, frame_id=c.frame_id, point_dt=c.point_dt)
+  store = typestore(encoding)
+  msg = store.deserialize_cdr(raw, msgtype) if encoding == "cdr" else store.deserialize_ros1(raw, msgtype)
+  return BagEvent("cloud", stamp_to_s(msg.header.stamp), points=pointcloud2_to_xyz(msg), frame_id=msg.header.frame_id)
 
 
-def open_bag(path: str | Path):
-  """An opened rosbags Reader of the bag folder ``path``.
+def decode_pose(raw: bytes, msgtype: str, encoding: str = "cdr") -> BagEvent:
+  """A pose message's event (position and wxyz quaternion as recorded, not checked)."""
+  store = typestore(encoding)
+  msg = store.deserialize_cdr(raw, msgtype) if encoding == "cdr" else store.deserialize_ros1(raw, msgtype)
+  t, pos, quat = _pose_of(msg, msgtype)
+  return BagEvent("odom", t, pos=pos, quat=quat, frame_id=msg.header.frame_id)
 
-  Raises FileNotFoundError (with its filename) when nothing is at ``path`` and :class:`BagError`
-  when what is there is not a readable ROS 2 bag.
-  """
-  from rosbags.rosbag2 import Reader
-  from rosbags.rosbag2.errors import ReaderError
 
-  path = Path(path)
-  if not path.exists():
-    raise FileNotFoundError(errno.ENOENT, "bag not found", str(path))
-  if path.is_dir() and not (path / "metadata.yaml").exists():
-    raise BagError(f"{path}: not a ROS 2 bag folder (it has no metadata.yaml)")
-  try:
-    reader = Reader(path)
-    reader.open()
-  except (OSError, ReaderError, KeyError, ValueError) as e:
-    raise BagError(f"{path}: not a readable ROS 2 bag folder ({type(e).__name__}: {e})") from e
-  return reader
+def open_bag(path: str | Path, stats: dict | None = None) -> Bag:
+  """The bag at ``path`` opened (:func:`omnistair.io.storage.open_storage`)."""
+  return open_storage(path, stats)
+
+
+def describe_topics(bag: Bag) -> str:
+  """The bag's topics with type and readable message count, for one-line messages."""
+  items = [f"{t.topic} ({t.msgtype}, {bag.count(t.topic)})" for t in sorted(bag.topics.values(), key=lambda x: x.topic)]
+  return ", ".join(items) if items else "none"
+
+
+def check_topics(bag: Bag, wanted: dict[str, tuple[tuple[str, ...], str]]) -> dict[str, TopicInfo]:
+  """The topics asked for (name -> (allowed types, what it is for)); a :class:`BagError` listing the bag's
+  topics and types when one is missing, of another type, or in a serialization not read here."""
+  out, problems = {}, []
+  for topic, (types, what) in wanted.items():
+    info = bag.topics.get(topic)
+    if info is None:
+      problems.append(f"no topic {topic!r}")
+    elif info.msgtype not in types:
+      problems.append(f"topic {topic!r} is {info.msgtype}, not a {what} type ({' or '.join(types)})")
+    elif info.encoding not in ("cdr", "ros1"):
+      problems.append(f"topic {topic!r} is serialized as {info.encoding!r}, not CDR")
+    else:
+      out[topic] = info
+  if problems:
+    raise BagError(f"{bag.path}: {'; '.join(problems)}; the bag's topics (type, readable messages) are "
+                   f"{describe_topics(bag)}")
+  return out
 
 
 def read_bag(path: str | Path, cloud_topic: str, odom_topic: str, stats: dict | None = None) -> Iterator[BagEvent]:
-  """Clouds and odometry of a ROS 2 bag in recording order; undecodable messages are counted and skipped.
+  """Clouds and poses of a bag in recording order; undecodable messages are counted and skipped.
 
-  The bag is opened and its topics checked at the call (see :func:`open_bag`; a missing topic is a
-  :class:`BagError`), before the first event is asked for.
+  The bag is opened and its topics checked at the call (see :func:`check_topics`), before the first event
+  is asked for. ``stats`` receives ``bad_messages`` (and ``bad_message``, the last reason), the storage
+  counters of :mod:`omnistair.io.storage` and ``topics`` (each requested topic's type).
   """
   stats = {} if stats is None else stats
   stats.setdefault("bad_messages", 0)
-  reader = open_bag(path)
-  topics = {c.topic: c for c in reader.connections}
-  for topic in (cloud_topic, odom_topic):
-    if topic not in topics:
-      reader.close()
-      raise BagError(f"{path}: no topic {topic!r}; topics are {sorted(topics)}")
-  return _events(reader, [topics[cloud_topic], topics[odom_topic]], cloud_topic, stats)
-
-
-def _events(reader, conns: list, cloud_topic: str, stats: dict) -> Iterator[BagEvent]:
-  store = typestore()
+  bag = open_bag(path, stats)
   try:
-    for conn, _, raw in reader.messages(connections=conns):
+    infos = check_topics(bag, {cloud_topic: (CLOUD_TYPES, "cloud"), odom_topic: (POSE_TYPES, "pose")})
+  except BaseException:
+    bag.close()
+    raise
+  stats["topics"] = {t: i.msgtype for t, i in infos.items()}
+  stats["storage"] = bag.kind
+  return _events(bag, infos, cloud_topic, stats)
+
+
+def _events(bag: Bag, infos: dict[str, TopicInfo], cloud_topic: str, stats: dict) -> Iterator[BagEvent]:
+  errors = _serde_errors()
+  try:
+    for topic, _, raw in bag.messages(list(infos)):
+      info = infos[topic]
       try:
-        msg = store.deserialize_cdr(raw, conn.msgtype)
-        if conn.topic == cloud_topic:
-          yield BagEvent("cloud", stamp_to_s(msg.header.stamp), points=pointcloud2_to_xyz(msg),
-                         frame_id=msg.header.frame_id)
+        if topic == cloud_topic:
+          yield decode_cloud(raw, info.msgtype, info.encoding)
         else:
-          t, pos, quat = odometry_to_pose(msg)
-          yield BagEvent("odom", t, pos=pos, quat=quat, frame_id=msg.header.frame_id)
-      except (ValueError, KeyError, AssertionError, IndexError) as e:
+          yield decode_pose(raw, info.msgtype, info.encoding)
+      except errors as e:
         stats["bad_messages"] += 1
-        stats["last_error"] = f"{conn.topic}: {e}"
+        stats["bad_message"] = f"{topic}: {type(e).__name__}: {e}"[:300]
   finally:
-    reader.close()
+    bag.close()
+
+
+def _to_ros1(msg, store):
+  """A ROS 2 message object rebuilt with the ROS 1 type store's classes (``std_msgs/Header`` gains seq = 0)."""
+  if not dataclasses.is_dataclass(msg):
+    if isinstance(msg, list):
+      return [_to_ros1(m, store) for m in msg]
+    return msg
+  cls = store.types[msg.__msgtype__]
+  kw = {f.name: _to_ros1(getattr(msg, f.name), store) for f in dataclasses.fields(msg) if f.name != "__msgtype__"}
+  if msg.__msgtype__ == "std_msgs/msg/Header":
+    kw["seq"] = 0
+  return cls(**kw)
 
 
 class BagWriter:
-  """Writes PointCloud2 and Odometry messages to a new ROS 2 bag (sqlite3, version 8)."""
+  """Writes messages to a new bag: ROS 2 (storage 'sqlite3', version 8, or 'mcap') or ROS 1 ('ros1', a
+  ``.bag`` file). Messages are given as ROS 2 objects (:func:`xyz_to_pointcloud2`, :func:`pose_to_odometry`)
+  or, for :data:`omnistair.io.livox.MSGTYPE`, as CDR bytes (:func:`omnistair.io.livox.encode_cdr`)."""
 
-  def __init__(self, path: str | Path, topics: dict[str, str]):
-    from rosbags.rosbag2 import Writer
+  def __init__(self, path: str | Path, topics: dict[str, str], storage: str = "sqlite3"):
+    self.storage = storage
+    path = Path(path)
+    if storage == "ros1":
+      from rosbags.rosbag1 import Writer as Writer1
 
-    self._writer = Writer(Path(path), version=8)
-    self._writer.open()
-    self._conns = {topic: self._writer.add_connection(topic, msgtype, typestore=typestore())
+      self._writer = Writer1(path)
+      self._writer.open()
+      store = typestore("ros1")
+    elif storage in ("sqlite3", "mcap"):
+      from rosbags.rosbag2 import StoragePlugin, Writer
+
+      plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+      self._writer = Writer(path, version=8, storage_plugin=plugin)
+      self._writer.open()
+      store = typestore()
+    else:
+      raise ValueError(f"storage must be 'sqlite3', 'mcap' or 'ros1', got {storage!r}")
+    self._conns = {topic: self._writer.add_connection(topic, msgtype, typestore=store)
                    for topic, msgtype in topics.items()}
 
   def write(self, topic: str, msg, t: float) -> None:
+    """Write ``msg`` (a ROS 2 message object, or CDR bytes) on ``topic`` with receive time ``t`` (s)."""
     conn = self._conns[topic]
-    self._writer.write(conn, int(round(t * 1e9)), typestore().serialize_cdr(msg, conn.msgtype))
+    if self.storage == "ros1":
+      store1 = typestore("ros1")
+      if isinstance(msg, (bytes, bytearray, memoryview)):
+        msg = typestore().deserialize_cdr(bytes(msg), conn.msgtype)
+      data = store1.serialize_ros1(_to_ros1(msg, store1), conn.msgtype)
+    elif isinstance(msg, (bytes, bytearray, memoryview)):
+      data = bytes(msg)
+    else:
+      data = typestore().serialize_cdr(msg, conn.msgtype)
+    self._writer.write(conn, int(round(t * 1e9)), data)
 
   def close(self) -> None:
     self._writer.close()
