@@ -66,13 +66,60 @@ def make_runner(env: ManagerBasedRlEnv, task: str, log_dir: str | None, device: 
   return cls(wrapped, asdict(agent), log_dir, device), agent
 
 
-def load_policy(runner, checkpoint: str, task: str, device: str, what: str = "--checkpoint") -> None:
-  """``runner.load(checkpoint)``; a checkpoint whose networks do not fit ``task`` is an InputFileError."""
+def load_policy(runner, checkpoint: str, task: str, device: str, what: str = "--checkpoint"):
+  """``runner.load(checkpoint)``, returning the checkpoint's ``infos``; a checkpoint whose networks do
+  not fit ``task`` is an InputFileError."""
   try:
-    runner.load(checkpoint, map_location=device)
+    return runner.load(checkpoint, map_location=device)
   except (RuntimeError, KeyError, ValueError) as e:
     first = " ".join(str(e).split())[:300]
     raise InputFileError(f"{what} {checkpoint}: does not fit task {task} ({type(e).__name__}: {first})") from e
+
+
+def terrain_state(terrain) -> dict[str, torch.Tensor]:
+  """The per-env curriculum state (level and type of every env), saved in each checkpoint's ``infos``."""
+  return {"terrain_levels": terrain.terrain_levels.detach().cpu().clone(),
+          "terrain_types": terrain.terrain_types.detach().cpu().clone()}
+
+
+def restore_terrain_levels(terrain, levels: torch.Tensor, types: torch.Tensor) -> None:
+  """Put the envs back on saved curriculum levels (their origins follow); levels beyond the grid are clipped.
+
+  With as many envs as were saved, each env gets its saved level and type. Otherwise each env keeps
+  its type (terrain column) and takes the saved levels of that column in turn, so that every column
+  keeps its distribution of levels (a column nobody was saved on keeps its levels).
+  """
+  dev = terrain.terrain_levels.device
+  rows, cols = terrain.terrain_origins.shape[:2]
+  levels = levels.to(dev).long().clamp(0, rows - 1)
+  types = types.to(dev).long()
+  if levels.shape == terrain.terrain_levels.shape and bool(((types >= 0) & (types < cols)).all()):
+    terrain.terrain_levels[:] = levels
+    terrain.terrain_types[:] = types
+  else:
+    for t in terrain.terrain_types.unique():
+      dst = (terrain.terrain_types == t).nonzero().squeeze(-1)
+      src = levels[types == t]
+      if src.numel():
+        terrain.terrain_levels[dst] = src[torch.arange(dst.numel(), device=dev) % src.numel()]
+  terrain.env_origins[:] = terrain.terrain_origins[terrain.terrain_levels, terrain.terrain_types]
+
+
+def resume_training(runner, env: ManagerBasedRlEnv, checkpoint: str, task: str, device: str) -> None:
+  """Continue training from ``checkpoint``: networks with their observation normalizers, Adam's state and
+  learning rate (rsl_rl's load), the next iteration number (a checkpoint's ``iter`` is its last finished
+  iteration), and the terrain levels saved with it (``terrain_state``), onto which all envs are reset.
+
+  mjlab's load restores the env's step counter too; the reset runs at counter 0, as the env's first
+  reset did, so that the terrain curriculum moves no level for robots not yet at their new origins.
+  """
+  infos = load_policy(runner, checkpoint, task, device, "--resume")
+  runner.current_learning_iteration += 1
+  if isinstance(infos, dict) and "terrain_levels" in infos and "terrain_types" in infos:
+    restore_terrain_levels(env.scene.terrain, infos["terrain_levels"], infos["terrain_types"])
+    counter, env.common_step_counter = env.common_step_counter, 0
+    env.reset()
+    env.common_step_counter = counter
 
 
 class _TimeUp(Exception):
@@ -109,12 +156,14 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   if num_steps_per_env is not None:
     overrides["num_steps_per_env"] = num_steps_per_env
   runner, agent = make_runner(env, task, str(out), device, overrides)
+  terrain = env.scene.terrain
   if resume:
-    load_policy(runner, resume, task, device, "--resume")
+    resume_training(runner, env, resume, task, device)
+  save = runner.save
+  runner.save = lambda path, infos=None: save(path, {**(infos or {}), **terrain_state(terrain)})
   # Training curve: mean terrain level of all envs after each iteration (Fig. 5 (b)), and the mean
   # return and length of the last 100 finished episodes (NaN before the first one ends).
   curve: list[tuple[int, float, float, float]] = []
-  terrain = env.scene.terrain
   log_fn = runner.logger.log
   t0 = time.time()
   steps_per_it = num_envs * agent.num_steps_per_env
