@@ -133,9 +133,10 @@ class SqliteStorage:
     stack, got, failed = [(a, b)], False, False
     while stack:
       lo, hi = stack.pop()
-      try:
-        rows = self._con.execute("SELECT id, topic_id, timestamp FROM messages WHERE id >= ? AND id < ?",
-                                 (lo, hi)).fetchall()
+      try:  # one row by key: a range scan steps onto the next page to see where it ends
+        rows = self._con.execute("SELECT id, topic_id, timestamp FROM messages WHERE id = ?", (lo,)).fetchall() \
+          if hi - lo == 1 else self._con.execute("SELECT id, topic_id, timestamp FROM messages WHERE id >= ? AND "
+                                                 "id < ?", (lo, hi)).fetchall()
       except sqlite3.DatabaseError as e:
         failed = True
         if hi - lo <= 1:
@@ -400,12 +401,9 @@ class McapStorage:
 
 
 # ----------------------------------------------------------------------------------------------- ROS 1
-def _ros1_header(buf, pos: int, end: int) -> tuple[dict[str, bytes], int]:
-  """(fields, end of the header) of the ROS 1 record header at pos."""
-  n = _U32.unpack_from(buf, pos)[0]
-  if n > 1 << 20 or pos + 4 + n > end:
-    raise ValueError(f"record header of {n} bytes runs past the data")
-  fields, p, stop = {}, pos + 4, pos + 4 + n
+def _ros1_fields(buf, p: int, stop: int) -> dict[str, bytes]:
+  """The ``name=value`` fields (each after its uint32 length) of buf[p:stop]."""
+  fields = {}
   while p < stop:
     k = _U32.unpack_from(buf, p)[0]
     if p + 4 + k > stop:
@@ -415,7 +413,15 @@ def _ros1_header(buf, pos: int, end: int) -> tuple[dict[str, bytes], int]:
       raise ValueError("header field without '='")
     fields[name.decode()] = value
     p += 4 + k
-  return fields, stop
+  return fields
+
+
+def _ros1_header(buf, pos: int, end: int) -> tuple[dict[str, bytes], int]:
+  """(fields, end of the header) of the ROS 1 record header at pos (a uint32 length, then the fields)."""
+  n = _U32.unpack_from(buf, pos)[0]
+  if n > 1 << 20 or pos + 4 + n > end:
+    raise ValueError(f"record header of {n} bytes runs past the data")
+  return _ros1_fields(buf, pos + 4, pos + 4 + n), pos + 4 + n
 
 
 class Ros1Storage:
@@ -461,7 +467,7 @@ class Ros1Storage:
   def _one(self, op: int, fields: dict, buf, a: int, b: int, meta: bool, out: list) -> None:
     if op == 0x07:
       cid = _U32.unpack(fields["conn"])[0]
-      info, _ = _ros1_header(buf, a, b)  # the data of a connection record is a header too
+      info = _ros1_fields(buf, a, b)  # the data of a connection record is header fields too
       self.conns.setdefault(cid, (fields["topic"].decode(), info["type"].decode(),
                                   info.get("message_definition", b"").decode(errors="replace")))
     elif op == 0x02:
