@@ -75,6 +75,12 @@ class ReplayCfg:
   """Most clouds waiting for a later odometry stamp (10: 1 s of a 10 Hz lidar)."""
   cloud_time_offset: float = 0.0
   """Added to every cloud stamp (s), for a lidar clock offset from the odometry's."""
+  deskew: bool = True
+  """Clouds with per-point times (Livox CustomMsg, ``BagEvent.point_dt``) in the sensor frame are deskewed:
+  each point is placed with the base pose interpolated at its own time (in ``deskew_bins`` time bins), and
+  the cloud waits for odometry up to its last point's time."""
+  deskew_bins: int = 10
+  """Time bins of a deskewed cloud (10: 10 ms each for a 100 ms Mid-360 frame)."""
   cloud_frame_ids: tuple[str, ...] = ()
   """The cloud ``header.frame_id`` values the extrinsic is for ('sensor'); a cloud in another frame is
   warned about once (InputWarning). Empty: not checked. With 'odom' the odometry's frame is expected."""
@@ -100,6 +106,8 @@ class ReplayStats:
   clouds_without_pose: int = 0
   bad_poses: int = 0
   """Odometry messages dropped: non-finite position or quaternion, or a quaternion of norm < 1e-6."""
+  deskewed: int = 0
+  """Clouds placed point by point with the pose at each point's time."""
   clouds_queue_full: int = 0
   """Clouds matched before an odometry stamp at or after them arrived (more than max_pending_clouds waited)."""
   fuse_ms: list = field(default_factory=list)
@@ -122,6 +130,49 @@ def clean_pose(pos, quat) -> tuple[np.ndarray, np.ndarray] | None:
     return None
   n = float(np.linalg.norm(q))
   return (p, q / n) if n > 1e-6 else None
+
+
+def poses_at(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """Positions [K, 3] (linear) and unit quaternions [K, 4] (slerp, the short way) at times ``at`` [K] of a
+  trajectory sampled at increasing times ``t`` [M] (pos [M, 3], unit quat [M, 4] wxyz); held at the ends."""
+  t, pos, quat, at = (np.asarray(a, np.float64) for a in (t, pos, quat, at))
+  if len(t) == 1:
+    return np.repeat(pos, len(at), 0), np.repeat(quat, len(at), 0)
+  k = np.clip(np.searchsorted(t, at, side="right"), 1, len(t) - 1)
+  u = np.clip((at - t[k - 1]) / np.maximum(t[k] - t[k - 1], 1e-12), 0.0, 1.0)[:, None]
+  q0, q1 = quat[k - 1], quat[k]
+  d = np.sum(q0 * q1, axis=1, keepdims=True)
+  q1, d = np.where(d < 0, -q1, q1), np.abs(d)
+  th = np.arccos(np.clip(d, -1.0, 1.0))
+  s = np.sin(th)
+  near = s < 1e-6  # (nearly) the same orientation: normalized lerp
+  w0 = np.where(near, 1 - u, np.sin((1 - u) * th) / np.where(near, 1.0, s))
+  w1 = np.where(near, u, np.sin(u * th) / np.where(near, 1.0, s))
+  q = w0 * q0 + w1 * q1
+  return pos[k - 1] + u * (pos[k] - pos[k - 1]), q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def deskew(points: np.ndarray, times: np.ndarray, poses: list, p_bs: np.ndarray, r_bs: np.ndarray,
+           bins: int = 10) -> np.ndarray:
+  """Sensor-frame points [N, 3] measured at ``times`` [N] (s) in the odometry frame, each with the base pose
+  interpolated at its time bin (``bins`` equal bins over the cloud's time span), float64 [N, 3]."""
+  t0, t1 = float(times.min()), float(times.max())
+  centers = t0 + (np.arange(bins) + 0.5) * (t1 - t0) / bins if t1 > t0 else np.full(1, t0)
+  b = np.clip(((times - t0) / max(t1 - t0, 1e-12) * len(centers)).astype(np.int64), 0, len(centers) - 1)
+  pos, quat = poses_at(np.array([p[0] for p in poses]), np.array([p[1] for p in poses]),
+                       np.array([p[2] for p in poses]), centers)
+  r_wb = quat_to_mat(quat)  # [K, 3, 3]
+  rot = r_wb @ r_bs  # sensor axes in the odometry frame per bin
+  origin = pos + r_wb @ p_bs  # [K, 3]
+  pts = np.asarray(points, np.float64)
+  edges = np.searchsorted(b, np.arange(len(centers) + 1))
+  if edges[-1] == len(b) and np.all(b[1:] >= b[:-1]):  # points in time order (a Livox frame): a product per bin
+    out = np.empty_like(pts)
+    for j in range(len(centers)):
+      a, z = edges[j], edges[j + 1]
+      out[a:z] = pts[a:z] @ rot[j].T + origin[j]
+    return out
+  return np.einsum("nij,nj->ni", rot[b], pts) + origin[b]
 
 
 def _span(r: list, t: float) -> None:
@@ -159,11 +210,26 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
     _, pos, quat = poses[k]
     r_wb = quat_to_mat(quat)
     s_pos, s_mat = pos + r_wb @ p_bs, r_wb @ r_bs  # the sensor origin also serves the range check
-    pts = sensor_to_odom(cloud.points, s_pos, s_mat) if cfg.cloud_frame == "sensor" else cloud.points
+    if cfg.cloud_frame == "odom":
+      pts = cloud.points
+    elif _deskews(cloud):
+      pts = deskew(cloud.points, cloud.t + cloud.point_dt, poses, p_bs, r_bs, cfg.deskew_bins)
+      stats.deskewed += 1
+    else:
+      pts = sensor_to_odom(cloud.points, s_pos, s_mat)
     t0 = time.perf_counter()
     m.fuse(pts, s_pos, pos, cloud.t)
     stats.fuse_ms.append((time.perf_counter() - t0) * 1e3)
     stats.fused += 1
+
+  def _deskews(cloud) -> bool:
+    dt = getattr(cloud, "point_dt", None)
+    return (cfg.deskew and cfg.cloud_frame == "sensor" and dt is not None and len(dt) == len(cloud.points)
+            and len(dt) > 0 and bool(np.all(np.isfinite(dt))) and float(dt.max()) > float(dt.min()))
+
+  def t_last(cloud) -> float:
+    """The time of the cloud's last point (its stamp unless it is deskewed)."""
+    return cloud.t + float(cloud.point_dt.max()) if _deskews(cloud) else cloud.t
 
   def check_frame_id(cloud) -> None:
     fid = cloud.frame_id
@@ -202,8 +268,8 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
         continue
       _span(stats.odom_t, ev.t)
       poses.append((ev.t, *pose))
-      del poses[:-20]
-    while pending and poses and poses[-1][0] >= pending[0].t:
+      del poses[:-64]  # enough to span a deskewed cloud at 200 Hz odometry
+    while pending and poses and poses[-1][0] >= t_last(pending[0]):
       fuse(pending.pop(0))
     if ev.kind == "odom" and ev.t >= next_extract - 1e-6:
       next_extract = ev.t + period

@@ -17,19 +17,6 @@ CLOUD_TOPIC = "/livox/lidar"
 ODOM_TOPIC = "/dlio/odom_node/odom"
 
 
-def interpolate_poses(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-  """Positions (linear) and quaternions (slerp) of a trajectory at the times ``at`` within its span."""
-  from omnistair.deploy.odometry import slerp
-
-  k = np.clip(np.searchsorted(t, at, side="right"), 1, len(t) - 1) if len(t) > 1 else np.zeros(len(at), int)
-  if len(t) == 1:
-    return np.repeat(pos, len(at), 0), np.repeat(quat, len(at), 0)
-  u = np.clip((at - t[k - 1]) / np.maximum(t[k] - t[k - 1], 1e-12), 0.0, 1.0)
-  p = pos[k - 1] + u[:, None] * (pos[k] - pos[k - 1])
-  q = np.array([slerp(quat[a - 1], quat[a], float(w)) for a, w in zip(k, u)])
-  return p, q
-
-
 def convert(clouds: tuple[Path, ...], out: Path, poses: Path | None = None, stamps: Path | None = None,
             rate: float = 10.0, start: float = 0.0,
             pose: tuple[float, float, float, float, float, float, float] | None = None, repeat: int = 1,
@@ -69,6 +56,7 @@ def convert(clouds: tuple[Path, ...], out: Path, poses: Path | None = None, stam
   from omnistair.io import livox
   from omnistair.io.pointfiles import point_files, read_points, read_tum
   from omnistair.io.ros2 import BagWriter, pose_to_odometry, xyz_to_pointcloud2
+  from omnistair.replay import poses_at
 
   if out.exists():
     raise UsageError(f"--out {out} exists; choose a new folder")
@@ -109,7 +97,7 @@ def convert(clouds: tuple[Path, ...], out: Path, poses: Path | None = None, stam
     t_odom = np.arange(pt[0], pt[-1] + 1e-9, 1.0 / odom_rate)
   else:
     t_odom = pt
-  o_pos, o_quat = interpolate_poses(pt, pp, pq, t_odom)
+  o_pos, o_quat = poses_at(pt, pp, pq, t_odom)
   fid = frame_id or ("mid360" if points_frame == "sensor" else "odom")
   msgtype = "sensor_msgs/msg/PointCloud2" if cloud_type == "pointcloud2" else livox.MSGTYPE
   events = [(float(t), 1, k) for k, t in enumerate(t_odom)] + [(float(t), 0, k) for k, t in enumerate(ts)]

@@ -143,6 +143,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   doc = {"bag": str(bag), "storage": bag_stats.get("storage"), "topics": bag_stats.get("topics"),
          "frames": len(frames), "clouds": stats.clouds, "clouds_fused": stats.fused,
          "clouds_without_pose": stats.clouds_without_pose, "clouds_queue_full": stats.clouds_queue_full,
+         "clouds_deskewed": stats.deskewed,
          "odometry": stats.odometry, "bad_poses": stats.bad_poses,
          "bad_messages": bag_stats.get("bad_messages", 0), "storage_errors": bag_stats.get("storage_errors", 0),
          "coverage_mean": float(cov.mean()) if cov.size else 0.0,
@@ -180,7 +181,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
 
 def write_figures(out: Path, frames: list, stats, model_path: Path | None, n_maps: int = 4) -> None:
   """maps.png (raw map, and the reconstruction when there is one, of ``n_maps`` frames spread over the run,
-  taken among the frames with measured cells) and timeline.png (coverage, extraction / EGAU / fusion time)."""
+  taken among the frames with measured cells) and timeline.png (coverage, extraction and EGAU time per frame)."""
   from omnistair import viz
   from omnistair.machine import machine_info, machine_label
 

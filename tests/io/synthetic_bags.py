@@ -34,10 +34,12 @@ def floor_points_sensor(n: int = 3000, seed: int = 0, half: float = 1.4) -> np.n
 
 def write_bag(path: Path, storage: str = "sqlite3", cloud_type: str = "pc2", seconds: float = 1.0,
               odom_hz: float = 50.0, cloud_hz: float = 10.0, cloud_start: float = 0.3, cloud_offset: float = 0.0,
-              odom_poses=None, points: int = 3000, cloud_frame: str = "mid360", cloud_points=None) -> Path:
+              odom_poses=None, points: int = 3000, cloud_frame: str = "mid360", cloud_points=None,
+              livox_span: float = 0.0) -> Path:
   """A bag of ``seconds`` of odometry (from t = 0) and clouds (from ``cloud_start``, stamped
   ``cloud_offset`` s off the odometry clock); ``odom_poses(k, t) -> (pos, quat)`` overrides the pose of
-  odometry message k; ``cloud_points(k) -> [N, 3]`` the points of cloud k. Returns the bag's path."""
+  odometry message k; ``cloud_points(k) -> [N, 3]`` the points of cloud k; Livox points' offset_time spans
+  ``livox_span`` s (0: all measured at the stamp). Returns the bag's path."""
   topics = {CLOUD: "sensor_msgs/msg/PointCloud2" if cloud_type == "pc2" else livox.MSGTYPE,
             ODOM: "nav_msgs/msg/Odometry"}
   pts = floor_points_sensor(points)
@@ -55,7 +57,7 @@ def write_bag(path: Path, storage: str = "sqlite3", cloud_type: str = "pc2", sec
       if cloud_type == "pc2":
         msg = xyz_to_pointcloud2(cloud, stamp, cloud_frame)
       else:
-        offsets = np.linspace(0, 0.1e9, len(cloud)).astype(np.uint32)
+        offsets = np.linspace(0, livox_span * 1e9, len(cloud)).astype(np.uint32)
         msg = livox.encode_cdr(stamp, cloud_frame, cloud, offsets)
       bag.write(CLOUD, msg, t)
   return path
