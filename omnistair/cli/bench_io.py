@@ -31,7 +31,8 @@ def _summary(ms: np.ndarray, prefix: str) -> dict[str, float]:
 def decode(points: int = 20_000, repeats: int = 200, generic_repeats: int = 5, seed: int = 0,
            json_out: JsonFlag = False) -> int:
   """Decoding time of one cloud message, one thread: a Livox CustomMsg (numpy, from its CDR bytes, and
-  rosbags' generic deserializer) and a PointCloud2 of the same points.
+  rosbags' generic deserializer) and a PointCloud2 of the same points; and the replay's deskew of the
+  decoded CustomMsg (points in time order over 100 ms, 100 Hz odometry of a walking base).
 
   Args:
     points: points in the message (a Mid-360 frame at 10 Hz holds about 20,000).
@@ -62,6 +63,13 @@ def decode(points: int = 20_000, repeats: int = 200, generic_repeats: int = 5, s
                      "custom_msg_generic")
   result |= _summary(_times_ms(lambda: decode_cloud(pc2, "sensor_msgs/msg/PointCloud2"), repeats), "pointcloud2")
   result["speedup_median"] = result["custom_msg_generic_ms_median"] / result["custom_msg_numpy_ms_median"]
+  from omnistair.replay import deskew
+
+  p_bs, r_bs = np.array([0.0, 0.0, 0.47]), np.diag([1.0, -1.0, -1.0])  # a mount like the G1's (upside down)
+  q = np.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])
+  poses = [(1.7e9 - 0.05 + 0.01 * k, np.array([0.01 * k, 0.0, 0.78]), q) for k in range(20)]
+  times = 1.7e9 + got.point_dt
+  result |= _summary(_times_ms(lambda: deskew(got.points, times, poses, p_bs, r_bs), repeats), "deskew")
   result["machine"] = machine_info(1)
   label = machine_label(result["machine"])
   title = "bench decode (one cloud message -> points, one thread)"
