@@ -236,8 +236,8 @@ class McapStorage:
 
   kind = "ros2-mcap"
 
-  def __init__(self, path: Path, stats: dict):
-    self.path, self.stats = path, stats
+  def __init__(self, path: Path, stats: dict, message_compression: bool = False):
+    self.path, self.stats, self._zstd = path, stats, message_compression
     self._file = path.open("rb")
     try:
       self._mm = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
@@ -390,8 +390,15 @@ class McapStorage:
   def messages(self, topics) -> Iterator[tuple[str, int, bytes]]:
     want = {cid for cid, (topic, _, _) in self.channels.items() if topic in set(topics)}
     for t, cid, data in self._walk(meta=False):
-      if cid in want:
-        yield self.channels[cid][0], t, data
+      if cid not in want:
+        continue
+      if self._zstd:  # the bag's metadata.yaml says: zstd per message
+        try:
+          data = _decompress(data, "zstd")
+        except _DECODE_ERRORS as e:
+          _error(self.stats, f"{self.path.name} message at {t} ns", e)
+          continue
+      yield self.channels[cid][0], t, data
 
   def close(self) -> None:
     mm = getattr(self, "_mm", None)
@@ -608,7 +615,7 @@ def _open_file(path: Path, stats: dict, message_compression: bool = False):
   if head.startswith(SQLITE_MAGIC):
     return SqliteStorage(path, stats, message_compression)
   if head.startswith(MCAP_MAGIC):
-    return McapStorage(path, stats)
+    return McapStorage(path, stats, message_compression)
   if head.startswith(ROS1_MAGIC[:9]):
     if not head.startswith(ROS1_MAGIC[:12]):
       raise BagError(f"{path}: a ROS 1 bag of format {head[9:12].decode(errors='replace')}; only 2.0 is read")

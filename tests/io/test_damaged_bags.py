@@ -204,3 +204,38 @@ def test_bare_storage_files_are_bags_too(tmp_path, capsys):
   shutil.copy(db, named)
   rc, doc, err = replay_json(named, capsys)
   assert rc == 0 and doc["storage"] == "ros2-sqlite3", err
+
+
+def _recompress(src, dst, storage: str, mode: str):
+  """A copy of the bag src written by rosbags with compression ``mode``."""
+  from omnistair.io.ros2 import typestore
+
+  with open_storage(src) as bag:
+    topics = {t: i.msgtype for t, i in bag.topics.items()}
+    msgs = list(bag.messages(list(topics)))
+  if storage == "ros1":
+    from rosbags.rosbag1 import Writer
+
+    w = Writer(dst)
+    w.set_compression(getattr(Writer.CompressionFormat, mode))
+    store = typestore("ros1")
+  else:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    w = Writer(dst, version=8, storage_plugin=getattr(StoragePlugin, storage.upper()))
+    w.set_compression(getattr(CompressionMode, mode), CompressionFormat.ZSTD)
+    store = typestore()
+  with w:
+    conns = {t: w.add_connection(t, m, typestore=store) for t, m in topics.items()}
+    for topic, t, raw in msgs:
+      w.write(conns[topic], t, raw)
+  return msgs
+
+
+@pytest.mark.parametrize("storage,mode", [("sqlite3", "MESSAGE"), ("sqlite3", "FILE"), ("mcap", "STORAGE"),
+                                          ("mcap", "MESSAGE"), ("ros1", "BZ2"), ("ros1", "LZ4")])
+def test_compressed_bags_read_alike(tmp_path, storage, mode):
+  src = make(tmp_path, "ros1" if storage == "ros1" else storage, "src")
+  dst = tmp_path / ("dst.bag" if storage == "ros1" else "dst")
+  want = _recompress(src, dst, storage, mode)
+  assert messages(dst) == want and len(want) == 57
