@@ -174,9 +174,18 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   if json_out:
     print_json(doc, indent=2)
   else:
-    for k, v in doc.items():
-      print(f"  {k:<22} {v:.4g}" if isinstance(v, float) else f"  {k:<22} {v}")
+    _print_flat(doc)
   return 0
+
+
+def _print_flat(doc: dict, prefix: str = "") -> None:
+  """One ``key value`` line per entry, nested dicts as dotted keys."""
+  for k, v in doc.items():
+    key = f"{prefix}{k}"
+    if isinstance(v, dict) and v and key not in ("topics",):
+      _print_flat(v, key + ".")
+    else:
+      print(f"  {key:<26} {v:.4g}" if isinstance(v, float) else f"  {key:<26} {v}")
 
 
 def write_figures(out: Path, frames: list, stats, model_path: Path | None, n_maps: int = 4) -> None:
