@@ -47,3 +47,26 @@ def test_exported_policy_configures_the_runtime(exported_policy):
   assert out.targets.shape == (29,) and np.isfinite(out.targets).all()
   # mjlab's base metadata stays beside ours
   assert json.loads(meta["map_history"]) == 5 and len(meta["joint_names"].split(",")) == 29
+
+
+def test_deploy_commands_run_the_exported_policy(exported_policy):
+  """deploy sim, deploy eval and bench deploy on a policy from a one-iteration CPU run (it falls; the
+  harness runs)."""
+  import subprocess
+  import sys
+
+  _, path = exported_policy
+
+  def cli(*args):
+    r = subprocess.run([sys.executable, "-m", "omnistair.cli.main", *args, "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+  sim = cli("deploy", "sim", "--policy", path, "--seconds", "2")
+  assert sim["task"] == "Omnistair-Stairs-Unitree-G1" and sim["policy_ticks"] > 0
+  assert [t["to"] for t in sim["transitions"]][:4] == ["damping", "ramp", "hold", "policy"]
+  ev = cli("deploy", "eval", "--policy", path, "--maps", "egau", "--heights", "0.15", "--duration-s", "1",
+           "--settle-s", "0.2")
+  assert ev["summary"]["egau"]["cases"] == 6
+  b = cli("bench", "deploy", "--policy", path, "--minutes", "0.02")
+  assert b["models"]["int8"]["policy_ticks"] > 0 and b["machine"]["vector_isa"]
