@@ -5,7 +5,7 @@ tick after not touching it at the previous one. It is hazardous when the foot to
 (a contact normal with |n_z| < ``riser_normal_z``, i.e. steeper than 60 deg) during the swing that
 ended with it or at the touchdown (riser collision), or when more than ``unsupported_limit`` of the
 sole's 7 x 3 sample points have no terrain within ``support_tol`` below them (edge landing). The
-thresholds are those of :class:`omnistair.tasks.safety.SoleCfg` (a slow test checks they agree).
+thresholds are :class:`SoleRule`, which `loco eval` uses too (``tasks.safety.SoleCfg`` is this class).
 """
 
 from __future__ import annotations
@@ -24,15 +24,19 @@ FOOT_SITES = ("left_foot", "right_foot")
 
 @dataclass(frozen=True)
 class SoleRule:
-  """The G1 sole around the ``*_foot`` site and the hazard thresholds (values of tasks.safety.SoleCfg)."""
+  """The G1 sole as a rectangle around the ``*_foot`` site (from the foot capsules of g1.xml) and
+  the hazard thresholds: one definition for `loco eval` (torch) and `deploy eval` (numpy)."""
 
   half_length: float = 0.10
   half_width: float = 0.035
   nx: int = 7
   ny: int = 3
   support_tol: float = 0.02
+  """A sole point is supported when terrain lies within this distance (m) below it."""
   unsupported_limit: float = 0.5
+  """Edge landing: more than this fraction of the sole is unsupported."""
   riser_normal_z: float = 0.5
+  """Riser collision: a foot-terrain contact normal with |n_z| below this (face steeper than 60 deg)."""
 
 
 def sole_points(site_pos: np.ndarray, site_yaw: float, rule: SoleRule) -> np.ndarray:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
+from omnistair.sim.footsteps import SoleRule
 from omnistair.tasks.heightfield import HeightField
 
 
@@ -274,20 +275,8 @@ class UnsafeSteppingPenalty:
 # Hazard detection for the safe stepping rate (Sec. IV-B-1).
 
 
-@dataclass
-class SoleCfg:
-  """The G1 sole as a rectangle around the ``*_foot`` site (from the foot capsules of g1.xml)."""
-
-  half_length: float = 0.10
-  half_width: float = 0.035
-  nx: int = 7
-  ny: int = 3
-  support_tol: float = 0.02
-  """A sole point is supported when terrain lies within this distance (m) below it."""
-  unsupported_limit: float = 0.5
-  """Edge landing: more than this fraction of the sole is unsupported."""
-  riser_normal_z: float = 0.5
-  """Riser collision: a foot-terrain contact normal with |n_z| below this (face steeper than 60 deg)."""
+SoleCfg = SoleRule
+"""The sole and hazard thresholds of the safe stepping rate (one definition, in sim.footsteps)."""
 
 
 def sole_points(site_pos: torch.Tensor, site_yaw: torch.Tensor, cfg: SoleCfg) -> torch.Tensor:

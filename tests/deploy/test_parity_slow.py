@@ -142,11 +142,3 @@ def test_deploy_physics_is_the_tasks(env, exported_policy):
   for b in range(1, m1.nbody):
     assert masses0[m1.body(b).name] == m1.body_mass[b]
 
-
-def test_footstep_rule_is_loco_evals():
-  import dataclasses
-
-  from omnistair.sim.footsteps import SoleRule
-  from omnistair.tasks.safety import SoleCfg
-
-  assert dataclasses.asdict(SoleRule()) == dataclasses.asdict(SoleCfg())
