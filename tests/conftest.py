@@ -16,8 +16,8 @@ def synthetic_data(tmp_path_factory):
 
 def _train_and_export(data, out, add_cell_inputs=None, **train_kw):
   """(checkpoint, ONNX file) in ``out`` of a network trained 2 steps (BN statistics away from init) on the
-  dataset ``data``; ``add_cell_inputs(frames)`` may first add per-cell arrays to every shard of ``data``
-  (rewritten in place)."""
+  dataset ``data`` (``train_kw``: further TrainConfig fields, e.g. ``net``); ``add_cell_inputs(frames)`` may
+  first add per-cell arrays to every shard of ``data`` (rewritten in place)."""
   from omnistair.recon.dataset import read_shard, write_shard
   from omnistair.recon.export import export_onnx
   from omnistair.recon.train import TrainConfig, train

@@ -15,13 +15,24 @@ from pathlib import Path
 
 import numpy as np
 
+from omnistair.errors import UsageError
 from omnistair.perception.metrics import TABLE2_SCALE, in_table2_units
 from omnistair.recon.compare import paired_bootstrap
 from omnistair.recon.dataset import dataset_dirs
 from omnistair.recon.evaluate import METRIC_KEYS, PAPER_TABLE2, checkpoint_predictor, evaluate, markdown_table
-from omnistair.recon.losses import LossConfig
-from omnistair.recon.train import ABLATION_ROWS, TrainConfig, load_checkpoint, train
+from omnistair.recon.checkpoint import load_checkpoint
+from omnistair.recon.losses import LOSS_TERMS, LossConfig
+from omnistair.recon.models import NetConfig
+from omnistair.recon.train import TrainConfig, train
 
+ABLATION_ROWS = (
+  ("Baseline", "baseline", ("h", "e")),
+  ("EGAU", "egau", ("h", "e")),
+  ("EGAU +Lr", "egau", ("h", "e", "r")),
+  ("EGAU +Lr+Ls", "egau", ("h", "e", "r", "s")),
+  ("EGAU +Lr+Ls+Lg", "egau", LOSS_TERMS),
+)
+"""The five rows of Table II: (label, model, loss terms)."""
 ROW_LABELS = tuple(r[0] for r in ABLATION_ROWS)
 """Labels of the five rows, in the paper's order."""
 BASELINE, FULL = ROW_LABELS[0], ROW_LABELS[-1]
@@ -50,9 +61,22 @@ class AblationConfig:
   """Score the trained weights ("model") or each run's weight average ("ema", needs ``ema_decay``)."""
   resume: bool = True
   progress: bool = True
+  net_kwargs: dict = field(default_factory=dict)
+  """Further :class:`~omnistair.recon.models.NetConfig` fields, the same for every row (e.g. small
+  ``encoder_channels`` in tests)."""
   train_kwargs: dict = field(default_factory=dict)
-  """Further :class:`~omnistair.recon.train.TrainConfig` fields, the same for every run (e.g. a
-  small ``width`` in tests)."""
+  """Further :class:`~omnistair.recon.train.TrainConfig` fields, the same for every run."""
+
+  def __post_init__(self):
+    bad = [r for r in self.rows if r not in ROW_LABELS]
+    if bad:
+      raise UsageError(f"unknown ablation rows {bad}; choose from {list(ROW_LABELS)}")
+    if not self.seeds:
+      raise UsageError("seeds must not be empty")
+    if self.weights not in ("model", "ema"):
+      raise UsageError(f"weights must be 'model' or 'ema', got {self.weights!r}")
+    if self.weights == "ema" and self.ema_decay is None:
+      raise UsageError("weights='ema' needs ema_decay (--ema-decay), so that runs keep a weight average")
 
 
 def row_loss(terms: tuple[str, ...], support_radius: int | None = None) -> LossConfig:
@@ -108,15 +132,6 @@ def full_vs_baseline(base: dict[str, float], full: dict[str, float]) -> dict:
 
 def run_ablation(cfg: AblationConfig) -> dict:
   """Train (or reuse) and evaluate every requested row and seed; returns the JSON report."""
-  bad = [r for r in cfg.rows if r not in ROW_LABELS]
-  if bad:
-    raise ValueError(f"unknown ablation rows {bad}; choose from {list(ROW_LABELS)}")
-  if not cfg.seeds:
-    raise ValueError("seeds must not be empty")
-  if cfg.weights not in ("model", "ema"):
-    raise ValueError(f"weights must be 'model' or 'ema', got {cfg.weights!r}")
-  if cfg.weights == "ema" and cfg.ema_decay is None:
-    raise ValueError("weights='ema' needs ema_decay (--ema-decay), so that runs keep a weight average")
   eval_data = cfg.eval_data or (dataset_dirs(cfg.data) or [cfg.data])[0]
   report = {"data": cfg.data, "eval_data": eval_data, "steps": cfg.steps, "batch_size": cfg.batch_size,
             "seeds": list(cfg.seeds), "support_radius": cfg.support_radius, "max_minutes": cfg.max_minutes,
@@ -131,7 +146,8 @@ def run_ablation(cfg: AblationConfig) -> dict:
       run = run_dir(cfg.out, model, terms, seed, cfg.support_radius)
       ck = run / "last.pt"
       if not _reusable(ck, cfg, model, terms, seed):
-        train(TrainConfig(data=cfg.data, out=str(run), model=model, loss=row_loss(terms, cfg.support_radius),
+        train(TrainConfig(data=cfg.data, out=str(run), net=NetConfig(model=model, **cfg.net_kwargs),
+                          loss=row_loss(terms, cfg.support_radius),
                           steps=cfg.steps, batch_size=cfg.batch_size, seed=seed, threads=cfg.threads,
                           max_minutes=cfg.max_minutes, ema_decay=cfg.ema_decay, resume=cfg.resume,
                           progress=cfg.progress, **cfg.train_kwargs))

@@ -8,7 +8,7 @@ back and lay several runs out on common steps, each against the first run at the
 from __future__ import annotations
 
 from omnistair.perception.metrics import TABLE2_SCALE, TABLE2_TITLES
-from omnistair.recon.train import EMA_SUFFIX, CheckpointError, read_checkpoint
+from omnistair.recon.checkpoint import EMA_SUFFIX, CheckpointError, read_checkpoint
 
 CURVE_METRICS = tuple(TABLE2_SCALE)
 

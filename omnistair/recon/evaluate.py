@@ -13,6 +13,7 @@ from typing import Callable
 
 import numpy as np
 
+from omnistair.grid import GRID
 from omnistair.perception.metrics import (TABLE2_SCALE, TABLE2_TITLES, edge_error_breakdown, in_table2_units,
                                          map_metrics, squared_error_breakdown)
 from omnistair.recon.compare import group_sums
@@ -33,8 +34,28 @@ PAPER_TABLE2 = {
 """The paper's Table II, in its units (x1e-4 m^2, x1e-2 m, x1e-3 m, x1e-2)."""
 
 
+def predict(model, raw: np.ndarray, invalid: np.ndarray, cell_inputs: dict[str, np.ndarray] | None = None,
+            batch: int = 512, device="cpu") -> tuple[np.ndarray, np.ndarray]:
+  """(height, edge probability) float32 [N, NX, NY] of a torch model in eval mode; ``cell_inputs`` (by
+  name, [N, NX, NY, ...]) go to the network, which uses those it takes (``NetConfig.runtime_inputs``)."""
+  import torch
+
+  model.eval()
+  hs, es = [], []
+  with torch.no_grad():
+    for s in range(0, len(raw), batch):
+      cells = {k: torch.from_numpy(v[s:s + batch]).to(device) for k, v in (cell_inputs or {}).items()}
+      h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device),
+                   cells)
+      hs.append(h.float().cpu().numpy())
+      es.append(torch.sigmoid(e).float().cpu().numpy())
+  if not hs:
+    return np.zeros((0,) + GRID.shape, np.float32), np.zeros((0,) + GRID.shape, np.float32)
+  return np.concatenate(hs), np.concatenate(es)
+
+
 def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
-  from omnistair.recon.train import load_checkpoint, predict
+  from omnistair.recon.checkpoint import load_checkpoint
 
   model, ck = load_checkpoint(path)
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import warnings
-from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -16,7 +15,7 @@ from omnistair.perception.local_map import CELL_ARRAYS, zero_cell_inputs
 from omnistair.perception.recon_onnx import INPUT_NAMES, ONNX_FORMAT, OUTPUT_NAMES
 from omnistair.recon.models import count_parameters
 from omnistair.recon.padding import PADDING_KEY, pad_for_cpu, save_onnx, simplify_resizes
-from omnistair.recon.train import load_checkpoint
+from omnistair.recon.checkpoint import load_checkpoint
 
 
 class ExportWrapper(nn.Module):
@@ -38,9 +37,31 @@ def _cell_input_doc(name: str) -> str:
   return f"; {name} float32 [B,28,20{''.join(f',{d}' for d in a.shape)}] (LocalMap.info: {a.holds}; {a.unmeasured})"
 
 
+def relative_paths(paths: str, root: Path | None = None) -> str:
+  """Comma-separated ``paths`` with each one under ``root`` (default: the working directory) relative
+  to it, the others as given: a file's metadata says what it was trained on without the machine's
+  directory layout."""
+  root = (root or Path.cwd()).resolve()
+  out = []
+  for p in paths.split(","):
+    q = Path(p.strip())
+    inside = q.is_absolute() and q.resolve().is_relative_to(root)
+    out.append(str(q.resolve().relative_to(root)) if inside else p.strip())
+  return ",".join(out)
+
+
+def training_metadata(ck: dict) -> dict:
+  """The training config a checkpoint records (dataset and run paths relative, :func:`relative_paths`),
+  with the steps done, training frames and wall time."""
+  tc = {"net": ck.get("net_config"), "loss": ck.get("loss_config"), **ck.get("train_config", {})}
+  for k in ("data", "out"):
+    if isinstance(tc.get(k), str):
+      tc[k] = relative_paths(tc[k])
+  return tc | {"steps_done": ck.get("step"), "train_frames": ck.get("train_frames"), "wall_s": ck.get("wall_s")}
+
+
 def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
   net = ck["net_config"]
-  tc = ck.get("train_config", {})
   return {
     "omnistair.format": ONNX_FORMAT,
     "omnistair.version": __version__,
@@ -57,10 +78,7 @@ def onnx_metadata(model: nn.Module, ck: dict) -> dict[str, str]:
     "omnistair.outputs": "height float32 [B,28,20] m; edge_prob float32 [B,28,20] (sigmoid of the edge logit)",
     "omnistair.net_config": json.dumps(net),
     "omnistair.params": str(count_parameters(model)),
-    "omnistair.training": json.dumps({k: tc.get(k) for k in ("data", "model", "steps", "batch_size", "lr", "seed")}
-                                     | {"loss_terms": list(ck.get("loss_config", {}).get("terms", [])),
-                                        "steps_done": ck.get("step"), "train_frames": ck.get("train_frames"),
-                                        "wall_s": ck.get("wall_s")}),
+    "omnistair.training": json.dumps(training_metadata(ck)),
   }
 
 

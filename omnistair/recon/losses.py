@@ -28,10 +28,13 @@ pushed to commit to a sharp edge or a flat tread it has no evidence for.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import torch
 import torch.nn.functional as F
+import tyro
 
+from omnistair.errors import UserError
 from omnistair.grid import RESOLUTION
 from omnistair.perception.metrics import EDGE_THRESHOLD, FLAT_THRESHOLD
 
@@ -40,35 +43,41 @@ LOSS_TERMS = ("h", "e", "r", "s", "g")
 
 @dataclass(frozen=True)
 class LossConfig:
-  terms: tuple[str, ...] = LOSS_TERMS
-  """Enabled terms, a subset of h, e, r, s, g."""
+  """Terms and weights of L_total (Eq. (12))."""
+
+  terms: Annotated[tuple[str, ...], tyro.conf.arg(name="losses")] = LOSS_TERMS
+  """Enabled terms, a subset of h, e, r, s, g (comma or space separated)."""
   lambda_e: float = 1.0
+  """Weight of L_e."""
   lambda_r: float = 1.0
+  """Weight of L_r."""
   lambda_s: float = 5.0
+  """Weight of L_s."""
   lambda_g: float = 5.0
+  """Weight of L_g."""
   alpha: float = 1.0
-  """Adaptive amplification of L_g on steep ground truth."""
+  """Adaptive amplification of L_g on steep ground truth (Eq. (13))."""
   height_unit: float = 0.01
   """Metres per unit of height error in L_h, L_r, L_s."""
   edge_pos_weight: float = 1.0
-  """BCE weight of the (rare) edge cells."""
+  """BCE weight of the (rare) edge cells in L_e."""
   support_radius: int | None = None
-  """Restrict L_r, L_s, L_g to cells within this many cells of a measured input cell (None: all cells,
-  as in the paper)."""
+  """Count L_r, L_s, L_g only within this many cells of a measured input cell (None: all, as the paper)."""
 
   def __post_init__(self):
-    bad = [t for t in self.terms if t not in LOSS_TERMS]
-    if bad or not self.terms:
-      raise ValueError(f"loss terms must be a non-empty subset of {','.join(LOSS_TERMS)}; got {self.terms!r}")
+    terms = tuple(t.strip() for item in self.terms for t in item.split(",") if t.strip())
+    object.__setattr__(self, "terms", terms)  # frozen: "h,e" and ("h", "e") alike, normalised once here
+    bad = [t for t in terms if t not in LOSS_TERMS]
+    if bad or not terms or len(set(terms)) != len(terms):
+      raise UserError(f"loss terms must be distinct members of {','.join(LOSS_TERMS)}; got {','.join(terms)!r}")
+    for name in ("lambda_e", "lambda_r", "lambda_s", "lambda_g", "alpha"):
+      if not getattr(self, name) >= 0.0:
+        raise UserError(f"{name} must be >= 0, got {getattr(self, name)}")
+    for name in ("height_unit", "edge_pos_weight"):
+      if not getattr(self, name) > 0.0:
+        raise UserError(f"{name} must be > 0, got {getattr(self, name)}")
     if self.support_radius is not None and self.support_radius < 0:
-      raise ValueError(f"support_radius must be >= 0 or None; got {self.support_radius}")
-
-
-def parse_terms(text: str) -> tuple[str, ...]:
-  """'h,e,r' -> ('h', 'e', 'r'), validated."""
-  terms = tuple(t.strip() for t in text.split(",") if t.strip())
-  LossConfig(terms=terms)
-  return terms
+      raise UserError(f"support_radius must be >= 0 or None; got {self.support_radius}")
 
 
 _KX = torch.tensor([[-1.0, -2.0, -1.0], [0.0, 0.0, 0.0], [1.0, 2.0, 1.0]])  # d/dx, x = first axis

@@ -30,17 +30,18 @@ height and edge heads split only after the last decoder level (a 3 x 3 conv bloc
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
+import tyro
 from torch import nn
 
-from omnistair.errors import UsageError
+from omnistair.errors import UserError
 
 from omnistair.grid import GRID
 from omnistair.perception.local_map import CELL_ARRAYS, network_cell_inputs, zero_cell_inputs
 
-MODEL_NAMES = ("egau", "baseline")
 
 
 NEAR_STEP = 0.05
@@ -63,45 +64,65 @@ def off_centre_cells(height: torch.Tensor, invalid: torch.Tensor, offset: torch.
   return far & ~invalid & beside
 
 
+MODEL_WIDTH = {"egau": 26, "baseline": 30, "egau_light": 16}
+"""Base width w of each model, whose levels are (w, 2w, 4w, 8w): 26 is the paper's EGAU (2.79 M
+parameters), 30 puts the baseline within 10 % of it, 16 is the light EGAU for one CPU core."""
+
+
+def doubling_widths(width: int) -> tuple[int, ...]:
+  """Level widths (w, 2w, 4w, 8w), full resolution first: the width doubles at each 2 x 2 pooling."""
+  return (width, 2 * width, 4 * width, 8 * width)
+
+
 @dataclass(frozen=True)
 class NetConfig:
-  """Widths of a reconstruction network; levels listed from full resolution to the bottleneck."""
+  """A reconstruction network: its model, widths (levels from full resolution to the bottleneck) and the
+  off-centre rule. A cell whose height comes from a sliver of the next tread has its returns off its
+  centre: with max_cell_offset (cells; 0.25: the returns cover at most the far half of the cell) the
+  measured cells whose return centroid (cell_offset) lies farther than that from the centre and that
+  border a hole or a step (off_centre_cells) are taken as unmeasured, or with off_centre_input
+  kept and marked in a third 0/1 input channel (the rule as a hint, not a verdict: beside the gaps of a
+  sparse map most of them are right). Such a network needs cell_offset at every call."""
 
-  model: str = "egau"
-  encoder_channels: tuple[int, ...] = (26, 52, 104, 208)
-  decoder_channels: tuple[int, ...] = (26, 52, 104, 208)
-  edge_width_ratio: float = 0.5
+  model: Literal["egau", "baseline", "egau_light"] = "egau"
+  """egau (Eq. (11), the paper's size), baseline (Song et al. 2025's late-branching U-Net) or egau_light."""
+  encoder_channels: tyro.conf.Suppress[tuple[int, ...] | None] = None
+  """Width of each level, full resolution first; None: the model's (w, 2w, 4w, 8w), :data:`MODEL_WIDTH`."""
+  decoder_channels: tyro.conf.Suppress[tuple[int, ...] | None] = None
+  """The decoder's widths; None: the encoder's."""
+  edge_width_ratio: tyro.conf.Suppress[float] = 0.5
   """EGAU only: edge-decoder width / height-decoder width at every level."""
-  height_scale: float = 0.5
+  height_scale: tyro.conf.Suppress[float] = 0.5
   """Metres per network unit for the height input and output."""
-  residual_input: bool = True
-  head_channels: int = 32
-  """Baseline only: width of the 3 x 3 conv block of each late head."""
+  residual_input: tyro.conf.Suppress[bool] = True
+  """The height output corrects the measured heights (``valid * height + height_scale * head``)."""
+  head_channels: tyro.conf.Suppress[int | None] = None
+  """Baseline only: width of each late head's 3 x 3 conv block; None: the full-resolution width (EGAU: 32)."""
   max_cell_offset: float | None = None
-  """Take a measured cell as unmeasured when the centroid of its chosen returns (``cell_offset``) lies
-  farther than this from its centre (cells; 0.25: the returns cover at most the far half of the cell)
-  and it borders a hole or a step (:func:`off_centre_cells`), so a cell whose height comes from a
-  sliver of the next tread is filled like a hole; the network then needs ``cell_offset`` at every
-  call. None: off."""
+  """Off-centre rule: a measured cell's largest return-centroid offset from its centre (cells); None: off."""
   off_centre_input: bool = False
-  """With ``max_cell_offset``: keep the off-centre cells measured and mark them in one more 0/1 input
-  channel instead, so the network itself decides whether to trust them (the rule as a hint, not a
-  verdict: beside the gaps of a sparse map most of them are right)."""
+  """Off-centre rule: mark the cells in a third input channel instead of taking them as unmeasured."""
 
   def __post_init__(self):
-    if self.model not in MODEL_NAMES:
-      raise UsageError(f"NetConfig.model must be one of {MODEL_NAMES}, got {self.model!r}")
+    if self.model not in MODEL_WIDTH:
+      raise UserError(f"model must be one of {tuple(MODEL_WIDTH)}, got {self.model!r}")
+    enc = doubling_widths(MODEL_WIDTH[self.model]) if self.encoder_channels is None else self.encoder_channels
+    defaults = {"encoder_channels": enc, "decoder_channels": enc,
+                "head_channels": enc[0] if self.model == "baseline" and enc else 32}
+    for k, default in defaults.items():  # frozen: the defaults are resolved once, here
+      v = getattr(self, k)
+      object.__setattr__(self, k, default if v is None else tuple(v) if isinstance(v, list) else v)
     for name in ("encoder_channels", "decoder_channels"):
       ch = getattr(self, name)
       if not ch or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 1 for c in ch):
-        raise UsageError(f"{name} must be positive integer widths, full resolution first; got {ch}")
+        raise UserError(f"{name} must be positive integer widths, full resolution first; got {ch}")
     if len(self.encoder_channels) != len(self.decoder_channels):
-      raise UsageError("encoder_channels and decoder_channels must have one width per level, got "
+      raise UserError("encoder_channels and decoder_channels must have one width per level, got "
                        f"{self.encoder_channels} and {self.decoder_channels}")
     if self.max_cell_offset is not None and not self.max_cell_offset > 0.0:
-      raise UsageError(f"max_cell_offset must be a positive number of cells or None, got {self.max_cell_offset}")
+      raise UserError(f"max_cell_offset must be a positive number of cells or None, got {self.max_cell_offset}")
     if self.off_centre_input and self.max_cell_offset is None:
-      raise UsageError("off_centre_input needs max_cell_offset (the rule whose cells it marks)")
+      raise UserError("off_centre_input needs max_cell_offset (the rule whose cells it marks)")
 
   @staticmethod
   def from_dict(d: dict) -> "NetConfig":
@@ -110,15 +131,12 @@ class NetConfig:
     d = dict(d)
     for key, off in RETIRED_OPTIONS.items():
       if key in d and d.pop(key) not in off:
-        raise UsageError(f"the network config sets {key!r}, an option omnistair does not have "
+        raise UserError(f"the network config sets {key!r}, an option omnistair does not have "
                          f"(the network cannot be built)")
     known = {f.name for f in fields(NetConfig)}
     unknown = sorted(set(d) - known)
     if unknown:
-      raise UsageError(f"the network config has unknown keys {unknown}")
-    for k in ("encoder_channels", "decoder_channels"):
-      if k in d:
-        d[k] = tuple(d[k])
+      raise UserError(f"the network config has unknown keys {unknown}")
     return NetConfig(**d)
 
   @property
@@ -133,36 +151,14 @@ RETIRED_OPTIONS = {"cell_inputs": ([], ()), "off_centre_beside_holes": (True,), 
 them off (a config holding another value describes a network this code cannot build)."""
 
 
-def doubling_widths(width: int) -> tuple[int, ...]:
-  """Level widths (w, 2w, 4w, 8w), full resolution first: the width doubles at each 2 x 2 pooling."""
-  return (width, 2 * width, 4 * width, 8 * width)
+def egau_config(width: int = MODEL_WIDTH["egau"], **kw) -> NetConfig:
+  """EGAU with widths (w, 2w, 4w, 8w)."""
+  return NetConfig(model="egau", encoder_channels=doubling_widths(width), **kw)
 
 
-def egau_config(width: int = 26, **kw) -> NetConfig:
-  """EGAU with encoder/decoder widths (w, 2w, 4w, 8w); w = 26 is the paper's size (~2.76 M params)."""
-  ch = doubling_widths(width)
-  return NetConfig(model="egau", encoder_channels=ch, decoder_channels=ch, **kw)
-
-
-def baseline_config(width: int = 30, **kw) -> NetConfig:
-  """Late-branching U-Net with widths (w, 2w, 4w, 8w); w = 30 matches EGAU(26) within 10 %."""
-  ch = doubling_widths(width)
-  return NetConfig(model="baseline", encoder_channels=ch, decoder_channels=ch, head_channels=width, **kw)
-
-
-def light_egau_config(width: int = 16, **kw) -> NetConfig:
-  """A lighter EGAU for CPU-core latency targets (same topology, narrower)."""
-  return egau_config(width, **kw)
-
-
-def default_config(model: str) -> NetConfig:
-  if model == "egau":
-    return egau_config()
-  if model == "baseline":
-    return baseline_config()
-  if model == "egau_light":
-    return light_egau_config()
-  raise ValueError(f"model must be one of egau, baseline, egau_light; got {model!r}")
+def baseline_config(width: int = MODEL_WIDTH["baseline"], **kw) -> NetConfig:
+  """Late-branching U-Net with widths (w, 2w, 4w, 8w) and heads of width w."""
+  return NetConfig(model="baseline", encoder_channels=doubling_widths(width), **kw)
 
 
 class ConvBlock(nn.Sequential):
@@ -313,7 +309,7 @@ def mirror_cell_input(name: str, x: torch.Tensor) -> torch.Tensor:
 
 
 def build_model(cfg: NetConfig) -> _ReconNet:
-  return EGAU(cfg) if cfg.model == "egau" else LateBranchUNet(cfg)
+  return LateBranchUNet(cfg) if cfg.model == "baseline" else EGAU(cfg)
 
 
 def count_parameters(model: nn.Module) -> int:

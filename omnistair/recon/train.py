@@ -1,19 +1,23 @@
-"""Training loop of the reconstruction networks: fixed seeds, progress bar, TensorBoard, checkpoints, resume.
+"""Training of the reconstruction networks: fixed seeds, progress bar, TensorBoard, checkpoints, resume.
 
-A run directory holds ``last.pt`` (saved every ``ckpt_every`` steps and at the end, resumable)
-and TensorBoard event files (``tensorboard --logdir RUN``). With ``ema_decay`` the checkpoint also
-holds an exponential moving average of the weights (BatchNorm statistics included); load it as
-``RUN/last.pt#ema`` wherever a checkpoint is accepted. Keeping the average does not change the
-trained weights: the same seed gives the same ``model`` with or without it. The learning rate follows a linear
-warm-up and a cosine decay over ``steps``; ``max_minutes`` stops early (the checkpoint records
-the step reached) so a run fits a wall-clock budget.
+:class:`TrainConfig` (with its :class:`~omnistair.recon.models.NetConfig` and
+:class:`~omnistair.recon.losses.LossConfig`) is the whole configuration of a run and validates
+itself (a :class:`~omnistair.errors.UserError` naming the field: not the ValueError-derived
+``UsageError``, which tyro would catch and redraw as a box instead of the CLI's one line);
+``omnistair recon train`` is generated from it. A run directory holds ``last.pt`` (saved
+every ``ckpt_every`` steps and at the end, resumable; :mod:`omnistair.recon.checkpoint`) and
+TensorBoard event files (``tensorboard --logdir RUN``). With ``ema_decay`` the checkpoint also holds
+an exponential moving average of the weights; keeping it does not change the trained weights: the
+same seed gives the same ``model`` with or without it. The learning rate follows a linear warm-up
+and a cosine decay over ``steps``; ``max_minutes`` stops early (the checkpoint records the step
+reached) so a run fits a wall-clock budget.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import random
+import re
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -22,91 +26,87 @@ import numpy as np
 import torch
 
 from omnistair import __version__
-from omnistair.errors import InputFileError
-from omnistair.grid import GRID
+from omnistair.errors import UsageError, UserError
 from omnistair.perception.metrics import map_metrics
-from omnistair.recon.dataset import DatasetError, FrameArrays, load_splits
-from omnistair.recon.losses import LOSS_TERMS, LossConfig, region_loss
-from omnistair.recon.models import (NetConfig, build_model, count_parameters, default_config, doubling_widths,
-                                     mirror_cell_input)
+from omnistair.recon.checkpoint import (CheckpointError, WeightAverage, checkpoint_net_config, load_checkpoint,
+                                        save_checkpoint)
+from omnistair.recon.dataset import DatasetError, FrameArrays, dataset_dirs, load_splits
+from omnistair.recon.evaluate import predict
+from omnistair.recon.losses import LossConfig, region_loss
+from omnistair.recon.models import NetConfig, build_model, count_parameters, mirror_cell_input
 
-CKPT_FORMAT = "omnistair-recon-checkpoint"
-CKPT_VERSION = 1
-
-
-class CheckpointError(InputFileError):
-  """A checkpoint file is missing, corrupt or not a reconstruction checkpoint."""
+_DEVICE = re.compile(r"auto|cpu|cuda(:\d+)?")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
+  """One training run of a reconstruction network."""
+
   data: str
-  out: str = "runs/recon/egau"
-  model: str = "egau"
-  """egau, baseline or egau_light."""
-  width: int | None = None
-  """Override the base width (w, 2w, 4w, 8w) of the model."""
-  channels: tuple[int, ...] | None = None
-  """Override the width of every level, full resolution first (encoder and decoder alike; overrides
-  ``width``): e.g. (16, 32, 96, 224), the paper's parameter budget with 57 % of the multiply-adds and
-  widths that are multiples of 16 (:mod:`omnistair.recon.padding`); faster, less accurate (docs/recon.md)."""
-  decoder_channels: tuple[int, ...] | None = None
-  """Override the decoder's widths alone, full resolution first (after ``channels``/``width``)."""
+  """Dataset directory, or several comma-separated (their train and val splits concatenated in order)."""
+  out: str | None = None
+  """Run directory, for last.pt and the TensorBoard logs (default runs/recon/<model>_<losses>)."""
+  net: NetConfig = field(default_factory=NetConfig)
   loss: LossConfig = field(default_factory=LossConfig)
   steps: int = 2000
+  """Optimiser steps (the cosine schedule spans them)."""
   batch_size: int = 64
+  """Frames per step."""
   lr: float = 2e-3
+  """Peak AdamW learning rate."""
   weight_decay: float = 1e-4
+  """AdamW weight decay."""
   warmup_steps: int = 100
+  """Steps of the linear learning-rate warm-up."""
   seed: int = 0
+  """Seed of initialisation, batch sampling and augmentation."""
   device: str = "auto"
+  """auto (CUDA when torch sees it), cpu, cuda or cuda:N."""
   threads: int = 0
-  """torch intra-op threads on CPU (0: torch default)."""
-  train_frames: int | None = None
-  """Use only the first N training frames."""
+  """torch intra-op threads on CPU (0: torch's default)."""
   val_frames: int = 1000
+  """Validation frames (the first ones of the val split) scored every eval_every steps."""
   eval_every: int = 250
+  """Score the validation frames every N steps."""
   ckpt_every: int = 250
+  """Save last.pt every N steps (and at the end)."""
   max_minutes: float | None = None
+  """Stop after this wall time (the checkpoint keeps the step reached)."""
   ema_decay: float | None = None
-  """Keep an exponential moving average of the weights with this decay (e.g. 0.999), or none."""
-  max_cell_offset: float | None = None
-  """Take cells whose returns lie off-centre as unmeasured (``NetConfig.max_cell_offset``, cells)."""
-  off_centre_input: bool = False
-  """``NetConfig.off_centre_input``: mark the rule's cells in an input channel instead of emptying them."""
+  """Also keep a moving average of the weights with this decay (e.g. 0.999), loaded as <out>/last.pt#ema."""
   flip_augment: bool = True
   """Mirror frames left-right (y -> -y) with probability 0.5."""
   resume: bool = False
+  """Continue from <out>/last.pt."""
   progress: bool = True
+  """Show a progress bar."""
 
+  def __post_init__(self):
+    if not dataset_dirs(self.data):
+      raise UserError("data names no dataset directory")
+    for name, low in (("steps", 1), ("batch_size", 1), ("warmup_steps", 0), ("threads", 0), ("val_frames", 0),
+                      ("eval_every", 1), ("ckpt_every", 1)):
+      if getattr(self, name) < low:
+        raise UserError(f"{name} must be >= {low}, got {getattr(self, name)}")
+    if not self.lr > 0.0 or not self.weight_decay >= 0.0:
+      raise UserError(f"lr must be > 0 and weight_decay >= 0, got {self.lr} and {self.weight_decay}")
+    if self.max_minutes is not None and not self.max_minutes >= 0.0:
+      raise UserError(f"max_minutes must be >= 0 or None, got {self.max_minutes}")
+    if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+      raise UserError(f"ema_decay must lie in (0, 1), got {self.ema_decay}")
+    if not _DEVICE.fullmatch(self.device):
+      raise UserError(f"device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
 
-def net_config_for(cfg: TrainConfig) -> NetConfig:
-  net = dataclasses.replace(default_config(cfg.model), max_cell_offset=cfg.max_cell_offset,
-                            off_centre_input=cfg.off_centre_input)
-  n_levels = len(net.encoder_channels)
-  if cfg.width is not None or cfg.channels is not None:
-    ch = _level_widths(tuple(cfg.channels) if cfg.channels is not None else doubling_widths(cfg.width), n_levels,
-                       "channels")
-    net = dataclasses.replace(net, encoder_channels=ch, decoder_channels=ch,
-                              head_channels=ch[0] if net.model == "baseline" else net.head_channels)
-  if cfg.decoder_channels is not None:
-    net = dataclasses.replace(net, decoder_channels=_level_widths(tuple(cfg.decoder_channels), n_levels,
-                                                                  "decoder_channels"))
-  return net
-
-
-def _level_widths(ch: tuple, n_levels: int, name: str) -> tuple[int, ...]:
-  """``ch`` when it holds ``n_levels`` positive integer widths; else a ValueError naming ``name``."""
-  if len(ch) != n_levels or not all(isinstance(c, int) and c >= 1 for c in ch):
-    raise ValueError(f"{name} must be {n_levels} positive widths, full resolution first; got {ch}")
-  return ch
+  @property
+  def run_dir(self) -> Path:
+    return Path(self.out or f"runs/recon/{self.net.model}_{''.join(self.loss.terms)}")
 
 
 def resolve_device(name: str) -> torch.device:
   if name == "auto":
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
   if name.startswith("cuda") and not torch.cuda.is_available():
-    raise RuntimeError("device cuda requested but torch sees no CUDA device")
+    raise UsageError(f"device {name} requested but torch sees no CUDA device")
   return torch.device(name)
 
 
@@ -116,127 +116,131 @@ def seed_everything(seed: int) -> None:
   torch.manual_seed(seed)
 
 
-def _tensors(fr: FrameArrays, device: torch.device, names: tuple[str, ...] = ()) -> tuple:
-  """(raw, invalid, gt, {name: cell input} of the ``names`` present) on the device."""
-  cells = {k: torch.from_numpy(v).to(device) for k, v in fr.cell_inputs().items() if k in names}
-  return (torch.from_numpy(fr.raw).to(device), torch.from_numpy(fr.invalid).to(device),
-          torch.from_numpy(fr.gt).to(device), cells)
+def lr_factor(cfg: TrainConfig, step: int) -> float:
+  """The learning rate at ``step`` over the peak: linear warm-up, then a cosine decay to 5 %."""
+  if step < cfg.warmup_steps:
+    return (step + 1) / cfg.warmup_steps
+  p = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps))
+  return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * p))
 
 
-@torch.no_grad()
-def predict(model: torch.nn.Module, raw: np.ndarray, invalid: np.ndarray,
-            cell_inputs: dict[str, np.ndarray] | None = None, batch: int = 512,
-            device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
-  """(height, edge probability) float32 [N, NX, NY] of a model in eval mode; ``cell_inputs`` (by name,
-  [N, NX, NY(, 2)]) go to the network, which uses those it takes (``NetConfig.cell_inputs``)."""
-  model.eval()
-  hs, es = [], []
-  for s in range(0, len(raw), batch):
-    cells = {k: torch.from_numpy(v[s:s + batch]).to(device) for k, v in (cell_inputs or {}).items()}
-    h, e = model(torch.from_numpy(raw[s:s + batch]).to(device), torch.from_numpy(invalid[s:s + batch]).to(device),
-                 cells)
-    hs.append(h.float().cpu().numpy())
-    es.append(torch.sigmoid(e).float().cpu().numpy())
-  if not hs:
-    return np.zeros((0,) + GRID.shape, np.float32), np.zeros((0,) + GRID.shape, np.float32)
-  return np.concatenate(hs), np.concatenate(es)
+@dataclass
+class Run:
+  """What a training run carries from step to step (and through a checkpoint)."""
+
+  model: torch.nn.Module
+  opt: torch.optim.Optimizer
+  sched: torch.optim.lr_scheduler.LambdaLR
+  gen: torch.Generator
+  """Batch sampling and augmentation."""
+  avg: WeightAverage | None
+  step: int = 0
+  history: list = field(default_factory=list)
+  """Validation scores, one dict per evaluation."""
+  wall_before: float = 0.0
+  """Training time of the run before it was resumed (s)."""
 
 
-def _loss_config_from(d: dict) -> LossConfig:
-  d = dict(d)
-  d["terms"] = tuple(d["terms"])
-  return LossConfig(**d)
+def start_run(cfg: TrainConfig, device: torch.device) -> Run:
+  """A fresh run, or (``resume`` with ``last.pt`` present) the run that checkpoint holds."""
+  seed_everything(cfg.seed)
+  model = build_model(cfg.net).to(device)
+  opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+  avg = None if cfg.ema_decay is None else WeightAverage(model, cfg.ema_decay)
+  run = Run(model, opt, torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(cfg, s)),
+            torch.Generator().manual_seed(cfg.seed), avg)
+  path = cfg.run_dir / "last.pt"
+  if not (cfg.resume and path.exists()):
+    return run
+  _, ck = load_checkpoint(path, device)
+  if checkpoint_net_config(ck, path) != cfg.net:
+    raise CheckpointError(f"{path}: resume with a different network config")
+  model.load_state_dict(ck["model"])
+  opt.load_state_dict(ck["optimizer"])
+  run.sched.load_state_dict(ck["scheduler"])
+  run.gen.set_state(ck["sampler_rng"])
+  torch.set_rng_state(ck["torch_rng"])
+  run.step, run.history, run.wall_before = int(ck["step"]), list(ck["history"]), float(ck.get("wall_s", 0.0))
+  if run.avg is not None:
+    if not isinstance(ck.get("ema"), dict):
+      raise CheckpointError(f"{path}: resume with ema_decay, but the run kept no weight average")
+    run.avg = WeightAverage.from_dict(model, ck["ema"])
+  return run
 
 
-def _net_config_from(d: dict) -> NetConfig:
-  return NetConfig.from_dict(d)
+class Batches:
+  """Random training batches on the device: frames drawn with replacement, mirrored left-right
+  (y -> -y) with probability 0.5 under ``flip``; only the cell inputs the network takes."""
+
+  def __init__(self, fr: FrameArrays, device: torch.device, cell_inputs: tuple[str, ...], size: int, flip: bool):
+    t = lambda a: torch.from_numpy(a).to(device)  # noqa: E731
+    self.raw, self.invalid, self.gt = t(fr.raw), t(fr.invalid), t(fr.gt)
+    self.cells = {k: t(v) for k, v in fr.cell_inputs().items() if k in cell_inputs}
+    self.size, self.flip = size, flip
+
+  def __len__(self) -> int:
+    return int(self.raw.shape[0])
+
+  def draw(self, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+    """(height, invalid, ground truth) [B, NX, NY] and the cell inputs {name: [B, NX, NY, ...]}."""
+    idx = torch.randint(0, len(self), (self.size,), generator=gen)
+    h, m, g = self.raw[idx], self.invalid[idx], self.gt[idx]
+    c = {k: v[idx] for k, v in self.cells.items()}
+    if self.flip:
+      flip = torch.rand(self.size, generator=gen) < 0.5
+      h, m, g = (torch.where(flip[:, None, None], x.flip(-1), x) for x in (h, m, g))
+      c = {k: torch.where(flip.view(-1, *[1] * (v.ndim - 1)), mirror_cell_input(k, v), v) for k, v in c.items()}
+    return h, m, g, c
 
 
-class WeightAverage:
-  """Exponential moving average of a model's state (parameters and BatchNorm statistics).
-
-  The decay ramps up as ``min(decay, (1 + n) / (10 + n))`` after n updates, so early weights,
-  far from the optimum, fade quickly; integer buffers (BatchNorm's batch counter) are copied.
-  """
-
-  def __init__(self, model: torch.nn.Module, decay: float):
-    if not 0.0 < decay < 1.0:
-      raise ValueError(f"ema_decay must lie in (0, 1), got {decay}")
-    self.decay, self.updates = decay, 0
-    self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-
-  @torch.no_grad()
-  def update(self, model: torch.nn.Module) -> None:
-    self.updates += 1
-    d = min(self.decay, (1 + self.updates) / (10 + self.updates))
-    for k, v in model.state_dict().items():
-      avg = self.state[k]
-      if avg.dtype.is_floating_point:
-        avg.mul_(d).add_(v.detach(), alpha=1.0 - d)
-      else:
-        avg.copy_(v)
-
-  def as_dict(self) -> dict:
-    return {"decay": self.decay, "updates": self.updates, "state": self.state}
-
-  @classmethod
-  def from_dict(cls, model: torch.nn.Module, d: dict) -> "WeightAverage":
-    avg = cls(model, float(d["decay"]))
-    avg.updates = int(d["updates"])
-    avg.state = {k: v.detach().clone() for k, v in d["state"].items()}
-    return avg
+def train_step(run: Run, batch: tuple, loss_cfg: LossConfig) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+  """One optimiser step on ``batch`` (:meth:`Batches.draw`); returns (L_total, {term: value})."""
+  h, m, g, c = batch
+  pred, logit = run.model(h, m, c)
+  loss, terms = region_loss(pred, logit, g, loss_cfg, invalid=m)
+  run.opt.zero_grad(set_to_none=True)
+  loss.backward()
+  run.opt.step()
+  run.sched.step()
+  if run.avg is not None:
+    run.avg.update(run.model)
+  run.step += 1
+  return loss, terms
 
 
-EMA_SUFFIX = "#ema"
-"""Checkpoint path suffix that selects the weight average instead of the trained weights."""
+def validate(run: Run, fr: FrameArrays, device: torch.device, ema_model: torch.nn.Module | None) -> dict:
+  """Table II metrics (SI) of the model on the validation frames, with the weight average's under
+  ``"ema"`` when the run keeps one (loaded into ``ema_model``); leaves the model in train mode."""
+  scores = map_metrics(predict(run.model, fr.raw, fr.invalid, fr.cell_inputs(), device=device)[0], fr.gt)
+  run.model.train()
+  if run.avg is not None:
+    ema_model.load_state_dict(run.avg.state)
+    scores["ema"] = map_metrics(predict(ema_model, fr.raw, fr.invalid, fr.cell_inputs(), device=device)[0], fr.gt)
+  return {"step": run.step, **scores}
 
 
-def read_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[dict, bool]:
-  """(checkpoint dict, whether ``path`` asks for the weight average: ``RUN/last.pt#ema``), no model built.
-
-  CheckpointError names what is wrong."""
-  use_ema = str(path).endswith(EMA_SUFFIX)
-  path = Path(str(path)[:-len(EMA_SUFFIX)] if use_ema else path)
-  if not path.exists():
-    raise CheckpointError(f"checkpoint not found: {path}")
-  try:
-    ck = torch.load(path, map_location=device, weights_only=True)
-  except Exception as e:  # truncated zip, not a torch file, foreign pickle
-    raise CheckpointError(f"{path}: corrupt or not a torch checkpoint ({type(e).__name__}: {str(e)[:200]})") from e
-  if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
-    raise CheckpointError(f"{path}: not an omnistair reconstruction checkpoint (format field missing)")
-  if use_ema and not isinstance(ck.get("ema"), dict):
-    raise CheckpointError(f"{path}: has no weight average (#ema); train with ema_decay (--ema-decay) to keep one")
-  return ck, use_ema
+def checkpoint_state(run: Run, cfg: TrainConfig, train_frames: int, wall_s: float) -> dict:
+  """What ``last.pt`` holds (:func:`~omnistair.recon.checkpoint.save_checkpoint`)."""
+  return {
+    "omnistair_version": __version__, "net_config": asdict(cfg.net), "loss_config": asdict(cfg.loss),
+    "train_config": {**asdict(cfg), "out": str(cfg.run_dir)}, "model": run.model.state_dict(),
+    "optimizer": run.opt.state_dict(), "scheduler": run.sched.state_dict(), "sampler_rng": run.gen.get_state(), "torch_rng": torch.get_rng_state(),
+    "step": run.step, "history": run.history, "params": count_parameters(run.model), "train_frames": train_frames,
+    "wall_s": wall_s, **({"ema": run.avg.as_dict()} if run.avg is not None else {}),
+  }
 
 
-def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, dict]:
-  """(model in eval mode, checkpoint dict); ``RUN/last.pt#ema`` loads the weight average.
-
-  CheckpointError names what is wrong."""
-  ck, use_ema = read_checkpoint(path, device)
-  try:
-    model = build_model(_net_config_from(ck["net_config"]))
-    model.load_state_dict(ck["ema"]["state"] if use_ema else ck["model"])
-  except (KeyError, TypeError, RuntimeError, ValueError) as e:
-    raise CheckpointError(f"{str(path).removesuffix(EMA_SUFFIX)}: checkpoint does not match its network config "
-                          f"({str(e)[:300]})") from e
-  model.to(device).eval()
-  return model, ck
-
-
-def evaluate_arrays(model: torch.nn.Module, fr: FrameArrays, device: torch.device | str = "cpu") -> dict[str, float]:
-  pred, _ = predict(model, fr.raw, fr.invalid, fr.cell_inputs(), device=device)
-  return map_metrics(pred, fr.gt)
-
-
-def _lr_lambda(cfg: TrainConfig):
-  def f(step: int) -> float:
-    if step < cfg.warmup_steps:
-      return (step + 1) / cfg.warmup_steps
-    p = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps))
-    return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * p))
-  return f
+def load_training_data(cfg: TrainConfig) -> tuple[FrameArrays, FrameArrays]:
+  """(train, val) frames with the cell inputs the network takes; DatasetError when the data lacks one."""
+  cells = cfg.net.runtime_inputs
+  train_fr, val_fr = load_splits(cfg.data, "train", None, cells), load_splits(cfg.data, "val", cfg.val_frames, cells)
+  if len(train_fr) == 0:
+    raise DatasetError(f"{cfg.data}: the train split is empty")
+  missing = [k for k in cells if k not in train_fr.cell_inputs() or (len(val_fr) and k not in val_fr.cell_inputs())]
+  if missing:
+    raise DatasetError(f"{cfg.data}: the data has no {', '.join(missing)}, which this network takes; "
+                       "`omnistair data generate` (the pipeline source) writes it")
+  return train_fr, val_fr
 
 
 def train(cfg: TrainConfig) -> dict:
@@ -247,102 +251,38 @@ def train(cfg: TrainConfig) -> dict:
   device = resolve_device(cfg.device)
   if cfg.threads > 0:
     torch.set_num_threads(cfg.threads)
-  net = net_config_for(cfg)  # before anything is written: a bad width is refused with no run directory left
-  out = Path(cfg.out)
+  train_fr, val_fr = load_training_data(cfg)  # before anything is written
+  out = cfg.run_dir
   out.mkdir(parents=True, exist_ok=True)
   ckpt_path = out / "last.pt"
-  seed_everything(cfg.seed)
-  model = build_model(net).to(device)
-  opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-  sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
-  gen = torch.Generator().manual_seed(cfg.seed)
-  avg = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay is not None else None
-  step, history, elapsed_before = 0, [], 0.0
-  if cfg.resume and ckpt_path.exists():
-    _, ck = load_checkpoint(ckpt_path, device)
-    if asdict(_net_config_from(ck["net_config"])) != asdict(net):  # keys added since default as before
-      raise CheckpointError(f"{ckpt_path}: resume with a different network config")
-    model.load_state_dict(ck["model"])
-    opt.load_state_dict(ck["optimizer"])
-    sched.load_state_dict(ck["scheduler"])
-    gen.set_state(ck["sampler_rng"])
-    torch.set_rng_state(ck["torch_rng"])
-    step, history, elapsed_before = int(ck["step"]), list(ck["history"]), float(ck.get("wall_s", 0.0))
-    if avg is not None:
-      if not isinstance(ck.get("ema"), dict):
-        raise CheckpointError(f"{ckpt_path}: resume with ema_decay, but the run kept no weight average")
-      avg = WeightAverage.from_dict(model, ck["ema"])
-
-  train_fr = load_splits(cfg.data, "train", cfg.train_frames, net.runtime_inputs)  # only the cell inputs it takes
-  val_fr = load_splits(cfg.data, "val", cfg.val_frames, net.runtime_inputs)
-  if len(train_fr) == 0:
-    raise ValueError(f"{cfg.data}: the train split is empty")
-  missing = [k for k in net.runtime_inputs
-             if k not in train_fr.cell_inputs() or (len(val_fr) and k not in val_fr.cell_inputs())]
-  if missing:
-    raise DatasetError(f"{cfg.data}: the data has no {', '.join(missing)}, which this network takes; "
-                       "`omnistair data generate` (the pipeline source) writes it")
-  raw, inv, gt, cells = _tensors(train_fr, device, net.runtime_inputs)
-  n = len(train_fr)
+  run = start_run(cfg, device)
+  batches = Batches(train_fr, device, cfg.net.runtime_inputs, cfg.batch_size, cfg.flip_augment)
   writer = SummaryWriter(log_dir=str(out))
-  writer.add_text("config", f"```\n{cfg}\n{net}\nparams={count_parameters(model)}\n```", step)
-
-  def save() -> None:
-    torch.save({
-      "format": CKPT_FORMAT, "version": CKPT_VERSION, "omnistair_version": __version__,
-      "net_config": asdict(net), "loss_config": asdict(cfg.loss),
-      "train_config": {k: v for k, v in asdict(cfg).items() if k != "loss"},
-      "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-      "sampler_rng": gen.get_state(), "torch_rng": torch.get_rng_state(), "step": step,
-      "history": history, "params": count_parameters(model), "train_frames": n,
-      "wall_s": elapsed_before + (time.perf_counter() - t0),
-      **({"ema": avg.as_dict()} if avg is not None else {}),
-    }, ckpt_path.with_suffix(".tmp"))
-    ckpt_path.with_suffix(".tmp").replace(ckpt_path)
-
-  ema_model = build_model(net).to(device) if avg is not None else None
+  writer.add_text("config", f"```\n{cfg}\nparams={count_parameters(run.model)}\n```", run.step)
+  ema_model = build_model(cfg.net).to(device) if run.avg is not None else None
   t0 = time.perf_counter()
-  bar = tqdm(total=cfg.steps, initial=step, desc=f"train {net.model}", unit="step", disable=not cfg.progress)
+  wall = lambda: run.wall_before + time.perf_counter() - t0  # noqa: E731
+  save = lambda: save_checkpoint(ckpt_path, checkpoint_state(run, cfg, len(batches), wall()))  # noqa: E731
+  bar = tqdm(total=cfg.steps, initial=run.step, desc=f"train {cfg.net.model}", unit="step",
+             disable=not cfg.progress)
   stopped_by_budget = False
-  model.train()
-  while step < cfg.steps:
-    idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
-    h, m, g = raw[idx], inv[idx], gt[idx]
-    c = {k: v[idx] for k, v in cells.items()}  # only those the network takes
-    if cfg.flip_augment:
-      flip = torch.rand(cfg.batch_size, generator=gen) < 0.5
-      h = torch.where(flip[:, None, None], h.flip(-1), h)
-      m = torch.where(flip[:, None, None], m.flip(-1), m)
-      g = torch.where(flip[:, None, None], g.flip(-1), g)
-      c = {k: torch.where(flip.view(-1, *[1] * (v.ndim - 1)), mirror_cell_input(k, v), v) for k, v in c.items()}
-    pred, logit = model(h, m, c)
-    loss, terms = region_loss(pred, logit, g, cfg.loss, invalid=m)
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    opt.step()
-    sched.step()
-    if avg is not None:
-      avg.update(model)
-    step += 1
+  run.model.train()
+  while run.step < cfg.steps:
+    loss, terms = train_step(run, batches.draw(run.gen), cfg.loss)
+    step = run.step
     bar.update(1)
     if step % 10 == 0 or step == 1:
       writer.add_scalar("loss/total", float(loss.detach()), step)
       for k, v in terms.items():
         writer.add_scalar(f"loss/{k}", float(v.detach()), step)
-      writer.add_scalar("lr", sched.get_last_lr()[0], step)
+      writer.add_scalar("lr", run.sched.get_last_lr()[0], step)
       bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
-    if step % cfg.eval_every == 0 or step == cfg.steps:
-      if len(val_fr):
-        vm = evaluate_arrays(model, val_fr, device)
-        model.train()
-        for k, v in vm.items():
-          writer.add_scalar(f"val/{k}", v, step)
-        if avg is not None:
-          ema_model.load_state_dict(avg.state)
-          vm["ema"] = evaluate_arrays(ema_model, val_fr, device)
-          for k, v in vm["ema"].items():
-            writer.add_scalar(f"val_ema/{k}", v, step)
-        history.append({"step": step, **vm})
+    if (step % cfg.eval_every == 0 or step == cfg.steps) and len(val_fr):
+      run.history.append(validate(run, val_fr, device, ema_model))
+      for group, scores in (("val", run.history[-1]), ("val_ema", run.history[-1].get("ema", {}))):
+        for k, v in scores.items():
+          if k not in ("step", "ema"):
+            writer.add_scalar(f"{group}/{k}", v, step)
     budget_hit = cfg.max_minutes is not None and (time.perf_counter() - t0) / 60 >= cfg.max_minutes
     if step % cfg.ckpt_every == 0 or step == cfg.steps or budget_hit:
       save()
@@ -352,17 +292,7 @@ def train(cfg: TrainConfig) -> dict:
   bar.close()
   save()
   writer.close()
-  return {"run": str(out), "checkpoint": str(ckpt_path), "model": net.model, "params": count_parameters(model),
-          "steps": step, "target_steps": cfg.steps, "stopped_by_budget": stopped_by_budget,
-          "wall_s": elapsed_before + time.perf_counter() - t0, "train_frames": n,
-          "val": history[-1] if history else None}
-
-
-ABLATION_ROWS = (
-  ("Baseline", "baseline", ("h", "e")),
-  ("EGAU", "egau", ("h", "e")),
-  ("EGAU +Lr", "egau", ("h", "e", "r")),
-  ("EGAU +Lr+Ls", "egau", ("h", "e", "r", "s")),
-  ("EGAU +Lr+Ls+Lg", "egau", LOSS_TERMS),
-)
-"""The five rows of Table II: (label, model, loss terms)."""
+  return {"run": str(out), "checkpoint": str(ckpt_path), "model": cfg.net.model,
+          "params": count_parameters(run.model), "steps": run.step, "target_steps": cfg.steps,
+          "stopped_by_budget": stopped_by_budget, "wall_s": wall(), "train_frames": len(batches),
+          "val": run.history[-1] if run.history else None}

@@ -55,8 +55,8 @@ def test_ablation_rejects_bad_seeds_and_rows(tmp_path, capsys):
 
 
 def test_partial_ablation_reports_do_not_overwrite_the_full_one():
-  from omnistair.cli.recon import report_stem
-  from omnistair.recon.train import ABLATION_ROWS
+  from omnistair.cli.recon.ablation import report_stem
+  from omnistair.recon.ablation import ABLATION_ROWS
 
   every = tuple(r[0] for r in ABLATION_ROWS)
   assert report_stem((0,), every) == "ablation"
@@ -66,25 +66,36 @@ def test_partial_ablation_reports_do_not_overwrite_the_full_one():
   assert report_stem((0,), (every[-1],), support_radius=1, weights="ema") == "ablation_1rows_sup1_ema"
 
 
-def test_recon_train_rejects_a_negative_support_radius(tmp_path, capsys):
-  assert main(["recon", "train", "--data", str(tmp_path), "--support-radius", "-1"]) == 2
-  assert "support_radius must be >= 0" in capsys.readouterr().err
-  assert main(["recon", "train", "--data", str(tmp_path), "--ema-decay", "1.5"]) == 2
-  assert "--ema-decay must lie in (0, 1)" in capsys.readouterr().err
-  assert main(["recon", "train", "--data", str(tmp_path), "--max-cell-offset", "0"]) == 2
-  assert "--max-cell-offset must be a positive number of cells" in capsys.readouterr().err
-  assert main(["recon", "train", "--data", str(tmp_path), "--off-centre-input"]) == 2
-  assert "--off-centre-input needs --max-cell-offset" in capsys.readouterr().err
-  assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,32,x,224"]) == 2
-  assert "--channels must be comma-separated integers" in capsys.readouterr().err
-  zero_width = ["--channels", "16,0,96,224", "--out", str(tmp_path / "r")]
-  assert main(["recon", "train", "--data", str(tmp_path), *zero_width]) == 2
-  assert "channels must be 4 positive widths" in capsys.readouterr().err
-  assert main(["recon", "train", "--data", str(tmp_path), "--decoder-channels", "32,a"]) == 2
-  assert "--decoder-channels must be comma-separated integers" in capsys.readouterr().err
+@pytest.mark.parametrize("flags,message", [
+  (["--support-radius", "-1"], "support_radius must be >= 0"),
+  (["--ema-decay", "1.5"], "ema_decay must lie in (0, 1)"),
+  (["--max-cell-offset", "0"], "max_cell_offset must be a positive number of cells"),
+  (["--off-centre-input"], "off_centre_input needs max_cell_offset"),
+  (["--losses", "h,q"], "loss terms must be distinct members of h,e,r,s,g; got 'h,q'"),
+  (["--steps", "0"], "steps must be >= 1"),
+])
+def test_recon_train_refuses_a_bad_value_in_one_line_before_writing_anything(tmp_path, capsys, flags, message):
   out = tmp_path / "run"
-  assert main(["recon", "train", "--data", str(tmp_path), "--channels", "16,32,96", "--out", str(out)]) == 2
-  assert "channels must be 4 positive widths" in capsys.readouterr().err and not out.exists()
+  assert main(["recon", "train", "--data", str(tmp_path), "--out", str(out), *flags]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith(f"omnistair recon train: error: {message}") and err.count("\n") == 1 and not out.exists()
+
+
+def test_recon_train_takes_the_documented_flags(tmp_path, monkeypatch):
+  import omnistair.recon.train as recon_train
+
+  got = []
+  monkeypatch.setattr(recon_train, "train", lambda cfg: got.append(cfg) or {"run": cfg.out})
+  flags = ["--data", "A,B", "--model", "egau", "--losses", "h,e,r,s,g", "--support-radius", "1", "--ema-decay",
+           "0.999", "--steps", "12000", "--max-cell-offset", "0.25", "--off-centre-input", "--seed", "0", "--out",
+           str(tmp_path / "run"), "--threads", "1", "--lambda-g", "4"]
+  assert main(["recon", "train", *flags]) == 0
+  cfg = got[0]
+  assert (cfg.data, cfg.steps, cfg.ema_decay, cfg.seed, cfg.threads) == ("A,B", 12000, 0.999, 0, 1)
+  assert cfg.loss.terms == ("h", "e", "r", "s", "g") and cfg.loss.support_radius == 1 and cfg.loss.lambda_g == 4.0
+  assert cfg.net.model == "egau" and cfg.net.max_cell_offset == 0.25 and cfg.net.off_centre_input
+  assert main(["recon", "train", "--data", "A", "--model", "baseline", "--losses", "h", "e"]) == 0
+  assert got[1].net.encoder_channels == (30, 60, 120, 240) and got[1].loss.terms == ("h", "e")
 
 
 def test_data_generate_rejects_an_unknown_cell_statistic(tmp_path, capsys):

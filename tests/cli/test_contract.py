@@ -1,6 +1,7 @@
 """The CLI contract: one error line and exit 2 for user errors, 1 for internal failures, --debug,
 --version, strict JSON on stdout with everything else on stderr, help text that fits the terminal."""
 
+import dataclasses
 import importlib
 import inspect
 import json
@@ -10,6 +11,7 @@ import re
 import subprocess
 import sys
 import textwrap
+import typing
 from importlib import metadata
 
 import numpy as np
@@ -175,6 +177,20 @@ def _flag_entries(help_text: str) -> dict[str, str]:
   return entries
 
 
+def _command_flags(name: str, entries: dict[str, str]) -> list[str]:
+  """The flags of command ``name``: one per parameter, and for a config dataclass parameter (tyro's
+  flags are its fields) every flag its help lists (not the rule under a group's description)."""
+  fn = _command(name)
+  hints = typing.get_type_hints(fn)
+  flags = []
+  for p in inspect.signature(fn).parameters:
+    if dataclasses.is_dataclass(hints.get(p)):
+      flags += [f for f in entries if f != "--help" and re.fullmatch(r"--[a-z0-9][a-z0-9-]*", f)]
+    else:
+      flags.append("--json" if p in ("json", "json_out") else "--" + p.replace("_", "-"))
+  return flags
+
+
 def _undescribed_flags(name: str, capsys) -> list[str]:
   """The flags of command ``name`` whose --help entry (at 80 columns) has no words beyond the flag,
   its metavar and its default."""
@@ -184,8 +200,7 @@ def _undescribed_flags(name: str, capsys) -> list[str]:
   entries = _flag_entries(text)
   metavar = re.compile(r"^[\[{A-Z][A-Za-z0-9{}\[\]|,._]*$")  # STR, {None}|PATH, {a,b}, [FLOAT [FLOAT ...]]
   missing = []
-  for p in inspect.signature(_command(name)).parameters:
-    flag = "--json" if p in ("json", "json_out") else "--" + p.replace("_", "-")
+  for flag in _command_flags(name, entries):
     entry = entries.get(flag) or entries.get(flag.replace("--", "--no-", 1))
     assert entry is not None, (name, flag, list(entries))
     text_part = entry.rsplit(" (default:", 1)[0].removesuffix(" (required)")

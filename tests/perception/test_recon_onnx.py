@@ -50,7 +50,8 @@ def exported(tmp_path_factory, train_and_export):
 
 
 def test_torch_onnxruntime_parity_on_real_frames(exported, real_frames):
-  from omnistair.recon.train import load_checkpoint, predict
+  from omnistair.recon.checkpoint import load_checkpoint
+  from omnistair.recon.evaluate import predict
 
   ckpt, path = exported
   raw, inv, _, _ = real_frames
@@ -114,14 +115,17 @@ def test_bad_inputs_name_the_problem(exported):
 
 def test_a_model_that_fills_off_centre_cells_takes_the_offset_runs_at_parity_and_asks_for_it(
     tmp_path, real_frames, train_and_export):
-  from omnistair.recon.train import load_checkpoint, predict
+  from omnistair.recon.checkpoint import load_checkpoint
+  from omnistair.recon.evaluate import predict
+  from omnistair.recon.models import egau_config
 
   def add(fr):
     rng = np.random.default_rng(1)
     off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
-  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add, width=8, max_cell_offset=0.25)
+  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add,
+                                           net=egau_config(8, max_cell_offset=0.25))
   raw, inv, _, cells = real_frames
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",)
@@ -164,14 +168,16 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_runs_at_parity_and
 
 
 def test_a_model_that_marks_off_centre_cells_in_an_input_runs_at_parity(tmp_path, real_frames, train_and_export):
-  from omnistair.recon.train import load_checkpoint, predict
+  from omnistair.recon.checkpoint import load_checkpoint
+  from omnistair.recon.evaluate import predict
+  from omnistair.recon.models import egau_config
 
   def add(fr):
     off = np.random.default_rng(1).uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
-  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add, width=8, max_cell_offset=0.25,
-                                           off_centre_input=True)
+  ckpt, path = _synthetic_train_and_export(tmp_path, train_and_export, add,
+                                           net=egau_config(8, max_cell_offset=0.25, off_centre_input=True))
   raw, inv, _, cells = real_frames
   r = ReconRunner(path, num_threads=1)
   assert r.cell_inputs == ("cell_offset",) and json.loads(r.metadata["omnistair.net_config"])["off_centre_input"]

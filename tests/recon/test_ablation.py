@@ -6,9 +6,10 @@ import pytest
 
 from omnistair.recon.ablation import (BASELINE, FULL, AblationConfig, ablation_markdown, full_vs_baseline, mean_std,
                                       row_loss, run_ablation, run_dir, summarize)
-from omnistair.recon.train import load_checkpoint
+from omnistair.recon.checkpoint import load_checkpoint
 
-SMALL = dict(width=4, eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8)
+SMALL = dict(eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8)
+TINY = dict(encoder_channels=(4, 8, 16, 32))
 
 
 def test_mean_and_sample_std_by_hand():
@@ -44,7 +45,7 @@ def test_unknown_row_or_no_seed_is_a_clear_error(tmp_path):
 
 def test_two_rows_two_seeds_train_once_then_reuse(synthetic_data, tmp_path):
   cfg = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=2, batch_size=4, seeds=(0, 1),
-                       rows=(BASELINE, FULL), progress=False, threads=1, train_kwargs=SMALL)
+                       rows=(BASELINE, FULL), progress=False, threads=1, train_kwargs=SMALL, net_kwargs=TINY)
   rep = run_ablation(cfg)
   assert [(r["label"], r["seed"]) for r in rep["rows"]] == [(BASELINE, 0), (BASELINE, 1), (FULL, 0), (FULL, 1)]
   summ = rep["summary"]["test"]
@@ -73,7 +74,7 @@ def test_two_rows_two_seeds_train_once_then_reuse(synthetic_data, tmp_path):
 
 def test_two_training_sets_score_on_the_first_and_are_not_mixed_up_with_one(synthetic_data, tmp_path):
   one = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=2, batch_size=4, rows=(BASELINE,),
-                       progress=False, threads=1, train_kwargs=SMALL)
+                       progress=False, threads=1, train_kwargs=SMALL, net_kwargs=TINY)
   rep1 = run_ablation(one)
   ck = tmp_path / "baseline_he" / "last.pt"
   before = ck.stat().st_mtime_ns
@@ -93,7 +94,7 @@ def test_support_radius_only_changes_rows_with_structure_terms():
 
 def test_support_restricted_full_row_trains_apart_and_baseline_is_reused(synthetic_data, tmp_path):
   plain = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=2, batch_size=4, rows=(BASELINE, FULL),
-                         progress=False, threads=1, train_kwargs=SMALL)
+                         progress=False, threads=1, train_kwargs=SMALL, net_kwargs=TINY)
   run_ablation(plain)
   base_ck, full_ck = tmp_path / "baseline_he" / "last.pt", tmp_path / "egau_hersg" / "last.pt"
   before = base_ck.stat().st_mtime_ns, full_ck.stat().st_mtime_ns
@@ -113,7 +114,7 @@ def test_ema_weights_are_scored_when_asked(synthetic_data, tmp_path):
   with pytest.raises(ValueError, match="weights must be"):
     run_ablation(AblationConfig(data=str(synthetic_data), weights="swa"))
   cfg = AblationConfig(data=str(synthetic_data), out=str(tmp_path), steps=3, batch_size=4, rows=(BASELINE,),
-                       progress=False, threads=1, ema_decay=0.5, weights="ema", train_kwargs=SMALL)
+                       progress=False, threads=1, ema_decay=0.5, weights="ema", train_kwargs=SMALL, net_kwargs=TINY)
   rep = run_ablation(cfg)
   ck = tmp_path / "baseline_he" / "last.pt"
   pred, _ = checkpoint_predictor(f"{ck}#ema")

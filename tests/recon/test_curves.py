@@ -7,7 +7,7 @@ import torch
 
 from omnistair.cli.main import main
 from omnistair.recon.curves import curve_rows, curves_markdown, validation_curve
-from omnistair.recon.train import CKPT_FORMAT, CheckpointError
+from omnistair.recon.checkpoint import CKPT_FORMAT, CheckpointError
 
 
 def _scores(e_mae: float) -> dict:

@@ -136,11 +136,12 @@ def test_region_loss_sums_enabled_terms_with_weights():
 
 
 def test_bad_loss_terms_are_rejected():
-  with pytest.raises(ValueError, match="subset"):
-    L.parse_terms("h,x")
-  with pytest.raises(ValueError, match="non-empty"):
-    L.parse_terms("")
-  assert L.parse_terms("h, e,g") == ("h", "e", "g")
+  from omnistair.errors import UserError
+
+  with pytest.raises(UserError, match="distinct members of h,e,r,s,g; got 'h,x'"):
+    L.LossConfig(terms=("h,x",))
+  with pytest.raises(UserError, match="got ''"):
+    L.LossConfig(terms=("",))
 
 
 def measured_rows(rows: slice) -> torch.Tensor:
@@ -190,5 +191,7 @@ def test_support_radius_needs_the_mask_and_a_non_negative_radius():
     L.region_loss(gt, gt, gt, L.LossConfig(support_radius=1))
   with pytest.raises(ValueError, match="invalid mask"):
     L.region_loss(gt, gt, gt, L.LossConfig(support_radius=1), invalid=torch.zeros(1, NX, NY - 1))
-  with pytest.raises(ValueError, match="support_radius"):
+  from omnistair.errors import UserError
+
+  with pytest.raises(UserError, match="support_radius"):
     L.LossConfig(support_radius=-1)

@@ -1,9 +1,11 @@
 import pytest
 import torch
 
+from omnistair.errors import UserError
+
 from omnistair.grid import NX, NY
 from omnistair.recon.models import (EGAU, LateBranchUNet, NetConfig, baseline_config, build_model, count_parameters,
-                                    egau_config, light_egau_config)
+                                    egau_config)
 
 PAPER_PARAMS = 2.76e6
 
@@ -11,7 +13,8 @@ PAPER_PARAMS = 2.76e6
 def test_egau_has_the_papers_size_and_baseline_matches_within_10_percent():
   n_egau = count_parameters(EGAU(egau_config()))
   n_base = count_parameters(LateBranchUNet(baseline_config()))
-  print(f"EGAU params {n_egau}, baseline params {n_base}, light EGAU {count_parameters(EGAU(light_egau_config()))}")
+  n_light = count_parameters(EGAU(NetConfig(model="egau_light")))
+  print(f"EGAU params {n_egau}, baseline params {n_base}, light EGAU {n_light}")
   assert abs(n_egau - PAPER_PARAMS) / PAPER_PARAMS < 0.02
   assert abs(n_base - n_egau) / n_egau < 0.10
 
@@ -63,9 +66,8 @@ def test_residual_input_passes_measured_cells_through_a_zero_head():
   assert torch.equal(out, out2)
 
 
-def test_unknown_model_is_rejected():
-  with pytest.raises(ValueError, match="must be one of"):
-    build_model(NetConfig(model="unet3d"))
+def test_the_light_model_is_an_egau():
+  assert isinstance(build_model(NetConfig(model="egau_light")), EGAU)
 
 
 def test_mirroring_a_cell_offset_flips_y_and_the_offsets_y_sign():
@@ -123,8 +125,6 @@ def test_with_off_centre_input_the_rule_marks_cells_in_a_third_channel_and_keeps
   x, measured = model._inputs(h, inv, {"cell_offset": off})  # [B, 3, NX, NY]
   assert torch.equal(x[:, 2], want.float()) and torch.equal(x[:, 1], inv.float())
   assert torch.equal(measured, h * ~inv) and x[0, 0, 5, 5] == 0.0 and x[0, 0, 14, 3] == 0.15 / model.cfg.height_scale
-  with pytest.raises(ValueError, match="off_centre_input needs max_cell_offset"):
-    build_model(make(8, off_centre_input=True))
 
 
 @pytest.mark.parametrize("make", [egau_config, baseline_config])
@@ -140,8 +140,6 @@ def test_a_network_with_max_cell_offset_fills_off_centre_cells_like_holes(make):
   assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]) and not torch.equal(a[0], c[0])
   with pytest.raises(ValueError, match="takes the cell input 'cell_offset'"):
     model(h, inv)
-  with pytest.raises(ValueError, match="max_cell_offset must be a positive number"):
-    build_model(make(8, max_cell_offset=0.0))
 
 
 def test_a_recorded_network_config_loads_with_the_keys_of_options_left_off_and_is_refused_with_them_on():
@@ -152,7 +150,7 @@ def test_a_recorded_network_config_loads_with_the_keys_of_options_left_off_and_i
               "off_centre_beside_holes": True, "ceiling_margin": None}  # as egau.onnx records it
   assert NetConfig.from_dict(recorded) == cfg
   for key, on in (("cell_inputs", ["height_range"]), ("off_centre_beside_holes", False), ("ceiling_margin", 0.03)):
-    with pytest.raises(ValueError, match=f"sets '{key}', an option omnistair does not have"):
+    with pytest.raises(UserError, match=f"sets '{key}', an option omnistair does not have"):
       NetConfig.from_dict({**recorded, key: on})
-  with pytest.raises(ValueError, match=r"unknown keys \['depth'\]"):
+  with pytest.raises(UserError, match=r"unknown keys \['depth'\]"):
     NetConfig.from_dict({**recorded, "depth": 3})

@@ -13,9 +13,9 @@ from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MO
 from omnistair.perception.recon_profile import CONV_OPS, profile_recon
 from omnistair.recon.dataset import load_split
 from omnistair.recon.export import export_onnx
-from omnistair.recon.models import count_macs
+from omnistair.recon.models import NetConfig, count_macs
 from omnistair.recon.padding import PADDING_KEY, _scale, conv_macs, pad_for_cpu, simplify_resizes
-from omnistair.recon.train import load_checkpoint
+from omnistair.recon.checkpoint import load_checkpoint
 
 
 def _conv_widths(proto) -> list[int]:
@@ -131,13 +131,13 @@ def test_a_resize_whose_sizes_do_not_come_from_its_own_input_is_left_alone():
   assert counts == {"resizes_with_scales": 0, "nodes_dropped": 0} and len(model.graph.node) == 3
 
 
-PER_LEVEL_WIDTHS = {"channels": (12, 20, 36, 52), "decoder_channels": (24, 20, 36, 52)}
+PER_LEVEL_WIDTHS = {"encoder_channels": (12, 20, 36, 52), "decoder_channels": (24, 20, 36, 52)}
 
 
 @pytest.mark.parametrize("model,widths", [("egau", {}), ("baseline", {}), ("egau", PER_LEVEL_WIDTHS)])
 def test_a_padded_export_gives_the_unpadded_outputs_with_every_hidden_width_a_multiple_of_16(
     synthetic_data, train_and_export, tmp_path, model, widths):
-  ckpt, padded_path = train_and_export(synthetic_data, tmp_path, model=model, **widths)
+  ckpt, padded_path = train_and_export(synthetic_data, tmp_path, net=NetConfig(model=model, **widths))
   plain_path = tmp_path / "plain.onnx"
   meta = export_onnx(ckpt, plain_path, channel_multiple=1)
   assert PADDING_KEY not in meta

@@ -9,6 +9,7 @@ import pytest
 from omnistair.perception.recon_onnx import SHIPPED_LIGHT_MODEL as SHIPPED_MODEL
 from omnistair.perception.recon_onnx import ReconModelError, ReconRunner
 from omnistair.recon.dataset import FrameArrays, load_split
+from omnistair.recon.models import egau_config
 from omnistair.recon.quantize import QUANT_KEY, quantize_onnx
 
 
@@ -91,7 +92,7 @@ def test_the_off_centre_rule_stays_float_in_an_int8_model(synthetic_data, tmp_pa
     off = rng.uniform(-0.4, 0.4, fr.raw.shape + (2,))
     fr.cell_offset = np.where(fr.invalid[..., None], 0.0, off).astype(np.float32)
 
-  _, float_model = train_and_export(data, tmp_path, add, width=8, max_cell_offset=0.25)
+  _, float_model = train_and_export(data, tmp_path, add, net=egau_config(8, max_cell_offset=0.25))
   info = quantize_onnx(float_model, tmp_path / "q.onnx", load_split(data, "train"), frames=8, seed=0)
   m = onnx.load(str(tmp_path / "q.onnx"))
   produced_by = {o: n.op_type for n in m.graph.node for o in n.output}

@@ -4,13 +4,19 @@ import math
 import pytest
 import torch
 
+from omnistair.errors import UserError
+from omnistair.recon.checkpoint import CheckpointError, load_checkpoint
 from omnistair.recon.losses import LossConfig
-from omnistair.recon.train import CheckpointError, TrainConfig, load_checkpoint, net_config_for, train
+from omnistair.recon.models import NetConfig, baseline_config, egau_config
+from omnistair.recon.train import TrainConfig, train
 
 
-def _cfg(data, out, **kw):
-  base = dict(data=str(data), out=str(out), width=4, steps=6, batch_size=8, eval_every=3, ckpt_every=3,
-              warmup_steps=2, val_frames=16, progress=False, threads=1)
+def _cfg(data, out, net=None, **kw):
+  """A 6-step run of a small network (egau_config(4) unless ``net`` is given; ``kw``: NetConfig fields of
+  it, or TrainConfig fields)."""
+  net_kw = {k: kw.pop(k) for k in ("max_cell_offset", "off_centre_input") if k in kw}
+  base = dict(data=str(data), out=str(out), net=net or egau_config(4, **net_kw), steps=6, batch_size=8,
+              eval_every=3, ckpt_every=3, warmup_steps=2, val_frames=16, progress=False, threads=1)
   base.update(kw)
   return TrainConfig(**base)
 
@@ -40,7 +46,7 @@ def test_same_seed_same_weights_and_resume_continues_exactly(synthetic_data, tmp
 def test_training_reduces_the_loss_and_logs(synthetic_data, tmp_path):
   from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-  s = train(_cfg(synthetic_data, tmp_path / "e", steps=60, model="baseline", lr=3e-3, eval_every=20,
+  s = train(_cfg(synthetic_data, tmp_path / "e", baseline_config(4), steps=60, lr=3e-3, eval_every=20,
                  loss=LossConfig(terms=("h", "e"))))
   _, ck = load_checkpoint(s["checkpoint"])
   hist = ck["history"]
@@ -72,7 +78,7 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
 
 
 def test_weight_average_by_hand():
-  from omnistair.recon.train import WeightAverage
+  from omnistair.recon.checkpoint import WeightAverage
 
   lin = torch.nn.Linear(1, 1, bias=False)
   bn = torch.nn.BatchNorm1d(1)
@@ -92,8 +98,6 @@ def test_weight_average_by_hand():
     avg.update(model)
   # after 21 updates the decay is 0.5: the gap to 2 halves each step
   assert avg.state["0.weight"].item() == pytest.approx(2.0, abs=1e-4)
-  with pytest.raises(ValueError, match="ema_decay"):
-    WeightAverage(model, decay=1.0)
 
 
 def test_weight_average_leaves_the_trained_weights_alone_and_loads_with_ema_suffix(synthetic_data, tmp_path):
@@ -165,16 +169,56 @@ def test_training_a_network_that_takes_the_cell_offset(synthetic_data, tmp_path)
   assert (plain(fr.raw, fr.invalid, fr.cell_inputs())[0] == plain(fr.raw, fr.invalid)[0]).all()
 
 
-def test_per_level_widths_override_the_base_width(tmp_path):
-  net = net_config_for(TrainConfig(data=str(tmp_path), width=4, channels=(16, 32, 96, 224)))
-  assert net.encoder_channels == net.decoder_channels == (16, 32, 96, 224)
-  assert net_config_for(TrainConfig(data=str(tmp_path), width=4)).encoder_channels == (4, 8, 16, 32)
-  base = net_config_for(TrainConfig(data=str(tmp_path), model="baseline", channels=(8, 16, 24, 40)))
-  assert base.head_channels == 8  # the late heads take the full-resolution width, as with --width
-  wide_top = net_config_for(TrainConfig(data=str(tmp_path), channels=(16, 32, 96, 224),
-                                        decoder_channels=(32, 32, 96, 224)))
+def test_each_model_has_its_widths_unless_given():
+  assert NetConfig().encoder_channels == NetConfig().decoder_channels == (26, 52, 104, 208)
+  base = NetConfig(model="baseline")
+  assert base.encoder_channels == (30, 60, 120, 240) and base.head_channels == 30  # heads at full width
+  assert NetConfig(model="egau_light").decoder_channels == (16, 32, 64, 128)
+  wide_top = NetConfig(encoder_channels=(16, 32, 96, 224), decoder_channels=(32, 32, 96, 224))
   assert wide_top.encoder_channels == (16, 32, 96, 224) and wide_top.decoder_channels == (32, 32, 96, 224)
-  with pytest.raises(ValueError, match="channels must be 4 positive widths"):
-    net_config_for(TrainConfig(data=str(tmp_path), channels=(16, 32, 96)))
-  with pytest.raises(ValueError, match="decoder_channels must be 4 positive widths"):
-    net_config_for(TrainConfig(data=str(tmp_path), decoder_channels=(16, 0, 96, 224)))
+  assert baseline_config(8).head_channels == 8 and NetConfig(model="baseline", head_channels=12).head_channels == 12
+
+
+@pytest.mark.parametrize("make,message", [
+  (lambda: NetConfig(model="unet3d"), "model must be one of"),
+  (lambda: NetConfig(encoder_channels=(16, 0, 96, 224)), "encoder_channels must be positive integer widths"),
+  (lambda: NetConfig(encoder_channels=(16, 32, 96, 224), decoder_channels=(16, 32, 96)), "one width per level"),
+  (lambda: NetConfig(max_cell_offset=0.0), "max_cell_offset must be a positive number"),
+  (lambda: NetConfig(off_centre_input=True), "off_centre_input needs max_cell_offset"),
+  (lambda: LossConfig(terms=("h", "x")), "loss terms must be distinct members of h,e,r,s,g"),
+  (lambda: LossConfig(terms=("h,h",)), "loss terms must be distinct"),
+  (lambda: LossConfig(lambda_g=-1.0), "lambda_g must be >= 0"),
+  (lambda: LossConfig(height_unit=0.0), "height_unit must be > 0"),
+  (lambda: LossConfig(support_radius=-1), "support_radius must be >= 0"),
+  (lambda: TrainConfig(data=" , "), "data names no dataset directory"),
+  (lambda: TrainConfig(data="d", steps=0), "steps must be >= 1"),
+  (lambda: TrainConfig(data="d", batch_size=0), "batch_size must be >= 1"),
+  (lambda: TrainConfig(data="d", lr=0.0), "lr must be > 0"),
+  (lambda: TrainConfig(data="d", max_minutes=-1.0), "max_minutes must be >= 0"),
+  (lambda: TrainConfig(data="d", ema_decay=1.0), r"ema_decay must lie in \(0, 1\)"),
+  (lambda: TrainConfig(data="d", device="gpu"), "device must be auto, cpu, cuda or cuda:N"),
+])
+def test_configs_refuse_values_they_cannot_use(make, message):
+  with pytest.raises(UserError, match=message):
+    make()
+
+
+def test_loss_terms_may_be_given_comma_separated_and_the_run_dir_names_model_and_terms():
+  assert LossConfig(terms=("h, e,g",)).terms == ("h", "e", "g") == LossConfig(terms=("h", "e", "g")).terms
+  cfg = TrainConfig(data="d", net=NetConfig(model="baseline"), loss=LossConfig(terms=("h,e",)))
+  assert str(cfg.run_dir) == "runs/recon/baseline_he" and str(TrainConfig(data="d", out="x").run_dir) == "x"
+
+
+def test_the_onnx_file_records_the_whole_training_config_with_relative_paths(synthetic_data, tmp_path, monkeypatch):
+  from omnistair.recon.export import onnx_metadata, relative_paths
+
+  monkeypatch.chdir(tmp_path)
+  assert relative_paths(f"{tmp_path / 'a'},b,/elsewhere/c") == "a,b,/elsewhere/c"
+  s = train(_cfg(synthetic_data, tmp_path / "run", ema_decay=0.9,
+                 loss=LossConfig(support_radius=1)))
+  model, ck = load_checkpoint(s["checkpoint"])
+  training = json.loads(onnx_metadata(model, ck)["omnistair.training"])
+  assert training["out"] == "run" and training["data"] == relative_paths(str(synthetic_data))
+  assert training["loss"]["support_radius"] == 1 and training["ema_decay"] == 0.9
+  assert training["net"]["encoder_channels"] == [4, 8, 16, 32] and training["steps"] == 6
+  assert training["steps_done"] == 6 and training["train_frames"] == s["train_frames"] > 0

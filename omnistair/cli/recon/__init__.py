@@ -1,0 +1,1 @@
+"""`omnistair recon ...` and `omnistair bench recon`: one module per command."""
