@@ -39,7 +39,10 @@ def _pad(h: np.ndarray) -> np.ndarray:
 
 
 def sobel_xy(h: np.ndarray, resolution: float = RESOLUTION) -> tuple[np.ndarray, np.ndarray]:
-  """Sobel derivatives (dh/dx, dh/dy) in m/m; x is the first grid axis. [..., NX, NY] each."""
+  """Sobel derivatives (dh/dx, dh/dy) in m/m; x is the first grid axis. [..., NX, NY] each.
+
+  The operator of :mod:`omnistair.recon.sobel` (which the losses and the stepping penalty use), here
+  in numpy and float64: this layer runs without torch."""
   p = _pad(np.asarray(h, dtype=np.float64))
   a = p[..., :-2, :-2]; b = p[..., :-2, 1:-1]; c = p[..., :-2, 2:]
   d = p[..., 1:-1, :-2]; f = p[..., 1:-1, 2:]
@@ -57,9 +60,12 @@ def sobel_magnitude(h: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray
 
 def edge_flat_masks(gt: np.ndarray, edge_threshold: float = EDGE_THRESHOLD,
                     flat_threshold: float = FLAT_THRESHOLD) -> tuple[np.ndarray, np.ndarray]:
-  """(M_edge, M_flat) boolean masks of a ground-truth map."""
-  g = sobel_magnitude(gt)
-  return g > edge_threshold, g < flat_threshold
+  """(M_edge, M_flat) boolean masks of a ground-truth map. The squared magnitude is compared with the
+  squared thresholds (a multiply and an add are correctly rounded, a library's hypot need not be), so
+  the masks are the same on every CPU, as :func:`omnistair.recon.sobel.exceeds`."""
+  gx, gy = sobel_xy(gt)
+  g2 = gx * gx + gy * gy
+  return g2 > edge_threshold * edge_threshold, g2 < flat_threshold * flat_threshold
 
 
 def _neighbourhood3(x: np.ndarray) -> list[np.ndarray]:

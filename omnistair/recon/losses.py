@@ -2,7 +2,7 @@
 
 L_total = L_h + le * L_e + lr * L_r + ls * L_s + lg * L_g, every term switchable.
 
-Masks come from the ground truth exactly as in :mod:`omnistair.perception.metrics`:
+Masks come from the ground truth as in :mod:`omnistair.perception.metrics` (:mod:`omnistair.recon.sobel`):
 ``M_gt = ||Sobel(H_gt)||`` (m/m), ``M_edge = M_gt > EDGE_THRESHOLD``, ``M_flat = M_gt < FLAT_THRESHOLD``.
 
 Height errors are expressed in ``height_unit`` metres (default 1 cm) so the terms have comparable
@@ -37,6 +37,7 @@ import tyro
 from omnistair.errors import UserError
 from omnistair.grid import RESOLUTION
 from omnistair.perception.metrics import EDGE_THRESHOLD, FLAT_THRESHOLD
+from omnistair.recon import sobel
 
 LOSS_TERMS = ("h", "e", "r", "s", "g")
 
@@ -80,29 +81,15 @@ class LossConfig:
       raise UserError(f"support_radius must be >= 0 or None; got {self.support_radius}")
 
 
-_KX = torch.tensor([[-1.0, -2.0, -1.0], [0.0, 0.0, 0.0], [1.0, 2.0, 1.0]])  # d/dx, x = first axis
-
-
-def sobel_xy(h: torch.Tensor, resolution: float = RESOLUTION) -> tuple[torch.Tensor, torch.Tensor]:
-  """Sobel derivatives of [B, NX, NY] maps, m/m, replicate borders (as metrics.sobel_xy)."""
-  x = F.pad(h[:, None], (1, 1, 1, 1), mode="replicate")
-  k = torch.stack([_KX, _KX.T])[:, None].to(h) / (8 * resolution)
-  g = F.conv2d(x, k)
-  return g[:, 0], g[:, 1]
-
-
 def sobel_magnitude(h: torch.Tensor, resolution: float = RESOLUTION) -> torch.Tensor:
-  """||grad h||_2 (m/m); exact 0 with a zero (not NaN) gradient on flat maps."""
-  gx, gy = sobel_xy(h, resolution)
-  sq = gx * gx + gy * gy
-  pos = sq > 0
-  return torch.where(pos, torch.sqrt(torch.where(pos, sq, torch.ones_like(sq))), torch.zeros_like(sq))
+  """||grad h||_2 of [B, NX, NY] maps (m/m, borders replicated); exact 0 with a zero gradient on flat maps."""
+  return sobel.magnitude(*sobel.sobel_xy(h, resolution))
 
 
 def edge_flat_masks(gt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-  """(M_gt, M_edge, M_flat) of ground-truth maps [B, NX, NY]."""
-  m = sobel_magnitude(gt)
-  return m, m > EDGE_THRESHOLD, m < FLAT_THRESHOLD
+  """(M_gt, M_edge, M_flat) of ground-truth maps [B, NX, NY] (the masks compare squares: :func:`sobel.exceeds`)."""
+  gx, gy = sobel.sobel_xy(gt)
+  return sobel.magnitude(gx, gy), sobel.exceeds(gx, gy, EDGE_THRESHOLD), sobel.below(gx, gy, FLAT_THRESHOLD)
 
 
 def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -111,19 +98,28 @@ def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 def loss_h(pred: torch.Tensor, gt: torch.Tensor, unit: float) -> torch.Tensor:
+  """L_h (Sec. III-B-3, term of Eq. (12)): global height regression, the mean over all cells of
+  ((pred - gt) / unit)^2; [B, NX, NY] -> []."""
   return (((pred - gt) / unit) ** 2).mean()
 
 
 def loss_e(edge_logit: torch.Tensor, edge: torch.Tensor, pos_weight: float = 1.0) -> torch.Tensor:
+  """L_e (Sec. III-B-3, term of Eq. (12)): edge classification, binary cross-entropy of the edge logit
+  against M_edge (edge cells weighted ``pos_weight``); [B, NX, NY] -> []."""
   pw = torch.tensor(pos_weight, dtype=edge_logit.dtype, device=edge_logit.device)
   return F.binary_cross_entropy_with_logits(edge_logit, edge.to(edge_logit.dtype), pos_weight=pw)
 
 
 def loss_r(pred: torch.Tensor, gt: torch.Tensor, edge: torch.Tensor, unit: float) -> torch.Tensor:
+  """L_r (Sec. III-B-3, term of Eq. (12)): edge-aware regression, the mean of |pred - gt| / unit over the
+  cells of ``edge`` (M_edge), 0 without any; [B, NX, NY] -> []."""
   return _masked_mean((pred - gt).abs() / unit, edge.to(pred.dtype))
 
 
 def loss_s(pred: torch.Tensor, gt: torch.Tensor, flat: torch.Tensor, unit: float) -> torch.Tensor:
+  """L_s (Sec. III-B-3, term of Eq. (12)): smoothness, over the 4-neighbour pairs both in ``flat``
+  (M_flat), mean |d| + mean d^2 of the first-order difference d of (pred - gt) / unit, 0 without any
+  pair; [B, NX, NY] -> []."""
   err = (pred - gt) / unit
   dx = err[:, 1:, :] - err[:, :-1, :]
   dy = err[:, :, 1:] - err[:, :, :-1]
@@ -137,6 +133,8 @@ def loss_s(pred: torch.Tensor, gt: torch.Tensor, flat: torch.Tensor, unit: float
 
 
 def loss_g(pred: torch.Tensor, m_gt: torch.Tensor, alpha: float, support: torch.Tensor | None = None) -> torch.Tensor:
+  """L_g, Eq. (13): adaptive gradient loss, the mean of (1 + alpha M_gt) |M_pred - M_gt| over all cells
+  (over the ``support`` cells when given); [B, NX, NY] -> []."""
   per_cell = (1.0 + alpha * m_gt) * (sobel_magnitude(pred) - m_gt).abs()  # [B, NX, NY]
   return per_cell.mean() if support is None else _masked_mean(per_cell, support.to(pred.dtype))
 
@@ -153,8 +151,8 @@ def support_mask(invalid: torch.Tensor, radius: int) -> torch.Tensor:
 def region_loss(pred: torch.Tensor, edge_logit: torch.Tensor, gt: torch.Tensor,
                 cfg: LossConfig = LossConfig(),
                 invalid: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-  """(L_total, {term: value}) for predictions and ground truth [B, NX, NY]; only enabled terms are
-  computed and summed. ``invalid`` (the input mask [B, NX, NY]) is needed with ``support_radius``."""
+  """(L_total of Eq. (12), {term: value}) for predictions and ground truth [B, NX, NY]; only enabled terms
+  are computed and summed. ``invalid`` (the input mask [B, NX, NY]) is needed with ``support_radius``."""
   m_gt, edge, flat = edge_flat_masks(gt)
   support, edge_r, flat_s = None, edge, flat
   if cfg.support_radius is not None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
+from omnistair.recon import sobel
 from omnistair.sim.footsteps import SoleRule
 from omnistair.tasks.heightfield import HeightField
 
@@ -125,26 +126,18 @@ def patch_offsets(cfg: UnsafeSteppingCfg, device: str | torch.device = "cpu") ->
 
 
 def sobel_gradient(patch: torch.Tensor, spacing: float) -> tuple[torch.Tensor, torch.Tensor]:
-  """Sobel estimate of (dh/dx, dh/dy) on the interior cells; [..., P, Q] -> 2 x [..., P-2, Q-2]."""
-  # Separable Sobel by slicing (no conv kernels: cheaper for tiny patches on CPU and CUDA).
-  d_i = patch[..., 2:, :] - patch[..., :-2, :]  # central difference along i (x)
-  gx = d_i[..., :-2] + 2 * d_i[..., 1:-1] + d_i[..., 2:]
-  d_j = patch[..., :, 2:] - patch[..., :, :-2]  # along j (y)
-  gy = d_j[..., :-2, :] + 2 * d_j[..., 1:-1, :] + d_j[..., 2:, :]
-  return gx / (8.0 * spacing), gy / (8.0 * spacing)
+  """Sobel estimate of (dh/dx, dh/dy) on the interior cells; [..., P, Q] -> 2 x [..., P-2, Q-2]
+  (:func:`omnistair.recon.sobel.sobel_interior`, the operator of the reconstruction losses too)."""
+  return sobel.sobel_interior(patch, spacing)
 
 
 def edge_points(gx: torch.Tensor, gy: torch.Tensor, threshold: float) -> torch.Tensor:
   """Edge points e_i of Eq. (7), 0/1: cells whose Sobel magnitude exceeds ``threshold``; 2 x [...] -> [...].
 
-  Compares squares, ``gx * gx + gy * gy > threshold ** 2`` (the squared threshold taken in float64, then in the
-  gradient's dtype), not ``sqrt(gx * gx + gy * gy) > threshold``: a multiply and an add are correctly
-  rounded IEEE operations and give the same bits on every CPU, while torch's CPU ``sqrt`` is not
-  correctly rounded on every instruction set (torch 2.13 on an AVX2 AMD EPYC gives 0.41999999 for
-  sqrt(0.1764f), whose correctly rounded root is 0.42000002), so a magnitude at the threshold could be an
-  edge on one CPU and not on another. The reference and the fused penalty both use this mask.
+  Squares are compared (:func:`omnistair.recon.sobel.exceeds`), so the mask is the same on every CPU; the
+  reference and the fused penalty both use this mask.
   """
-  return (gx * gx + gy * gy > threshold * threshold).float()
+  return sobel.exceeds(gx, gy, threshold).float()
 
 
 def edge_penalty(patch: torch.Tensor, foot_z: torch.Tensor, cmd_xy: torch.Tensor,

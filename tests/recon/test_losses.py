@@ -9,6 +9,7 @@ import torch
 from omnistair.grid import NX, NY
 from omnistair.perception import metrics
 from omnistair.recon import losses as L
+from omnistair.recon import sobel
 
 STEP_ROW = 14  # rows >= 14 are 0.1 m high; Sobel reads 4 * 0.1 / (8 * 0.05) = 1 m/m on rows 13, 14
 LOSS_ALL = ("h", "e", "r", "s", "g")
@@ -31,7 +32,7 @@ def test_torch_sobel_equals_metrics_sobel_on_random_maps():
   got = L.sobel_magnitude(torch.from_numpy(h)).numpy()
   np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
   gx, gy = metrics.sobel_xy(h)
-  tx, ty = L.sobel_xy(torch.from_numpy(h))
+  tx, ty = sobel.sobel_xy(torch.from_numpy(h))
   np.testing.assert_allclose(tx.numpy(), gx, atol=1e-12)
   np.testing.assert_allclose(ty.numpy(), gy, atol=1e-12)
 
