@@ -72,15 +72,18 @@ class CheckedFrame:
   decimated: int
 
 
-def check_frame(points, sensor_origin, base_pos, t, last_t: float, max_points: int,
+def check_frame(points, sensor_origin, base_pos, t, last_t: float, cfg: FrameInputCfg,
                 stats: dict) -> tuple[str, CheckedFrame | None]:
-  """Validate one cloud; returns ("ok", frame) or (status, None) with the drop counted in stats.
+  """Validate one cloud (counted in ``stats["frames"]``); returns ("ok", frame) or (status, None) with
+  the drop counted in stats.
 
   Statuses: ``no_pose`` (sensor origin, base position or time missing / non-finite),
   ``stale`` (t <= last_t), ``bad_shape`` (not an [N, >=3] numeric array). Extra columns (e.g.
-  intensity) are allowed and ignored. Clouds over ``max_points`` are decimated by a uniform
-  stride (counted in ``decimated_points``).
+  intensity) are allowed and ignored. Clouds over ``cfg.max_points_per_frame`` are decimated by a
+  uniform stride (counted in ``decimated_points``).
   """
+  stats["frames"] += 1
+  max_points = cfg.max_points_per_frame
   origin = finite_vector(sensor_origin, 3)
   base = finite_vector(base_pos, 3)
   tf = finite_scalar(t)
@@ -110,6 +113,9 @@ def check_frame(points, sensor_origin, base_pos, t, last_t: float, max_points: i
   return "ok", CheckedFrame(np.ascontiguousarray(pts), origin, base, tf, n_in, decimated)
 
 
-def is_teleport(base: np.ndarray, last_base: np.ndarray | None, distance: float) -> bool:
-  """True when the base moved farther than ``distance`` in x-y since the last fusion."""
-  return last_base is not None and math.hypot(base[0] - last_base[0], base[1] - last_base[1]) > distance
+def teleported(base: np.ndarray, last_base: np.ndarray | None, cfg: FrameInputCfg, stats: dict) -> bool:
+  """True when the base moved farther than ``cfg.teleport_distance`` in x-y since the last fusion: the
+  producer clears its map (counted in ``stats["resets"]``)."""
+  jump = last_base is not None and math.hypot(base[0] - last_base[0], base[1] - last_base[1]) > cfg.teleport_distance
+  stats["resets"] += jump
+  return jump

@@ -91,7 +91,7 @@ from numba import njit
 
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_frame, frame_pose_ok, is_teleport
+from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_frame, frame_pose_ok, teleported
 from omnistair.perception.local_map import LocalMap
 
 @dataclass(frozen=True)
@@ -374,16 +374,13 @@ class ProbElevationMap:
       return self._fuse(points, sensor_origin, base_pos, t)
 
   def _fuse(self, points, sensor_origin, base_pos, t) -> dict:
-    c = self.cfg
-    st = self.stats
-    st["frames"] += 1
+    c, st = self.cfg, self.stats
     out = {"status": "ok", "points_in": 0, "points_fused": 0, "gated": 0, "dropped_nonfinite": 0,
            "dropped_range": 0, "dropped_outside": 0, "decimated_points": 0, "cells_updated": 0,
            "cells_initialized": 0, "cells_invalidated": 0, "cells_scrolled_out": 0}
-    status, fr = check_frame(points, sensor_origin, base_pos, t, self._last_t, c.max_points_per_frame, st)
+    status, fr = check_frame(points, sensor_origin, base_pos, t, self._last_t, c, st)
     if fr is None:
-      out["status"] = status
-      return out
+      return {**out, "status": status}
     pts, origin, base, tf, n_in = fr.points, fr.origin, fr.base, fr.t, fr.n_in
     if n_in == 0:
       st["empty_frames"] += 1
@@ -392,9 +389,8 @@ class ProbElevationMap:
     st["points_in"] += n_in
     out["points_in"] = n_in
     out["decimated_points"] = fr.decimated
-    if is_teleport(base, self._last_base, c.teleport_distance):
+    if teleported(base, self._last_base, c, st):
       self._clear()
-      st["resets"] += 1
       out["status"] = "reset"
     out["cells_scrolled_out"] = self._recentre(base)
     self._frame_id += 1

@@ -48,7 +48,7 @@ from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.inputs import (FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok,
-                                         is_teleport)
+                                         teleported)
 from omnistair.perception.local_map import LocalMap
 
 
@@ -184,17 +184,13 @@ class RollingMap:
       return self._fuse(points, sensor_origin, base_pos, t)
 
   def _fuse(self, points, sensor_origin, base_pos, t) -> dict[str, int]:
-    c = self.cfg
-    st = self.stats
-    st["frames"] += 1
+    c, st = self.cfg, self.stats
     out = {"accepted": 0, "dropped": 0}
-    status, fr = check_frame(points, sensor_origin, base_pos, t, self._last_t, c.max_points_per_frame, st)
+    status, fr = check_frame(points, sensor_origin, base_pos, t, self._last_t, c, st)
     if fr is None:
-      out["status"] = status
-      return out
-    if is_teleport(fr.base, self._last_base, c.teleport_distance):
+      return {**out, "status": status}
+    if teleported(fr.base, self._last_base, c, st):
       self._clear()
-      st["resets"] += 1
       out["status"] = "reset"
     t, base, origin, pts, n_in = fr.t, fr.base, fr.origin, fr.points, fr.n_in
     self._last_t = t
