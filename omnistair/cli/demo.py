@@ -77,6 +77,123 @@ def summary_tables(phases: dict[str, dict], with_baseline: bool, with_recon: boo
   return out
 
 
+def course_and_route(terrain_spec: Path | None):
+  """(terrain, route): the built-in demo course and its omnidirectional route, or a course file and a
+  forward ascent of its first flight (InputFileError for a course without stairs)."""
+  from omnistair.errors import InputFileError
+  from omnistair.sim.courses import demo_course, demo_route, stairs_traversals
+  from omnistair.terrain.spec import load_terrain
+
+  if terrain_spec is None:
+    return demo_course(), demo_route()
+  spec = load_terrain(terrain_spec)
+  flights = spec.stairs()
+  if not flights:
+    raise InputFileError(f"{terrain_spec}: the terrain has no stairs feature to walk")
+  return spec, stairs_traversals(flights[0])["forward_up"]
+
+
+def recon_runner(reconstruct: bool, recon_model: Path | None, notes):
+  """The EGAU runner on one thread, or None: reconstruction off, or the shipped model not installed (a
+  note on ``notes``); a model the user named must load (its errors propagate)."""
+  from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner
+
+  if not reconstruct:
+    return None
+  if recon_model is None and not SHIPPED_MODEL.exists():
+    notes.print(f"[yellow]reconstruction skipped: the shipped model {SHIPPED_MODEL} is not installed[/yellow]")
+    return None
+  return ReconRunner(recon_model, num_threads=1)
+
+
+def phase_starts(route) -> np.ndarray:
+  """Start time of each route segment (phase), and the route's end: [segments + 1] (s)."""
+  return np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
+
+
+def walk(sim, route, recon, notes) -> tuple[dict, dict, dict, float]:
+  """Run the route through the pipeline (and EGAU): (per-step records, {phase: MapAccumulator},
+  {segment: figure inputs at the phase's midpoint}, wall time s)."""
+  from rich.progress import Progress
+
+  from omnistair.sim.evaluation import MapAccumulator
+
+  names = [s.name for s in route.segments]
+  starts = phase_starts(route)
+  phase_mid = (starts[:-1] + starts[1:]) / 2  # one figure per phase, at its midpoint
+  rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms",
+                         "recon_ms")}
+  per_phase: dict[str, MapAccumulator] = {}
+  figure_steps: dict[int, tuple] = {}
+  wall0 = time.perf_counter()
+  with Progress(console=notes, transient=True) as prog:
+    task = prog.add_task("demo: walking the course", total=int(route.duration / sim.cfg.control_dt))
+    for step in sim.run(route):
+      prog.advance(task)
+      phase = f"{step.segment:02d}_{names[step.segment]}"
+      for k, v in (("t", step.t), ("cov", step.local.coverage), ("fuse_ms", step.fuse_ms),
+                   ("cov_base", step.baseline.coverage if step.baseline is not None else np.nan),
+                   ("extract_ms", step.extract_ms), ("base_fuse_ms", step.baseline_fuse_ms),
+                   ("base_extract_ms", step.baseline_extract_ms)):
+        rec[k].append(v)
+      h = None
+      if recon is not None:
+        t0 = time.perf_counter()
+        h = recon.reconstruct(step.local)[0].height
+        rec["recon_ms"].append((time.perf_counter() - t0) * 1e3)
+      per_phase.setdefault(phase, MapAccumulator()).add_step(step, recon=h)
+      if step.segment not in figure_steps and step.t >= phase_mid[step.segment] and step.fused:
+        snap = sim.map.snapshot
+        figure_steps[step.segment] = (phase, step, snap.xyz.copy(), snap.confidence(step.t, sim.map.cfg.tau), h)
+  return rec, per_phase, figure_steps, time.perf_counter() - wall0
+
+
+def write_figures(out: Path, spec, sim, route, rec: dict, figure_steps: dict, recon, with_baseline: bool,
+                  machine: dict, png_meta: dict) -> None:
+  """One figure per phase and the coverage / latency timeline."""
+  from omnistair import viz
+  from omnistair.machine import machine_label
+
+  for phase, step, cloud, conf, rmap in figure_steps.values():
+    viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud,
+                     cloud_conf=conf, protect_radius=sim.map.cfg.protect_radius, metadata=png_meta)
+  phases = [(float(t0), s.name) for t0, s in zip(phase_starts(route), route.segments)]
+  lat = {"rolling map fusion": np.array(rec["fuse_ms"]), "rolling map extraction": np.array(rec["extract_ms"])}
+  cov = {"rolling map": np.array(rec["cov"])}
+  if with_baseline:
+    lat["baseline fusion"] = np.array(rec["base_fuse_ms"])
+    lat["baseline extraction"] = np.array(rec["base_extract_ms"])
+    cov["probabilistic baseline"] = np.array(rec["cov_base"])
+  if recon is not None:
+    lat[f"EGAU reconstruction ({recon.path.name}, 1 thread)"] = np.array(rec["recon_ms"])
+  viz.timeline_figure(out / "timeline.png", np.array(rec["t"]), cov, lat, phases, machine=machine_label(machine),
+                      metadata=png_meta)
+
+
+def demo_metrics(spec, seed: int, rec: dict, per_phase: dict, wall: float, machine: dict, recon, model_sha: str,
+                 map_stats: dict) -> dict:
+  """metrics.json: the run, its latencies (median, p99) and each phase's map scores."""
+  from omnistair.sim.evaluation import CELL_SETS
+
+  t = np.array(rec["t"])
+  metrics = {"seed": seed, "terrain": spec.name, "wall_s": wall, "sim_s": float(t[-1]) if t.size else 0.0,
+             "machine": machine,
+             "recon_model": None if recon is None else {"file": str(recon.path), "sha256": model_sha},
+             "cell_sets": {}, "phases": {}, "latency_ms": {}}
+  for k, v in (("fusion", rec["fuse_ms"]), ("extraction", rec["extract_ms"]),
+               ("baseline_fusion", rec["base_fuse_ms"]), ("baseline_extraction", rec["base_extract_ms"]),
+               ("reconstruction", rec["recon_ms"])):
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size:
+      metrics["latency_ms"][k] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
+  for phase, acc in per_phase.items():
+    metrics["phases"][phase] = acc.result()
+  metrics["cell_sets"] = {k: v for k, v in CELL_SETS.items() if any(k in p for p in metrics["phases"].values())}
+  metrics["map_stats"] = dict(map_stats)
+  return metrics
+
+
 def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
          with_baseline: bool = True, reconstruct: bool = True, recon_model: Path | None = None) -> int:
   """Walk the G1 over a stair course with the Mid-360, odometry and the rolling map; write figures.
@@ -93,17 +210,12 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       used is an error.
   """
   from rich.console import Console
-  from rich.progress import Progress
 
   from omnistair import viz
-  from omnistair.strict_json import dumps
-  from omnistair.errors import InputFileError, UsageError
+  from omnistair.errors import UsageError
   from omnistair.machine import machine_info, machine_label
-  from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner, rolling_map_cfg
-  from omnistair.sim.courses import demo_course, demo_route
-  from omnistair.sim.evaluation import CELL_SETS, MapAccumulator
   from omnistair.sim.pipeline import MappingSim, PipelineCfg
-  from omnistair.terrain.spec import load_terrain
+  from omnistair.strict_json import dumps
 
   if recon_model is not None and not reconstruct:
     raise UsageError(f"--recon-model {recon_model} with --no-reconstruct: the model would not run")
@@ -111,93 +223,16 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   if not console.is_terminal:
     console = Console(width=150)  # keep the table whole in logs and pipes
   notes = Console(stderr=True)
-  spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
-  route = demo_route()
-  if terrain_spec is not None:
-    from omnistair.sim.courses import stairs_traversals
-
-    flights = spec.stairs()
-    if not flights:
-      raise InputFileError(f"{terrain_spec}: the terrain has no stairs feature to walk")
-    route = stairs_traversals(flights[0])["forward_up"]
-  recon = None
-  if reconstruct:
-    if recon_model is None and not SHIPPED_MODEL.exists():
-      notes.print(f"[yellow]reconstruction skipped: the shipped model {SHIPPED_MODEL} is not installed[/yellow]")
-    else:
-      recon = ReconRunner(recon_model, num_threads=1)  # a model the user named must work: errors propagate
+  spec, route = course_and_route(terrain_spec)
+  recon = recon_runner(reconstruct, recon_model, notes)
   out.mkdir(parents=True, exist_ok=True)
   machine = machine_info()
   png_meta = {**viz.model_metadata(None if recon is None else recon.path), viz.MACHINE_KEY: machine_label(machine)}
-  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline, map=rolling_map_cfg(recon)), seed=seed)
-  names = [s.name for s in route.segments]
-  starts = np.concatenate([[0.0], np.cumsum([s.duration for s in route.segments])])
-  phase_mid = (starts[:-1] + starts[1:]) / 2  # one figure per phase, at its midpoint
-  n_steps = int(route.duration / sim.cfg.control_dt)
-  rec = {k: [] for k in ("t", "cov", "cov_base", "fuse_ms", "extract_ms", "base_fuse_ms", "base_extract_ms",
-                         "recon_ms")}
-  per_phase: dict[str, MapAccumulator] = {}
-  figure_steps: dict[str, object] = {}
-  wall0 = time.perf_counter()
-  with Progress(console=notes, transient=True) as prog:
-    task = prog.add_task("demo: walking the course", total=n_steps)
-    for step in sim.run(route):
-      prog.advance(task)
-      phase = f"{step.segment:02d}_{names[step.segment]}"
-      rec["t"].append(step.t)
-      rec["cov"].append(step.local.coverage)
-      rec["cov_base"].append(step.baseline.coverage if step.baseline is not None else np.nan)
-      rec["fuse_ms"].append(step.fuse_ms)
-      rec["extract_ms"].append(step.extract_ms)
-      rec["base_fuse_ms"].append(step.baseline_fuse_ms)
-      rec["base_extract_ms"].append(step.baseline_extract_ms)
-      acc = per_phase.setdefault(phase, MapAccumulator())
-      h = None
-      if recon is not None:
-        t0 = time.perf_counter()
-        h = recon.reconstruct(step.local)[0].height
-        rec["recon_ms"].append((time.perf_counter() - t0) * 1e3)
-      acc.add_step(step, recon=h)
-      mid = step.segment not in figure_steps and step.t >= phase_mid[step.segment]
-      if mid and step.fused:
-        snap = sim.map.snapshot
-        figure_steps[step.segment] = (phase, step, snap.xyz.copy(), snap.confidence(step.t, sim.map.cfg.tau), h)
-  wall = time.perf_counter() - wall0
-  for phase, step, cloud, conf, rmap in figure_steps.values():
-    viz.phase_figure(out / f"phase_{phase}.png", phase.replace("_", " "), spec, step, recon=rmap, cloud=cloud,
-                     cloud_conf=conf, protect_radius=sim.map.cfg.protect_radius, metadata=png_meta)
-  t = np.array(rec["t"])
-  phases = []
-  t_acc = 0.0
-  for s in route.segments:
-    phases.append((t_acc, s.name))
-    t_acc += s.duration
-  lat = {"rolling map fusion": np.array(rec["fuse_ms"]), "rolling map extraction": np.array(rec["extract_ms"])}
-  cov = {"rolling map": np.array(rec["cov"])}
-  if with_baseline:
-    lat["baseline fusion"] = np.array(rec["base_fuse_ms"])
-    lat["baseline extraction"] = np.array(rec["base_extract_ms"])
-    cov["probabilistic baseline"] = np.array(rec["cov_base"])
-  if recon is not None:
-    lat[f"EGAU reconstruction ({recon.path.name}, 1 thread)"] = np.array(rec["recon_ms"])
-  viz.timeline_figure(out / "timeline.png", t, cov, lat, phases, machine=machine_label(machine), metadata=png_meta)
-
-  metrics = {"seed": seed, "terrain": spec.name, "wall_s": wall, "sim_s": float(t[-1]) if t.size else 0.0,
-             "machine": machine,
-             "recon_model": None if recon is None else {"file": str(recon.path),
-                                                         "sha256": png_meta[viz.MODEL_SHA256_KEY]},
-             "cell_sets": {}, "phases": {}, "latency_ms": {}}
-  for k, v in (("fusion", rec["fuse_ms"]), ("extraction", rec["extract_ms"]),
-               ("baseline_fusion", rec["base_fuse_ms"]), ("baseline_extraction", rec["base_extract_ms"]),
-               ("reconstruction", rec["recon_ms"])):
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size:
-      metrics["latency_ms"][k] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
-  for phase, acc in per_phase.items():
-    metrics["phases"][phase] = acc.result()
-  metrics["cell_sets"] = {k: v for k, v in CELL_SETS.items() if any(k in p for p in metrics["phases"].values())}
-  metrics["map_stats"] = dict(sim.map.stats)
+  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline), seed=seed)
+  rec, per_phase, figure_steps, wall = walk(sim, route, recon, notes)
+  write_figures(out, spec, sim, route, rec, figure_steps, recon, with_baseline, machine, png_meta)
+  metrics = demo_metrics(spec, seed, rec, per_phase, wall, machine, recon, png_meta.get(viz.MODEL_SHA256_KEY),
+                         sim.map.stats)
   (out / "metrics.json").write_text(dumps(metrics, indent=2))  # strict JSON: null where a metric has no cells
 
   console.print(f"omnistair demo: {spec.name}, {metrics['sim_s']:.1f} s simulated in {wall:.1f} s "

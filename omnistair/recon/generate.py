@@ -70,13 +70,13 @@ class GenerateConfig:
   walk_in: bool = True
   """Pipeline source: the warm-up (``warmup``) is a walk into the spawn pose, so frames show a map in
   steady state (``sim.pipeline.generate_frames``); False gives cold starts (the robot appears at
-  the spawn pose with an empty map; datasets whose meta.json lacks this key were made so)."""
+  the spawn pose with an empty map)."""
   warmup: float | None = None
   """Pipeline source: seconds simulated before the first recorded frame; with ``walk_in`` the
   length of the walk. None: 8 s with a walk-in, the steady state of a robot that has been walking
   (on ``recon_w8``'s test split 0.99 of the cells are measured), and 2.5 s for a cold start. A 2.5 s
-  walk-in, as in ``recon_w1``/``recon_w2`` (meta.json without this key), leaves about a third of the map
-  unseen: the part behind the walk's start, which the head-mounted Mid-360 never had in view."""
+  walk-in, as in ``recon_w1``, leaves about a third of the map unseen: the part behind the walk's
+  start, which the head-mounted Mid-360 never had in view."""
   noiseless: bool = False
   """Pipeline source: no range noise and a perfect pose (``sim.pipeline.noiseless_sensing``; ray drop
   and occlusion kept), to measure what the rasterization and the sensor's view alone leave."""

@@ -6,7 +6,7 @@ resolution (the first encoder layer, the last decoder level of both streams and 
 stay float: quantising them roughens the flat ground, and they are cheap (at most 26 channels;
 docs/recon.md gives the measured trade-off). So do the channel concats at full resolution, the
 first of which stacks the network's input: 8 bits would round the input heights to millimetres
-(kept float, the int8 model's mean difference from the float one is a third of what it was). The
+(quantised, the int8 model's mean difference from the float one is three times larger). The
 output uses only standard ONNX ops (QuantizeLinear / DequantizeLinear around float Conv), so
 :class:`ReconRunner` runs it as any other model, and its metadata keeps the source's entries plus
 ``omnistair.quantization``.
