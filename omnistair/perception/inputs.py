@@ -1,4 +1,4 @@
-"""Input checks shared by every map producer (rolling map, probabilistic baseline).
+"""Input checks and window geometry shared by every map producer (rolling map, probabilistic baseline).
 
 Nothing here raises on bad input: a frame that cannot be used is dropped and counted in the
 producer's ``stats``; the caller decides what a drop means for its own state.
@@ -111,6 +111,13 @@ def check_frame(points, sensor_origin, base_pos, t, last_t: float, cfg: FrameInp
     decimated = n_in - pts.shape[0]
     stats["decimated_points"] += decimated
   return "ok", CheckedFrame(np.ascontiguousarray(pts), origin, base, tf, n_in, decimated)
+
+
+def window_cells(size: float, cell: float) -> int:
+  """Cells per side of a square rolling window of side ``size`` (m) in cells of ``cell`` (m), rounded to
+  an even count."""
+  n = int(round(size / cell))
+  return n + n % 2
 
 
 def teleported(base: np.ndarray, last_base: np.ndarray | None, cfg: FrameInputCfg, stats: dict) -> bool:

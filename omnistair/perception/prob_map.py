@@ -91,7 +91,8 @@ from numba import njit
 
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception.frames import FootFrame
-from omnistair.perception.inputs import FRAME_COUNTERS, FrameInputCfg, check_frame, frame_pose_ok, teleported
+from omnistair.perception.inputs import (FRAME_COUNTERS, FrameInputCfg, check_frame, frame_pose_ok, teleported,
+                                         window_cells)
 from omnistair.perception.local_map import LocalMap
 
 @dataclass(frozen=True)
@@ -310,9 +311,7 @@ class ProbElevationMap:
   def __init__(self, cfg: ProbMapCfg = ProbMapCfg(), grid: GridSpec = GRID):
     self.cfg = cfg
     self.grid = grid
-    n = int(round(cfg.size / cfg.resolution))
-    n += n % 2
-    self._n = n
+    self._n = n = window_cells(cfg.size, cfg.resolution)
     self._height = np.zeros((n, n), np.float32)  # [n, n] m, odometry frame
     self._var = np.full((n, n), np.inf, np.float32)  # [n, n] m^2, inf = no data
     self._tupd = np.zeros((n, n), np.float64)  # [n, n] s, time the variance refers to

@@ -48,7 +48,7 @@ from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.inputs import (FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok,
-                                         teleported)
+                                         teleported, window_cells)
 from omnistair.perception.local_map import LocalMap
 
 
@@ -123,9 +123,7 @@ class RollingMap:
   def __init__(self, cfg: RollingMapCfg = RollingMapCfg(), grid: GridSpec = GRID):
     self.cfg = cfg
     self.grid = grid
-    w = int(round(cfg.window_size / cfg.column_resolution))
-    w += w % 2
-    self._w = w
+    self._w = w = window_cells(cfg.window_size, cfg.column_resolution)
     k = cfg.slots_per_column
     self._col_gx = np.full((w, w), kernels.EMPTY_KEY, np.int64)
     self._col_gy = np.full((w, w), kernels.EMPTY_KEY, np.int64)
