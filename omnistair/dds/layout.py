@@ -127,15 +127,19 @@ class Layout:
     size = leaf.dtype.itemsize
     return buf[:buf.size // size * size].view(leaf.dtype)
 
-  def get(self, buf: np.ndarray, path: str) -> np.ndarray:
+  def views(self, buf: np.ndarray) -> dict:
+    """Typed views of ``buf``, one per leaf dtype (pass to :meth:`get` / :meth:`set` for many leaves)."""
+    return {leaf.dtype: self._view(buf, leaf) for leaf in self.leaves.values()}
+
+  def get(self, buf: np.ndarray, path: str, views: dict | None = None) -> np.ndarray:
     """Values of leaf ``path`` in the body ``buf`` (uint8 array), shaped as its offsets."""
     leaf = self.leaves[path]
-    return self._view(buf, leaf)[leaf.index]
+    return (views[leaf.dtype] if views is not None else self._view(buf, leaf))[leaf.index]
 
-  def set(self, buf: np.ndarray, path: str, values) -> None:
+  def set(self, buf: np.ndarray, path: str, values, views: dict | None = None) -> None:
     """Write leaf ``path`` into ``buf`` (a scalar or an array of its shape, cast to its dtype)."""
     leaf = self.leaves[path]
-    self._view(buf, leaf)[leaf.index] = values
+    (views[leaf.dtype] if views is not None else self._view(buf, leaf))[leaf.index] = values
 
   def empty(self) -> np.ndarray:
     return np.zeros(self.size, np.uint8)

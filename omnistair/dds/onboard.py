@@ -63,6 +63,9 @@ class WireTopics:
   cloud_type: str = "pointcloud2"
   """'pointcloud2' (sensor_msgs/PointCloud2) or 'livox' (livox_ros_driver2/CustomMsg)."""
   odom: str = DEFAULT_ODOM_TOPIC
+  cloud_reliable: bool = True
+  """Read the clouds reliably (lost fragments resent; matches the ROS 2 default QoS of livox_ros_driver2);
+  False for a driver publishing best effort (sensor-data QoS)."""
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,7 @@ class Inbox:
     self.r_state = node.reader(topics.lowstate, LowState_, depth=8)
     self.r_odom = node.reader(topics.odom, Odometry_, depth=64)
     self.r_cloud = node.reader(topics.cloud, PointCloud2_ if topics.cloud_type == "pointcloud2" else CustomMsg_,
-                               depth=2)
+                               depth=2, reliable=topics.cloud_reliable)
     self._lock = threading.Lock()
     self.state: tuple[float, object] | None = None  # (receive time, LowStateFrame)
     self.odometry: collections.deque = collections.deque(maxlen=256)
@@ -280,7 +283,7 @@ class OnboardLoop:
     if cfg.command == "remote":
       self.command = LatestCommand(timeout_s=0.5, ranges=ranges)
     else:
-      self.command = ScriptedCommand((CommandSegment(math.inf, *cfg.velocity),), start=-math.inf, ranges=ranges)
+      self.command = ScriptedCommand((CommandSegment(math.inf, *cfg.velocity),), start=0.0, ranges=ranges)
     self.controller = Controller(self.policy, self.perception, self.command, cfg.supervisor, odometry=self.odometry)
     self.writer: CommandWriter | None = None
     self.inbox: Inbox | None = None
@@ -354,14 +357,17 @@ class OnboardLoop:
       if pub is not None:
         self.cloud_latency_ms.append((now - pub) * 1e3)
     st = self.controller.state
+    odom_t = self.odometry.newest_t
     self.records.append({"t": now - self.t0, "mode": rec.mode, "cmd": rec.velocity_command.tolist(),
                          "state_age": None if st is None else now - st.t,
+                         "odom_age": None if odom_t is None else now - odom_t,
                          "map_age": None if pm is None else pm.age, "tick_ms": rec.total_ms,
                          "extract_ms": rec.extract_ms, "egau_ms": rec.recon_ms, "policy_ms": rec.policy_ms,
                          "late_ms": late_ms, "walking": rec.mode in WALKING})
     if sup.transitions and sup.transitions[-1].t == now and "state_stale" in sup.transitions[-1].cause \
         and self._last_state_recv is not None:
-      self.state_loss.append({"t": now - self.t0, "ms_since_last_state": (now - self._last_state_recv) * 1e3})
+      self.state_loss.append({"t": now - self.t0, "ms_since_last_state": (now - self._last_state_recv) * 1e3,
+                              "tick_late_ms": late_ms})
 
   def run(self, stop: threading.Event | None = None) -> dict:
     """Run the loop; returns the summary (:meth:`summary`). :class:`AnotherCommander` when another rt/lowcmd
@@ -371,7 +377,9 @@ class OnboardLoop:
     old_switch = sys.getswitchinterval()
     sys.setswitchinterval(self.cfg.switch_interval_s)
     self.writer = CommandWriter(self.node.writer(self.topics.lowcmd, LowCmd_), self.motor_index,
-                                self.cfg.writer_hz).start()
+                                self.cfg.writer_hz)
+    self.writer.encode(JointCommand.damping(len(self.robot_joints), 1.0), 0)  # first encodings are slow
+    self.writer.start()
     self.inbox = Inbox(self.node, self.topics, self.motor_index, self.writer, self.cfg.max_cloud_points).start()
     dt = self.policy.spec.control_dt
     ctl = self.controller

@@ -5,8 +5,8 @@
   tests on one machine do not see each other's domains; any other interface (``eth0`` on the G1's
   network, domain 0) uses Cyclone's default multicast discovery on it.
 * :class:`Node`: one participant with its topics; readers are best effort (they match reliable and
-  best-effort writers alike, as ROS 2 sensor topics and Unitree's SDK use), writers reliable with
-  keep-last 1.
+  best-effort writers alike) except where a sample spans many UDP fragments (a point cloud: one lost
+  fragment loses a best-effort sample; a reliable reader has it resent), writers reliable with keep-last 1.
 * Samples go in and out as bytes (:func:`take_raw`, :meth:`Node.write_raw`), with the numpy codecs of
   :mod:`omnistair.dds.unitree_hg` and :mod:`omnistair.dds.ros2_msgs`; the IDL types give the
   topics their names and structure. These use cyclonedds' C layer calls that its own ``take`` and
@@ -47,7 +47,7 @@ def config_xml(interface: str = "lo", max_participants: int = 32) -> str:
     disc = (f"<Discovery><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>{max_participants}"
             "</MaxAutoParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery>")
   return (f'<CycloneDDS><Domain id="any"><General>{net}</General>{disc}'
-          '<Internal><SocketReceiveBufferSize min="default"/></Internal></Domain></CycloneDDS>')
+          '<Internal><SocketReceiveBufferSize min="default" max="64MB"/></Internal></Domain></CycloneDDS>')
 
 
 @dataclass(frozen=True)
@@ -79,8 +79,11 @@ def participant(cfg: DdsCfg) -> DomainParticipant:
     raise DdsError(f"cannot create a DDS participant on domain {cfg.domain_id} ({cfg.interface!r}): {e}") from e
 
 
-def reader_qos(depth: int) -> Qos:
-  return Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(depth))
+def reader_qos(depth: int, reliable: bool = False) -> Qos:
+  """Best effort (matches every writer; a sample of many UDP fragments is lost with any one of them) or
+  reliable (lost fragments are resent; matches reliable writers only: ROS 2's default, not its sensor-data QoS)."""
+  rel = Policy.Reliability.Reliable(duration(milliseconds=100)) if reliable else Policy.Reliability.BestEffort
+  return Qos(rel, Policy.History.KeepLast(depth))
 
 
 def writer_qos() -> Qos:
@@ -129,8 +132,8 @@ class Node:
       raise DdsError(f"topic {name!r} is already open with type {t.data_type.__name__}")
     return t
 
-  def reader(self, name: str, data_type, depth: int = 1, wait: bool = True) -> DataReader:
-    r = DataReader(self.dp, self.topic(name, data_type), qos=reader_qos(depth))
+  def reader(self, name: str, data_type, depth: int = 1, wait: bool = True, reliable: bool = False) -> DataReader:
+    r = DataReader(self.dp, self.topic(name, data_type), qos=reader_qos(depth, reliable))
     if wait:
       c = ReadCondition(r, ANY)
       self.waitset.attach(c)

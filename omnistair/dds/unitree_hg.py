@@ -184,14 +184,15 @@ def lowcmd_image(q, dq, kp, kd, tau, mode_machine: int, mode=None, mode_pr: int 
   n = np.asarray(q).reshape(-1).size
   L = LOWCMD.c
   img = L.empty()
-  L.set(img, "mode_pr", mode_pr)
-  L.set(img, "mode_machine", mode_machine)
+  v = L.views(img)
+  L.set(img, "mode_pr", mode_pr, v)
+  L.set(img, "mode_machine", mode_machine, v)
   m = np.zeros(NUM_MOTORS, np.uint8)
   m[:n] = MOTOR_ON if mode is None else np.asarray(mode, np.uint8).reshape(-1)[:n]
-  L.set(img, "motor_cmd.mode", m)
-  for name, v in (("q", q), ("dq", dq), ("tau", tau), ("kp", kp), ("kd", kd)):
-    L.set(img, f"motor_cmd.{name}", _motors(v))
-  L.set(img, "crc", struct_crc(img))
+  L.set(img, "motor_cmd.mode", m, v)
+  for name, x in (("q", q), ("dq", dq), ("tau", tau), ("kp", kp), ("kd", kd)):
+    L.set(img, f"motor_cmd.{name}", _motors(x), v)
+  L.set(img, "crc", struct_crc(img), v)
   return img
 
 
@@ -204,10 +205,11 @@ def decode_lowcmd(raw) -> LowCmdFrame:
   """A serialized ``LowCmd_`` sample, its CRC checked (``crc_ok``); ValueError when it is not one."""
   img = LOWCMD.c_image(raw)
   L = LOWCMD.c
-  crc = int(L.get(img, "crc"))
-  return LowCmdFrame(int(L.get(img, "mode_pr")), int(L.get(img, "mode_machine")), L.get(img, "motor_cmd.mode"),
-                     L.get(img, "motor_cmd.q"), L.get(img, "motor_cmd.dq"), L.get(img, "motor_cmd.tau"),
-                     L.get(img, "motor_cmd.kp"), L.get(img, "motor_cmd.kd"), crc, crc == struct_crc(img))
+  v = L.views(img)
+  crc = int(L.get(img, "crc", v))
+  return LowCmdFrame(int(L.get(img, "mode_pr", v)), int(L.get(img, "mode_machine", v)), L.get(img, "motor_cmd.mode", v),
+                     L.get(img, "motor_cmd.q", v), L.get(img, "motor_cmd.dq", v), L.get(img, "motor_cmd.tau", v),
+                     L.get(img, "motor_cmd.kp", v), L.get(img, "motor_cmd.kd", v), crc, crc == struct_crc(img))
 
 
 # ---------------------------------------------------------------------------- LowState_
@@ -236,28 +238,30 @@ def lowstate_image(tick: int, mode_machine: int, quaternion, gyroscope, accelero
   n = np.asarray(q).reshape(-1).size
   L = LOWSTATE.c
   img = L.empty()
-  L.set(img, "tick", np.uint32(int(tick) & 0xFFFFFFFF))
-  L.set(img, "mode_pr", mode_pr)
-  L.set(img, "mode_machine", mode_machine)
-  L.set(img, "imu_state.quaternion", np.asarray(quaternion, np.float32))
-  L.set(img, "imu_state.gyroscope", np.asarray(gyroscope, np.float32))
-  L.set(img, "imu_state.accelerometer", np.asarray(accelerometer, np.float32))
-  L.set(img, "imu_state.rpy", np.asarray(rpy, np.float32))
-  L.set(img, "imu_state.temperature", temperature)
+  v = L.views(img)
+  L.set(img, "tick", np.uint32(int(tick) & 0xFFFFFFFF), v)
+  L.set(img, "mode_pr", mode_pr, v)
+  L.set(img, "mode_machine", mode_machine, v)
+  L.set(img, "imu_state.quaternion", quaternion, v)
+  L.set(img, "imu_state.gyroscope", gyroscope, v)
+  L.set(img, "imu_state.accelerometer", accelerometer, v)
+  L.set(img, "imu_state.rpy", rpy, v)
+  L.set(img, "imu_state.temperature", temperature, v)
   m = np.zeros(NUM_MOTORS, np.uint8)
   m[:n] = MOTOR_ON if motor_mode is None else motor_mode
-  L.set(img, "motor_state.mode", m)
-  for name, v in (("q", q), ("dq", dq), ("ddq", ddq), ("tau_est", tau_est)):
-    if v is not None:
-      L.set(img, f"motor_state.{name}", _motors(v))
+  L.set(img, "motor_state.mode", m, v)
+  for name, x in (("q", q), ("dq", dq), ("ddq", ddq), ("tau_est", tau_est)):
+    if x is not None:
+      L.set(img, f"motor_state.{name}", _motors(x), v)
   t = np.zeros((NUM_MOTORS, 2), np.int16)
   t[:n] = temperature
-  L.set(img, "motor_state.temperature", t)
-  wr = np.zeros(40, np.uint8)
-  w = np.frombuffer(bytes(wireless_remote)[:40], np.uint8)
-  wr[:w.size] = w
-  L.set(img, "wireless_remote", wr)
-  L.set(img, "crc", struct_crc(img))
+  L.set(img, "motor_state.temperature", t, v)
+  if wireless_remote:
+    wr = np.zeros(40, np.uint8)
+    w = np.frombuffer(bytes(wireless_remote)[:40], np.uint8)
+    wr[:w.size] = w
+    L.set(img, "wireless_remote", wr, v)
+  L.set(img, "crc", struct_crc(img), v)
   return img
 
 
@@ -270,9 +274,10 @@ def decode_lowstate(raw) -> LowStateFrame:
   """A serialized ``LowState_`` sample, its CRC checked (``crc_ok``); ValueError when it is not one."""
   img = LOWSTATE.c_image(raw)
   L = LOWSTATE.c
-  crc = int(L.get(img, "crc"))
-  return LowStateFrame(int(L.get(img, "tick")), int(L.get(img, "mode_pr")), int(L.get(img, "mode_machine")),
-                       L.get(img, "imu_state.quaternion"), L.get(img, "imu_state.gyroscope"),
-                       L.get(img, "imu_state.accelerometer"), L.get(img, "motor_state.q"), L.get(img, "motor_state.dq"),
-                       L.get(img, "motor_state.tau_est"), L.get(img, "wireless_remote").tobytes(), crc,
-                       crc == struct_crc(img))
+  v = L.views(img)
+  crc = int(L.get(img, "crc", v))
+  return LowStateFrame(int(L.get(img, "tick", v)), int(L.get(img, "mode_pr", v)), int(L.get(img, "mode_machine", v)),
+                       L.get(img, "imu_state.quaternion", v), L.get(img, "imu_state.gyroscope", v),
+                       L.get(img, "imu_state.accelerometer", v), L.get(img, "motor_state.q", v),
+                       L.get(img, "motor_state.dq", v), L.get(img, "motor_state.tau_est", v),
+                       L.get(img, "wireless_remote", v).tobytes(), crc, crc == struct_crc(img))

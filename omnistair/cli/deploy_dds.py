@@ -1,0 +1,277 @@
+"""`omnistair deploy bridge` and `omnistair deploy run`: the simulated G1 and the onboard controller on DDS.
+
+Both bind to the loopback interface by default (``--interface lo``: unicast discovery on 127.0.0.1, so
+nothing leaves the machine); on the robot's network give its interface (``--interface eth0``) and
+domain 0. Flags and files are checked before DDS or the physics start; no torch or mjlab is imported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Literal
+
+from omnistair.cli.flags import JsonFlag
+from omnistair.cli.output import print_json
+from omnistair.errors import UsageError
+from omnistair.machine import machine_info, machine_label
+
+CloudType = Literal["pointcloud2", "livox"]
+
+
+def _positive(flag: str, value, strict: bool = True) -> None:
+  if value is None:
+    return
+  if not math.isfinite(value) or not (value > 0 if strict else value >= 0):
+    raise UsageError(f"{flag} must be {'>' if strict else '>='} 0, got {value}")
+
+
+def _dds(domain_id: int, interface: str):
+  from omnistair.dds.transport import MAX_DOMAIN_ID, DdsCfg, DdsError, config_xml
+
+  if not 0 <= domain_id <= MAX_DOMAIN_ID:
+    raise UsageError(f"--domain-id must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
+  try:
+    config_xml(interface)
+  except DdsError as e:
+    raise UsageError(f"--interface: {e}") from e
+  return DdsCfg(domain_id, interface)
+
+
+def _node(cfg):
+  from omnistair.dds.transport import DdsError, Node
+  from omnistair.errors import UserError
+
+  try:
+    return Node(cfg)
+  except DdsError as e:
+    raise UserError(str(e)) from e
+
+
+def _stop_on_sigterm() -> threading.Event:
+  stop = threading.Event()
+  try:
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+  except ValueError:  # not the main thread (tests calling the function)
+    pass
+  return stop
+
+
+def _topic(flag: str, name: str) -> str:
+  from omnistair.dds.ros2_msgs import ros_topic
+
+  if not name or any(c.isspace() for c in name):
+    raise UsageError(f"{flag} must be a topic name, got {name!r}")
+  return ros_topic(name)
+
+
+def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None = None, physics_dt: float = 0.002,
+           domain_id: int = 0, interface: str = "lo", cloud_type: CloudType = "pointcloud2",
+           cloud_topic: str = "/livox/lidar", odom_topic: str = "/dlio/odom_node/odom", odom_hz: float = 100.0,
+           no_lidar: bool = False, gantry_s: float = 3.0, start_x: float = 0.0, start_y: float = 0.0, start_yaw: float = 0.0, seed: int = 0,
+           fault: tuple[str, ...] = (), status: Path | None = None, json_out: JsonFlag = False) -> int:
+  """A simulated G1 on DDS: the deploy physics in real time publishing rt/lowstate at 1/--physics-dt
+  (CRC), the Mid-360 at 10 Hz and odometry, applying the newest valid rt/lowcmd every physics step.
+
+  Args:
+    policy: policy ONNX of `omnistair loco export`: the physics (actuators, armature, contacts, solver) as in deploy sim.
+    terrain_spec: YAML/JSON terrain; default: the built-in demo course (stairs 1 m ahead).
+    seconds: seconds to run (default: until Ctrl-C or SIGTERM).
+    physics_dt: physics step (s) = the LowState period (0.002: the G1's 500 Hz; the policy trains at 0.005).
+    domain_id: DDS domain (the real robot: 0).
+    interface: network interface DDS binds to (lo: loopback only, unicast discovery).
+    cloud_type: pointcloud2 (sensor_msgs/PointCloud2) or livox (livox_ros_driver2/CustomMsg).
+    cloud_topic: ROS 2 topic of the clouds (DDS topic rt/...).
+    odom_topic: ROS 2 topic of the odometry (nav_msgs/Odometry of the pelvis).
+    odom_hz: odometry rate (Hz).
+    no_lidar: publish no clouds (the scan is the largest cost of the bridge).
+    gantry_s: a gantry holds the pelvis up until this long after the first command with stiffness (0: none).
+    start_x: start position x (m).
+    start_y: start position y (m).
+    start_yaw: start heading (rad).
+    seed: seed of the sensor noise and odometry drift.
+    fault: injected faults NAME@SECONDS: stop-odometry, corrupt-lowstate (every other state's CRC wrong for 1 s),
+      huge-cloud (10^6 points), nan-cloud.
+    status: JSON file rewritten every second with the summary so far.
+  """
+  _positive("--seconds", seconds)
+  _positive("--physics-dt", physics_dt)
+  _positive("--odom-hz", odom_hz)
+  _positive("--gantry-s", gantry_s, strict=False)
+  if physics_dt > 0.01:
+    raise UsageError(f"--physics-dt must be <= 0.01 s, got {physics_dt}")
+  from omnistair.sim.dds_bridge import BridgeCfg, parse_faults
+
+  try:
+    faults = parse_faults(fault)
+  except ValueError as e:
+    raise UsageError(f"--fault: {e}") from e
+  dds = _dds(domain_id, interface)
+  cfg = BridgeCfg(seconds=seconds, physics_dt=physics_dt, odom_hz=odom_hz, cloud_type=cloud_type,
+                  cloud_topic=_topic("--cloud-topic", cloud_topic), odom_topic=_topic("--odom-topic", odom_topic),
+                  lidar=not no_lidar, gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed, faults=faults,
+                  status_path=None if status is None else str(status))
+  from omnistair.cli.deploy import _check_policy, _terrain
+
+  _check_policy(policy)
+  terrain = _terrain(terrain_spec)
+  from omnistair.sim.dds_bridge import Bridge
+
+  node = _node(dds)
+  b = Bridge(policy, terrain, dds, cfg, node=node)
+  print(f"deploy bridge: G1 on DDS domain {domain_id} ({interface}), {cfg.lowstate_topic} every {physics_dt * 1e3:g} ms"
+        + ("" if seconds is None else f", {seconds:g} s"), file=sys.stderr)
+  res = b.run(_stop_on_sigterm())
+  res["machine"] = machine_info()
+  if json_out:
+    print_json(res)
+  else:
+    bh = res["base_height"]
+    print(f"{res['simulated_s']:.2f} s simulated: {res['lowstate_published']} states, {res['odometry_published']} odometry, "
+          f"{res['clouds_published']} clouds; late steps {res['late_steps']} (max lag {res['max_lag_ms']:.1f} ms)")
+    print(f"lowcmd: {res['lowcmd_received']} received, {res['lowcmd_applied']} applied, {res['lowcmd_bad_crc']} bad CRC, "
+          f"{res['lowcmd_wrong_mode_machine']} wrong mode_machine, {res['lowcmd_malformed']} malformed")
+    print(f"base height: nominal {bh['nominal']:.3f} m, final {bh['final']:.3f} m"
+          + ("" if res["fell_at"] is None else f"; fell at {res['fell_at']:.2f} s"))
+  return 130 if res.get("error") == "interrupted" else 0
+
+
+def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interface: str = "lo",
+        maps: Literal["egau", "raw"] = "egau", recon_model: Path | None = None, cloud_type: CloudType = "pointcloud2",
+        cloud_topic: str = "/livox/lidar", odom_topic: str = "/dlio/odom_node/odom", cloud_best_effort: bool = False,
+        stand_at: float | None = None,
+        walk_at: float | None = None, command: Literal["script", "remote"] = "script", vx: float = 0.0,
+        vy: float = 0.0, wz: float = 0.0, extrinsic: Path | None = None,
+        sensor_xyz: tuple[float, float, float] | None = None, sensor_rpy: tuple[float, float, float] | None = None,
+        ramp_s: float = 2.5, state_timeout_ms: float | None = None, max_cloud_points: int = 200_000, discovery_s: float = 1.0,
+        out: Path | None = None, json_out: JsonFlag = False) -> int:
+  """The onboard controller on DDS: robot state from rt/lowstate, clouds and odometry from the ROS 2 topics,
+  joint commands to rt/lowcmd at 500 Hz; refuses to start while another process publishes rt/lowcmd.
+
+  Args:
+    policy: policy ONNX of `omnistair loco export`.
+    seconds: seconds to run (default: until Ctrl-C or SIGTERM); damping is sent at the end.
+    domain_id: DDS domain (the real robot: 0).
+    interface: network interface DDS binds to (lo: loopback only; the robot: its Ethernet, e.g. eth0).
+    maps: the policy's map: egau (rolling map + EGAU) or raw (rolling map).
+    recon_model: reconstruction ONNX for --maps egau (default: the shipped EGAU).
+    cloud_type: pointcloud2 (sensor_msgs/PointCloud2) or livox (livox_ros_driver2/CustomMsg).
+    cloud_topic: ROS 2 topic of the Mid-360 clouds (in the sensor frame).
+    odom_topic: ROS 2 topic of the odometry (nav_msgs/Odometry of the pelvis, same clock as this computer).
+    cloud_best_effort: read the clouds best effort, for a driver publishing with the sensor-data QoS (default:
+      reliable, ROS 2's default QoS, which resends lost fragments of large clouds).
+    stand_at: stand (ramp to the default pose) this many seconds after the first robot state (default: the remote's start key).
+    walk_at: hand over to the policy this many seconds after the first robot state (default: the remote's A key).
+    command: velocity command: script (--vx --vy --wz) or remote (the remote's sticks).
+    vx: forward velocity command (m/s) with --command script.
+    vy: lateral velocity command (m/s).
+    wz: yaw rate command (rad/s).
+    extrinsic: YAML file of the Mid-360's pose on the pelvis (as replay; default: omnistair's G1 mount).
+    sensor_xyz: sensor origin in the pelvis frame (m), instead of --extrinsic.
+    sensor_rpy: sensor roll, pitch, yaw in the pelvis frame (rad), with --sensor-xyz.
+    ramp_s: duration of the ramp to the default pose (s).
+    state_timeout_ms: robot state older than this is a fault (damping); default: the supervisor's (20 ms). Keep it
+      on the robot; a rehearsal on a shared virtual machine whose scheduler stalls both processes may need more.
+    max_cloud_points: clouds with more points are refused and counted.
+    discovery_s: how long to listen for another rt/lowcmd publisher before the first command (s).
+    out: folder for timeline.csv (one row per tick) and summary.json.
+  """
+  _positive("--seconds", seconds)
+  _positive("--stand-at", stand_at, strict=False)
+  _positive("--walk-at", walk_at, strict=False)
+  _positive("--ramp-s", ramp_s)
+  _positive("--state-timeout-ms", state_timeout_ms)
+  _positive("--discovery-s", discovery_s)
+  if max_cloud_points <= 0:
+    raise UsageError(f"--max-cloud-points must be > 0, got {max_cloud_points}")
+  if recon_model is not None and maps != "egau":
+    raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
+  if command == "remote" and (vx or vy or wz):
+    raise UsageError("--vx/--vy/--wz are for --command script; --command remote takes the remote's sticks")
+  for flag, v in (("--vx", vx), ("--vy", vy), ("--wz", wz)):
+    if not math.isfinite(v):
+      raise UsageError(f"{flag} must be finite, got {v}")
+  dds = _dds(domain_id, interface)
+  from omnistair.dds.onboard import OnboardCfg, OnboardLoop, WireTopics
+  from omnistair.deploy.supervisor import SupervisorCfg
+  from omnistair.io.extrinsic import resolve_extrinsic
+
+  topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
+                      odom=_topic("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
+  ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
+  from omnistair.cli.deploy import _check_policy
+  from omnistair.dds.onboard import check_no_other_commander
+
+  _check_policy(policy)
+  node = _node(dds)
+  monitor = check_no_other_commander(node, topics.lowcmd, discovery_s)
+  sup = SupervisorCfg(ramp_s=ramp_s)
+  if state_timeout_ms is not None:
+    sup = dataclasses.replace(sup, state_timeout_s=state_timeout_ms * 1e-3)
+  cfg = OnboardCfg(seconds=seconds, stand_at=stand_at, walk_at=walk_at, command=command, velocity=(vx, vy, wz),
+                   max_cloud_points=max_cloud_points, discovery_s=discovery_s, supervisor=sup)
+  loop = OnboardLoop(policy, dds, topics, cfg, maps=maps, recon_model=None if recon_model is None else str(recon_model),
+                     extrinsic=ext.as_tuple(), node=node, monitor=monitor)
+  print(f"deploy run: controller on DDS domain {domain_id} ({interface}); waiting for {topics.lowstate}; "
+        + ("stand at --stand-at" if stand_at is not None else "remote: start = stand, A = walk, B = damping"),
+        file=sys.stderr)
+  res = loop.run(_stop_on_sigterm())
+  res["machine"] = machine_info(threads=1)
+  if out is not None:
+    from omnistair import strict_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_timeline(loop.timeline(), out / "timeline.csv")
+    (out / "summary.json").write_text(strict_json.dumps(res, indent=2))
+  if json_out:
+    print_json(res)
+  else:
+    _print_run(res)
+  return 130 if res.get("error") == "interrupted" else 0
+
+
+TIMELINE_COLUMNS = ("t", "mode", "cmd_vx", "cmd_vy", "cmd_wz", "state_age", "odom_age", "map_age", "tick_ms", "late_ms")
+
+
+def write_timeline(records: list[dict], path: Path) -> None:
+  """One CSV row per tick of ``deploy run``."""
+  import csv
+
+  def f(v, fmt):
+    return "" if v is None else format(v, fmt)
+
+  with open(path, "w", newline="") as fh:
+    w = csv.writer(fh)
+    w.writerow(TIMELINE_COLUMNS)
+    for r in records:
+      w.writerow([f(r["t"], ".4f"), r["mode"], *(f(v, ".3f") for v in r["cmd"]), f(r["state_age"], ".4f"),
+                  f(r["odom_age"], ".4f"), f(r["map_age"], ".3f"), f(r["tick_ms"], ".3f"), f(r["late_ms"], ".3f")])
+
+
+def _print_run(res: dict) -> None:
+  from omnistair.cli.deploy import _fmt
+
+  st = res["stage_ms"]
+  print(f"machine: {machine_label(res['machine'])}")
+  print(f"{res['policy']} ({res['maps']} maps): {res['ticks']} ticks, {res['policy_ticks']} under the policy; "
+        f"modes {' -> '.join(res['modes_reached'])}; final {res['final_mode']}")
+  w = res["command_writer"] or {}
+  p = w.get("period") or {}
+  print(f"lowcmd writer: {w.get('writes', 0)} writes, period p50 {_fmt(p.get('p50_ms'))} / p99 {_fmt(p.get('p99_ms'))} / "
+        f"max {_fmt(p.get('max_ms'))} ms")
+  rcv = res["received"] or {}
+  print(f"received: {rcv.get('states', 0)} states ({rcv.get('states_bad_crc', 0)} bad CRC), {rcv.get('odometry', 0)} odometry, "
+        f"{rcv.get('clouds', 0)} clouds ({rcv.get('clouds_oversize', 0)} oversize, "
+        f"{rcv.get('cloud_points_nonfinite', 0)} non-finite points)")
+  print(f"{'stage (ms)':<12}{'p50':>8}{'p99':>8}{'max':>8}")
+  for k in ("extraction", "egau", "policy", "tick"):
+    print(f"{k:<12}{_fmt(st[k]['p50']):>8}{_fmt(st[k]['p99']):>8}{_fmt(st[k]['max']):>8}")
+  c = res["cloud_to_tick_ms"]
+  print(f"cloud publication -> first tick using it: p50 {_fmt(c['p50'])} / p99 {_fmt(c['p99'])} ms")
+  print("transitions:")
+  for tr in res["transitions"]:
+    print(f"  {tr['t']:7.2f} s  {tr['from']} -> {tr['to']}: {tr['cause']}")
