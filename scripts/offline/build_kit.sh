@@ -3,8 +3,10 @@
 # Python and platform (no torch: the host has it), without the files of prune.txt, as one xz-compressed
 # tar split into parts that travel beside the repo's files in one transfer each, with a manifest.
 #
-#   scripts/offline/build_kit.sh DIR [--python 3.12] [--part-mib N]
+#   scripts/offline/build_kit.sh DIR [--python 3.12] [--part-mib N] [--requirements FILE]
 #
+# FILE (default scripts/offline/kit_requirements.txt, resolved for the host's Python 3.12): NAME==VERSION
+# lines from resolve.py; for another Python resolve its own (`resolve.py --python X.Y --out D`).
 # DIR/wheels: the downloaded wheels (stay here); DIR/parts: manifest.json and kit.tar.xz.partNN (what
 # travels). The part size defaults to the largest that fits a 64 MiB transfer beside the files the
 # repo sends (tracked files and untracked ones git does not ignore), at most 40 MiB (kit.py part-bytes).
@@ -14,23 +16,25 @@ set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 REPO="$(cd "$HERE/../.." && pwd)"
 PY="${PY:-python3}"
-usage() { echo "usage: scripts/offline/build_kit.sh DIR [--python X.Y] [--part-mib N] [--max-glibc 2.N]" >&2; exit 2; }
+usage() { echo "usage: scripts/offline/build_kit.sh DIR [--python X.Y] [--part-mib N] [--max-glibc 2.N] [--requirements FILE]" >&2; exit 2; }
 [ $# -ge 1 ] || usage
 DIR="$1"; shift
 PYVER=3.12
 PART_MIB=""
 GLIBC=2.34
+REQS="$HERE/kit_requirements.txt"
 while [ $# -gt 0 ]; do
   case "$1" in
     --python) PYVER="${2:?}"; shift 2 ;;
     --part-mib) PART_MIB="${2:?}"; shift 2 ;;
     --max-glibc) GLIBC="${2:?}"; shift 2 ;;
+    --requirements) REQS="${2:?}"; shift 2 ;;
     *) usage ;;
   esac
 done
 case "$PYVER" in 3.[0-9]|3.[0-9][0-9]) ;; *) echo "build_kit.sh: error: --python $PYVER: give major.minor, e.g. 3.12" >&2; exit 2 ;; esac
 ABI="cp${PYVER/./}"
-REQS="$HERE/kit_requirements.txt"
+[ -f "$REQS" ] || { echo "build_kit.sh: error: $REQS: no such requirements file" >&2; exit 2; }
 mkdir -p "$DIR/wheels"
 t0=$(date +%s.%N)
 

@@ -83,8 +83,15 @@ if [ -n "$CKPT" ] && [ -f "$CKPT" ]; then
   else
     cp "$WORK/run/terrain_levels.csv" "$OUT/terrain_levels.csv"
   fi
-  step export "${OMNI[@]}" loco export --checkpoint "$OUT/model.pt" --task "$TASK" --out "$OUT/policy.onnx" \
-    --json > "$WORK/export.json" 2>> "$WORK/post.log"
+  # loco export as `omnistair loco export`, but on DEVICE: the CLI builds its one-env play env on the
+  # CPU, which on a fresh GPU host would compile every Warp kernel a second time, for the CPU. If it
+  # fails, `omnistair loco export --checkpoint OUT/model.pt` makes the same file on any machine.
+  step export "$PY" -c "
+import contextlib, json, sys
+from omnistair.tasks.tools import export, pick_device
+with contextlib.redirect_stdout(sys.stderr):
+  r = export(sys.argv[1], sys.argv[2], sys.argv[3], device=pick_device(sys.argv[4]))
+print(json.dumps(r))" "$OUT/model.pt" "$TASK" "$OUT/policy.onnx" "$DEVICE" > "$WORK/export.json" 2>> "$WORK/post.log"
   step eval "${OMNI[@]}" loco eval --checkpoint "$OUT/model.pt" --task "$TASK" --out-dir "$WORK/eval" \
     --device "$DEVICE" --json "${EVAL_EXTRA[@]}" > "$WORK/eval.json" 2>> "$WORK/post.log" \
     && cp "$WORK/eval/loco_eval.json" "$WORK/eval/"*.png "$OUT/"
