@@ -72,13 +72,15 @@ def _topic(flag: str, name: str) -> str:
 def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None = None, physics_dt: float = 0.002,
            domain_id: int = 0, interface: str = "lo", cloud_type: CloudType = "pointcloud2",
            cloud_topic: str = "/livox/lidar", odom_topic: str = "/dlio/odom_node/odom", odom_hz: float = 100.0,
-           no_lidar: bool = False, gantry_s: float = 3.0, start_x: float = 0.0, start_y: float = 0.0, start_yaw: float = 0.0, seed: int = 0,
+           no_lidar: bool = False, gantry_s: float = 3.0, start_x: float = 0.0, start_y: float = 0.0,
+           start_yaw: float = 0.0, seed: int = 0,
            fault: tuple[str, ...] = (), status: Path | None = None, json_out: JsonFlag = False) -> int:
   """A simulated G1 on DDS: the deploy physics in real time publishing rt/lowstate at 1/--physics-dt
   (CRC), the Mid-360 at 10 Hz and odometry, applying the newest valid rt/lowcmd every physics step.
 
   Args:
-    policy: policy ONNX of `omnistair loco export`: the physics (actuators, armature, contacts, solver) as in deploy sim.
+    policy: policy ONNX of `omnistair loco export`: the physics (actuators, armature, contacts, solver) as in
+      deploy sim.
     terrain_spec: YAML/JSON terrain; default: the built-in demo course (stairs 1 m ahead).
     seconds: seconds to run (default: until Ctrl-C or SIGTERM).
     physics_dt: physics step (s) = the LowState period (0.002: the G1's 500 Hz; the policy trains at 0.005).
@@ -113,7 +115,8 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
   dds = _dds(domain_id, interface)
   cfg = BridgeCfg(seconds=seconds, physics_dt=physics_dt, odom_hz=odom_hz, cloud_type=cloud_type,
                   cloud_topic=_topic("--cloud-topic", cloud_topic), odom_topic=_topic("--odom-topic", odom_topic),
-                  lidar=not no_lidar, gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed, faults=faults,
+                  lidar=not no_lidar, gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed,
+                  faults=faults,
                   status_path=None if status is None else str(status))
   from omnistair.cli.deploy import _check_policy, _terrain
 
@@ -131,10 +134,12 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
     print_json(res)
   else:
     bh = res["base_height"]
-    print(f"{res['simulated_s']:.2f} s simulated: {res['lowstate_published']} states, {res['odometry_published']} odometry, "
-          f"{res['clouds_published']} clouds; late steps {res['late_steps']} (max lag {res['max_lag_ms']:.1f} ms)")
-    print(f"lowcmd: {res['lowcmd_received']} received, {res['lowcmd_applied']} applied, {res['lowcmd_bad_crc']} bad CRC, "
-          f"{res['lowcmd_wrong_mode_machine']} wrong mode_machine, {res['lowcmd_malformed']} malformed")
+    print(f"{res['simulated_s']:.2f} s simulated: {res['lowstate_published']} states, "
+          f"{res['odometry_published']} odometry, {res['clouds_published']} clouds; late steps {res['late_steps']} "
+          f"(max lag {res['max_lag_ms']:.1f} ms)")
+    print(f"lowcmd: {res['lowcmd_received']} received, {res['lowcmd_applied']} applied, "
+          f"{res['lowcmd_bad_crc']} bad CRC, {res['lowcmd_wrong_mode_machine']} wrong mode_machine, "
+          f"{res['lowcmd_malformed']} malformed")
     print(f"base height: nominal {bh['nominal']:.3f} m, final {bh['final']:.3f} m"
           + ("" if res["fell_at"] is None else f"; fell at {res['fell_at']:.2f} s"))
   return 130 if res.get("error") == "interrupted" else 0
@@ -147,8 +152,8 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
         walk_at: float | None = None, command: Literal["script", "remote"] = "script", vx: float = 0.0,
         vy: float = 0.0, wz: float = 0.0, extrinsic: Path | None = None,
         sensor_xyz: tuple[float, float, float] | None = None, sensor_rpy: tuple[float, float, float] | None = None,
-        ramp_s: float = 2.5, state_timeout_ms: float | None = None, max_cloud_points: int = 200_000, discovery_s: float = 1.0,
-        out: Path | None = None, json_out: JsonFlag = False) -> int:
+        ramp_s: float = 2.5, state_timeout_ms: float | None = None, max_cloud_points: int = 200_000,
+        discovery_s: float = 1.0, out: Path | None = None, json_out: JsonFlag = False) -> int:
   """The onboard controller on DDS: robot state from rt/lowstate, clouds and odometry from the ROS 2 topics,
   joint commands to rt/lowcmd at 500 Hz; refuses to start while another process publishes rt/lowcmd.
 
@@ -164,7 +169,8 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     odom_topic: ROS 2 topic of the odometry (nav_msgs/Odometry of the pelvis, same clock as this computer).
     cloud_best_effort: read the clouds best effort, for a driver publishing with the sensor-data QoS (default:
       reliable, ROS 2's default QoS, which resends lost fragments of large clouds).
-    stand_at: stand (ramp to the default pose) this many seconds after the first robot state (default: the remote's start key).
+    stand_at: stand (ramp to the default pose) this many seconds after the first robot state (default: the remote's
+      start key).
     walk_at: hand over to the policy this many seconds after the first robot state (default: the remote's A key).
     command: velocity command: script (--vx --vy --wz) or remote (the remote's sticks).
     vx: forward velocity command (m/s) with --command script.
@@ -261,11 +267,11 @@ def _print_run(res: dict) -> None:
         f"modes {' -> '.join(res['modes_reached'])}; final {res['final_mode']}")
   w = res["command_writer"] or {}
   p = w.get("period") or {}
-  print(f"lowcmd writer: {w.get('writes', 0)} writes, period p50 {_fmt(p.get('p50_ms'))} / p99 {_fmt(p.get('p99_ms'))} / "
-        f"max {_fmt(p.get('max_ms'))} ms")
+  print(f"lowcmd writer: {w.get('writes', 0)} writes, period p50 {_fmt(p.get('p50_ms'))} / "
+        f"p99 {_fmt(p.get('p99_ms'))} / max {_fmt(p.get('max_ms'))} ms")
   rcv = res["received"] or {}
-  print(f"received: {rcv.get('states', 0)} states ({rcv.get('states_bad_crc', 0)} bad CRC), {rcv.get('odometry', 0)} odometry, "
-        f"{rcv.get('clouds', 0)} clouds ({rcv.get('clouds_oversize', 0)} oversize, "
+  print(f"received: {rcv.get('states', 0)} states ({rcv.get('states_bad_crc', 0)} bad CRC), "
+        f"{rcv.get('odometry', 0)} odometry, {rcv.get('clouds', 0)} clouds ({rcv.get('clouds_oversize', 0)} oversize, "
         f"{rcv.get('cloud_points_nonfinite', 0)} non-finite points)")
   print(f"{'stage (ms)':<12}{'p50':>8}{'p99':>8}{'max':>8}")
   for k in ("extraction", "egau", "policy", "tick"):

@@ -39,13 +39,13 @@ from omnistair.dds.ros2_msgs import (DEFAULT_CLOUD_TOPIC, DEFAULT_ODOM_TOPIC, Cl
                                      PointCloud2_, decode_custommsg, decode_odometry, decode_pointcloud2)
 from omnistair.dds.transport import DdsCfg, Node, matched_writers, take_raw
 from omnistair.dds.unitree_hg import G1_JOINTS, TOPIC_LOWCMD, TOPIC_LOWSTATE, LowCmd_, LowState_, decode_lowstate
-from omnistair.deploy.commands import CommandSegment, LatestCommand, ScriptedCommand, clamp_to_ranges
+from omnistair.deploy.commands import CommandSegment, LatestCommand, ScriptedCommand
 from omnistair.deploy.controller import Controller, TickRecord
 from omnistair.deploy.messages import Cloud, JointCommand, OdometrySample, RobotState
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception
 from omnistair.deploy.policy import PolicyRunner
-from omnistair.deploy.supervisor import DAMPING, WALKING, SupervisorCfg
+from omnistair.deploy.supervisor import WALKING, SupervisorCfg
 from omnistair.errors import UserError
 
 CLOUD_TYPES = ("pointcloud2", "livox")
@@ -251,8 +251,8 @@ def check_no_other_commander(node: Node, topic: str = TOPIC_LOWCMD, discovery_s:
 class OnboardLoop:
   """The controller, its DDS inbox and its 500 Hz writer: :meth:`run` until ``cfg.seconds``."""
 
-  def __init__(self, policy: str | Path, dds: DdsCfg, topics: WireTopics = WireTopics(), cfg: OnboardCfg = OnboardCfg(),
-               maps: str = "egau", recon_model: str | None = None,
+  def __init__(self, policy: str | Path, dds: DdsCfg, topics: WireTopics = WireTopics(),
+               cfg: OnboardCfg = OnboardCfg(), maps: str = "egau", recon_model: str | None = None,
                extrinsic: tuple[np.ndarray, np.ndarray] | None = None, threads: int = 1, node: Node | None = None,
                monitor=None):
     from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner

@@ -99,7 +99,8 @@ class IMUState_(idl.IdlStruct, typename="unitree_hg.msg.dds_.IMUState_"):
 class LowCmd_(idl.IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):
   mode_pr: types.uint8 = 0
   mode_machine: types.uint8 = 0
-  motor_cmd: types.array[MotorCmd_, NUM_MOTORS] = field(default_factory=lambda: [MotorCmd_() for _ in range(NUM_MOTORS)])
+  motor_cmd: types.array[MotorCmd_, NUM_MOTORS] = field(
+    default_factory=lambda: [MotorCmd_() for _ in range(NUM_MOTORS)])
   reserve: types.array[types.uint32, 4] = _zeros(4)
   crc: types.uint32 = 0
 

@@ -28,7 +28,6 @@ clock and counts the steps it ran late. Faults can be injected at given times (:
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys

@@ -30,8 +30,8 @@ def f32(x):
 
 def a_lowcmd() -> LowCmd_:
   return LowCmd_(mode_pr=0, mode_machine=5, reserve=[1, 2, 3, 4], crc=0,
-                 motor_cmd=[MotorCmd_(i % 2, f32(0.1 * i), f32(-0.2 * i), f32(0.3 * i), f32(40 + i), f32(1 + 0.1 * i), i)
-                            for i in range(35)])
+                 motor_cmd=[MotorCmd_(i % 2, f32(0.1 * i), f32(-0.2 * i), f32(0.3 * i), f32(40 + i),
+                                      f32(1 + 0.1 * i), i) for i in range(35)])
 
 
 def test_struct_sizes_are_unitrees():

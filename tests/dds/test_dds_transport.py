@@ -11,7 +11,7 @@ from omnistair.dds.command_writer import CommandWriter, period_stats
 from omnistair.dds.onboard import AnotherCommander, Inbox, WireTopics, check_no_other_commander, robot_joint_order
 from omnistair.dds.remote import encode_remote
 from omnistair.dds.transport import DdsCfg, DdsError, Node, config_xml, matched_writers, take_raw, write_raw
-from omnistair.dds.unitree_hg import (G1_JOINTS, TOPIC_LOWCMD, LowCmd_, LowState_, MotorCmd_, decode_lowcmd,
+from omnistair.dds.unitree_hg import (G1_JOINTS, LowCmd_, LowState_, MotorCmd_, decode_lowcmd,
                                       encode_lowstate)
 from omnistair.deploy.messages import JointCommand
 
