@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # and run `make setup TORCH_SPEC=` to keep it.
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup demo test test-fast bench figures clean
+.PHONY: setup demo lint test test-fast bench figures clean
 
 setup: $(STAMP)
 
@@ -22,7 +22,10 @@ $(STAMP): requirements.txt constraints.txt pyproject.toml
 demo: setup
 	$(BIN)/omnistair demo
 
-test: setup
+lint: setup
+	$(BIN)/ruff check
+
+test: lint
 	$(BIN)/python -m pytest -q
 
 test-fast: setup

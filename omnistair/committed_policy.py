@@ -168,8 +168,10 @@ def promote(stage_dir: Path, policy_dir: Path = POLICY_DIR, dry_run: bool = Fals
   stage_dir, policy_dir = Path(stage_dir), Path(policy_dir)
   missing = [f for f in FILES if not (stage_dir / f).is_file()]
   if missing:
-    raise InputFileError(f"{stage_dir}: no {', '.join(missing)} (a stage folder of train_stage.sh holds {', '.join(FILES)})")
-  big = [f"{f} ({(stage_dir / f).stat().st_size} bytes)" for f in FILES if (stage_dir / f).stat().st_size > MAX_FILE_BYTES]
+    raise InputFileError(f"{stage_dir}: no {', '.join(missing)} "
+                         f"(a stage folder of train_stage.sh holds {', '.join(FILES)})")
+  sizes = {f: (stage_dir / f).stat().st_size for f in FILES}
+  big = [f"{f} ({n} bytes)" for f, n in sizes.items() if n > MAX_FILE_BYTES]
   if big:
     raise InputFileError(f"{stage_dir}: over {MAX_FILE_BYTES} bytes: {', '.join(big)}")
   new_rec = read_record(stage_dir / "record.json")

@@ -182,7 +182,8 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
   models = {"float": recon_model or SHIPPED_MODEL, "int8": int8_model or SHIPPED_INT8_MODEL}
   for name, path in models.items():
     if not Path(path).exists():
-      raise InputFileError(f"the {name} EGAU model {path} does not exist (give --{'recon' if name == 'float' else 'int8'}-model)")
+      flag = "--recon-model" if name == "float" else "--int8-model"
+      raise InputFileError(f"the {name} EGAU model {path} does not exist (give {flag})")
   res = {"policy": str(policy), "terrain": terrain.name, "minutes": minutes, "machine": machine_info(threads=1),
          "models": {}}
   for name, path in models.items():

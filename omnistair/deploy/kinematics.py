@@ -54,7 +54,8 @@ class SiteKinematics:
                                       "is not in deploy.joint_names")
           axis = np.asarray(ln.get("axis", (0.0, 0.0, 1.0)), np.float64)
           links.append(_Link(np.asarray(ln["pos"], np.float64), quat_to_mat(np.asarray(ln["quat"], np.float64)),
-                             -1 if j is None else index[j], np.asarray(ln.get("joint_pos", (0.0, 0.0, 0.0)), np.float64),
+                             -1 if j is None else index[j],
+                             np.asarray(ln.get("joint_pos", (0.0, 0.0, 0.0)), np.float64),
                              axis / np.linalg.norm(axis)))
         self._chains.append((links, np.asarray(d["site_pos"], np.float64),
                              quat_to_mat(np.asarray(d["site_quat"], np.float64))))

@@ -261,7 +261,8 @@ def parse(meta: dict[str, str], source: str = "policy") -> PolicySpec:
   if not (isinstance(kin, dict) and isinstance(kin.get("sites"), dict) and kin["sites"]):
     raise _bad(source, "deploy.kinematics", "must be an object {root, sites: {site: [links]}}")
   command = _load(meta, "deploy.command", source)
-  if not (isinstance(command, dict) and isinstance(command.get("name"), str) and isinstance(command.get("ranges"), dict)):
+  if not (isinstance(command, dict) and isinstance(command.get("name"), str)
+          and isinstance(command.get("ranges"), dict)):
     raise _bad(source, "deploy.command", "must be an object {name, ranges}")
   task = _load(meta, "deploy.task", source)
   return PolicySpec(

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from omnistair.deploy.metadata import PolicyMetadataError, PolicySpec, parse
+from omnistair.deploy.metadata import PolicyMetadataError, parse
 from omnistair.deploy.observations import ObservationAssembler, ObservationInputs, check_terms
 from omnistair.errors import InputFileError
 

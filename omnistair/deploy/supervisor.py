@@ -146,7 +146,8 @@ class Supervisor:
     if self.mode not in ACTIVE:
       return self.mode
     if h.state_age is None or h.state_age > c.state_timeout_s:
-      self._fault(t, "state_stale", f"robot state {'never received' if h.state_age is None else f'{h.state_age * 1e3:.1f} ms old'} "
+      age = "never received" if h.state_age is None else f"{h.state_age * 1e3:.1f} ms old"
+      self._fault(t, "state_stale", f"robot state {age} "
                   f"(limit {c.state_timeout_s * 1e3:.0f} ms)")
     elif h.nonfinite is not None:
       self._fault(t, "nonfinite", f"NaN/inf in {h.nonfinite}")
@@ -155,7 +156,8 @@ class Supervisor:
     elif h.target_violation is not None:
       self._fault(t, "joint_target", h.target_violation)
     elif self.mode in WALKING and (h.odom_age is None or h.odom_age > c.odom_timeout_s):
-      self._fault(t, "odom_stale", f"odometry {'never received' if h.odom_age is None else f'{h.odom_age * 1e3:.0f} ms old'} "
+      age = "never received" if h.odom_age is None else f"{h.odom_age * 1e3:.0f} ms old"
+      self._fault(t, "odom_stale", f"odometry {age} "
                   f"(limit {c.odom_timeout_s * 1e3:.0f} ms)")
     elif self.mode in WALKING and (h.map_age is None or h.map_age > c.map_lost_s):
       self._go(t, STAND, f"map {'never received' if h.map_age is None else f'{h.map_age:.2f} s old'} "

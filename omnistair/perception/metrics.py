@@ -44,9 +44,9 @@ def sobel_xy(h: np.ndarray, resolution: float = RESOLUTION) -> tuple[np.ndarray,
   The operator of :mod:`omnistair.recon.sobel` (which the losses and the stepping penalty use), here
   in numpy and float64: this layer runs without torch."""
   p = _pad(np.asarray(h, dtype=np.float64))
-  a = p[..., :-2, :-2]; b = p[..., :-2, 1:-1]; c = p[..., :-2, 2:]
-  d = p[..., 1:-1, :-2]; f = p[..., 1:-1, 2:]
-  g = p[..., 2:, :-2]; k = p[..., 2:, 1:-1]; m = p[..., 2:, 2:]
+  a, b, c = p[..., :-2, :-2], p[..., :-2, 1:-1], p[..., :-2, 2:]
+  d, f = p[..., 1:-1, :-2], p[..., 1:-1, 2:]
+  g, k, m = p[..., 2:, :-2], p[..., 2:, 1:-1], p[..., 2:, 2:]
   gx = ((g + 2 * k + m) - (a + 2 * b + c)) / (8 * resolution)
   gy = ((c + 2 * f + m) - (a + 2 * d + g)) / (8 * resolution)
   return gx, gy

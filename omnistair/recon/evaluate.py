@@ -304,7 +304,8 @@ def save_figures(predictor: Predictor, data: str, out: str | Path, split: str = 
         ax = axes[r, c]
         im = ax.imshow(img, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax)
         ax.set_title(f"{name}" + (f" cov {1 - sub.invalid[r].mean():.2f}" if c == 0 else ""), fontsize=8)
-        ax.set_xticks([]); ax.set_yticks([])
+        ax.set_xticks([])
+        ax.set_yticks([])
         fig.colorbar(im, ax=ax, fraction=0.046)
     fig.suptitle(f"{f} ({split}); rows: i along +x (forward) upwards", fontsize=9)
     p = out / f"recon_{f}.png"

@@ -224,7 +224,8 @@ def checkpoint_state(run: Run, cfg: TrainConfig, train_frames: int, wall_s: floa
   return {
     "omnistair_version": __version__, "net_config": asdict(cfg.net), "loss_config": asdict(cfg.loss),
     "train_config": {**asdict(cfg), "out": str(cfg.run_dir)}, "model": run.model.state_dict(),
-    "optimizer": run.opt.state_dict(), "scheduler": run.sched.state_dict(), "sampler_rng": run.gen.get_state(), "torch_rng": torch.get_rng_state(),
+    "optimizer": run.opt.state_dict(), "scheduler": run.sched.state_dict(), "sampler_rng": run.gen.get_state(),
+    "torch_rng": torch.get_rng_state(),
     "step": run.step, "history": run.history, "params": count_parameters(run.model), "train_frames": train_frames,
     "wall_s": wall_s, **({"ema": run.avg.as_dict()} if run.avg is not None else {}),
   }

@@ -16,8 +16,8 @@ wall clock and fuses on the fusion thread, as on the robot (not deterministic).
 
 Start-up as on the robot: the first state puts the supervisor in damping, ``stand`` is requested at
 the next tick (ramp to the default pose, 0.5 s here), ``walk`` at ``walk_at`` s (retried each tick
-until the odometry and map are fresh), after which the scripted command plays. A fall (pelvis below ``fall_height`` above
-the terrain under it, or tilted beyond ``fall_tilt``) ends the run.
+until the odometry and map are fresh), after which the scripted command plays. A fall (pelvis below
+``fall_height`` above the terrain under it, or tilted beyond ``fall_tilt``) ends the run.
 
 Maps: ``egau`` (rolling map + EGAU, the deployment), ``raw`` (rolling map, 0 in unmeasured cells) or
 ``gt`` (the ground truth around the true pose: perfect perception).
@@ -130,7 +130,8 @@ class ClosedLoopSim:
     self.policy = PolicyRunner(policy, robot_joint_names=self.robot.joint_names, num_threads=cfg.threads)
     spec = self.policy.spec
     self.decimation = int(round(spec.control_dt / self.model.opt.timestep))
-    if self.decimation < 2 or self.decimation % 2 or abs(self.decimation * self.model.opt.timestep - spec.control_dt) > 1e-9:
+    off_dt = abs(self.decimation * self.model.opt.timestep - spec.control_dt) > 1e-9
+    if self.decimation < 2 or self.decimation % 2 or off_dt:
       raise ValueError(f"control dt {spec.control_dt} is no even multiple of the physics dt {self.model.opt.timestep}")
     rng = np.random.default_rng(cfg.seed)
     self.lidar = Mid360(self.model, rng=rng)

@@ -17,7 +17,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
@@ -28,6 +28,10 @@ from omnistair.sim.motion import Route, Segment, sample_route
 from omnistair.terrain.ground_truth import ground_truth_map
 from omnistair.terrain.heights import height_at
 from omnistair.terrain.spec import TerrainSpec
+
+if TYPE_CHECKING:
+  from omnistair.sim.lidar import Mid360Cfg
+  from omnistair.sim.odometry import OdometryCfg
 
 
 @dataclass(frozen=True)

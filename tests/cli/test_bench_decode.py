@@ -9,9 +9,12 @@ def test_bench_decode_json_names_the_machine(capsys):
   assert main(["bench", "decode", "--points", "500", "--repeats", "3", "--generic-repeats", "1", "--json"]) == 0
   out, err = capsys.readouterr()
   doc = json.loads(out, parse_constant=lambda name: (_ for _ in ()).throw(ValueError(name)))
-  assert doc["points"] == 500 and doc["custom_msg_bytes"] == 4 + 12 + 12 + 20 + 20 * 500 - 1  # frame "livox_frame" + NUL: 12 bytes
-  assert doc["custom_msg_numpy_ms_median"] > 0 and doc["custom_msg_generic_ms_median"] > 0 and doc["deskew_ms_median"] > 0
-  assert {"cpu_model", "vector_isa", "logical_cores", "threads"} <= set(doc["machine"]) and doc["machine"]["threads"] == 1
+  # frame "livox_frame" + NUL: 12 bytes
+  assert doc["points"] == 500 and doc["custom_msg_bytes"] == 4 + 12 + 12 + 20 + 20 * 500 - 1
+  assert doc["custom_msg_numpy_ms_median"] > 0 and doc["custom_msg_generic_ms_median"] > 0
+  assert doc["deskew_ms_median"] > 0
+  assert {"cpu_model", "vector_isa", "logical_cores", "threads"} <= set(doc["machine"])
+  assert doc["machine"]["threads"] == 1
   assert err.startswith("bench decode") and doc["machine"]["cpu_model"] in err
 
 

@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from omnistair.deploy.messages import JointCommand
 from omnistair.deploy.policy import PolicyRunner

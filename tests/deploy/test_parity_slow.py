@@ -138,7 +138,8 @@ def test_deploy_physics_is_the_tasks(env, exported_policy):
         np.testing.assert_array_equal(getattr(m0, f)[g0], getattr(m1, f)[g], err_msg=f"{name} {f}")
     else:
       assert m1.geom_contype[g] == m1.geom_conaffinity[g] == 0
-  masses0 = {m0.body(b).name[len("robot/"):]: m0.body_mass[b] for b in range(m0.nbody) if m0.body(b).name.startswith("robot/")}
+  masses0 = {m0.body(b).name[len("robot/"):]: m0.body_mass[b] for b in range(m0.nbody)
+             if m0.body(b).name.startswith("robot/")}
   for b in range(1, m1.nbody):
     assert masses0[m1.body(b).name] == m1.body_mass[b]
 

@@ -77,7 +77,8 @@ def test_an_offset_cloud_clock_is_said_in_one_line_with_both_ranges_and_can_be_s
   rc, doc, err = run_json(["--bag", str(bag)], capsys)
   assert rc == 0
   assert doc["clouds_fused"] == 0 and doc["clouds_without_pose"] == doc["clouds"] == 7
-  assert doc["clock"] == {"clouds": [pytest.approx(100.3), pytest.approx(100.9)], "odometry": [0.0, pytest.approx(0.98)]}
+  assert doc["clock"] == {"clouds": [pytest.approx(100.3), pytest.approx(100.9)],
+                          "odometry": [0.0, pytest.approx(0.98)]}
   lines = [x for x in err.splitlines() if "no cloud found" in x]
   assert len(lines) == 1 and lines[0].startswith("omnistair replay: warning: ")
   assert "[100.300, 100.900] s" in lines[0] and "[0.000, 0.980] s" in lines[0] and "--cloud-time-offset" in lines[0]

@@ -92,8 +92,9 @@ def test_two_datasets_keep_their_terrains_apart(synthetic_data):
 def test_recon_compare_cli_on_two_checkpoints(synthetic_data, tmp_path, capsys):
   runs = []
   for seed in (0, 1):
-    train(TrainConfig(data=str(synthetic_data), out=str(tmp_path / f"r{seed}"), net=egau_config(4), steps=2, batch_size=4,
-                      eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8, seed=seed, progress=False, threads=1))
+    train(TrainConfig(data=str(synthetic_data), out=str(tmp_path / f"r{seed}"), net=egau_config(4), steps=2,
+                      batch_size=4, eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8, seed=seed,
+                      progress=False, threads=1))
     runs.append(str(tmp_path / f"r{seed}" / "last.pt"))
   assert main(["recon", "compare", "--data", str(synthetic_data), "--models", ",".join(runs), "--labels", "a,b",
                "--resamples", "20", "--split", "heldout", "--json"]) == 0
@@ -111,8 +112,9 @@ def test_recon_compare_cli_on_two_checkpoints(synthetic_data, tmp_path, capsys):
 def test_an_ensemble_averages_its_members(synthetic_data, tmp_path):
   paths = []
   for seed in (0, 1):
-    train(TrainConfig(data=str(synthetic_data), out=str(tmp_path / f"r{seed}"), net=egau_config(4), steps=2, batch_size=4,
-                      eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8, seed=seed, progress=False, threads=1))
+    train(TrainConfig(data=str(synthetic_data), out=str(tmp_path / f"r{seed}"), net=egau_config(4), steps=2,
+                      batch_size=4, eval_every=2, ckpt_every=2, warmup_steps=1, val_frames=8, seed=seed,
+                      progress=False, threads=1))
     paths.append(str(tmp_path / f"r{seed}" / "last.pt"))
   fr, _ = load_scored_frames(str(synthetic_data), "test", max_frames=16)
   a, b = (model_predictor(p)(fr.raw, fr.invalid) for p in paths)

@@ -1,6 +1,5 @@
 """Task registration, config structure, curriculum ranges, reward table, grid identity, model."""
 
-import math
 
 import numpy as np
 import pytest
