@@ -112,7 +112,7 @@ def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
   result["targets_met"] = {"fusion_24k": ours24["fusion_ms_median"] <= 2.0,
                            "points_per_s_10M": ours["points_per_s"] >= 1e7,
                            "extraction": ours["extract_ms_median"] <= 0.5}
-  _print(result, json_out, "bench mapping (one thread, real Mid-360 frames)")
+  print_result(result, json_out, "bench mapping (one thread, real Mid-360 frames)")
   return 0
 
 
@@ -170,7 +170,7 @@ def soak(minutes: float = 2.0, seed: int = 0, json_out: JsonFlag = False) -> int
             "rss_first_mb": mb(rss, a), "rss_last_mb": mb(rss, b),
             "resets": m.stats["resets"], "target_p99_ratio": 1.2}
   result["target_met"] = result["p99_ratio"] <= 1.2
-  _print(result, json_out, f"bench soak ({minutes:g} simulated minutes)")
+  print_result(result, json_out, f"bench soak ({minutes:g} simulated minutes)")
   return 0
 
 
@@ -186,7 +186,7 @@ def lidar(frames: int = 50, seed: int = 0, json_out: JsonFlag = False) -> int:
 
   if frames < 1:
     raise UsageError(f"--frames must be >= 1, got {frames}")
-  _print(bench_lidar(n_frames=frames, seed=seed), json_out, "bench lidar")
+  print_result(bench_lidar(n_frames=frames, seed=seed), json_out, "bench lidar")
   return 0
 
 
@@ -200,7 +200,7 @@ def _rss_bytes() -> int:
     return 0
 
 
-def _print(result: dict, json_out: bool, title: str, threads: int | None = 1) -> None:
+def print_result(result: dict, json_out: bool, title: str, threads: int | None = 1) -> None:
   """The result with the machine it ran on (key "machine"): JSON, or a table captioned with the machine."""
   result = {**result, "machine": machine_info(threads)}
   label = machine_label(result["machine"])

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
 
 from omnistair.cli.flags import JsonFlag
-from omnistair.cli.output import print_json
+from omnistair.cli.bench import print_result
 from omnistair.errors import UsageError
-from omnistair.machine import machine_info, machine_label
 
 
 def _times_ms(fn, repeats: int) -> np.ndarray:
@@ -70,21 +68,5 @@ def decode(points: int = 20_000, repeats: int = 200, generic_repeats: int = 5, s
   poses = [(1.7e9 - 0.05 + 0.01 * k, np.array([0.01 * k, 0.0, 0.78]), q) for k in range(20)]
   times = 1.7e9 + got.point_dt
   result |= _summary(_times_ms(lambda: deskew(got.points, times, poses, p_bs, r_bs), repeats), "deskew")
-  result["machine"] = machine_info(1)
-  label = machine_label(result["machine"])
-  title = "bench decode (one cloud message -> points, one thread)"
-  if json_out:
-    print(f"{title}: {label}", file=sys.stderr)
-    print_json(result, indent=2)
-    return 0
-  from rich.console import Console
-  from rich.table import Table
-
-  table = Table(title=title, caption=label)
-  table.add_column("key")
-  table.add_column("value", justify="right")
-  for k, v in result.items():
-    if k != "machine":
-      table.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
-  Console().print(table)
+  print_result(result, json_out, "bench decode (one cloud message -> points, one thread)", threads=1)
   return 0
