@@ -153,3 +153,28 @@ def timeline_figure(path: Path, t: np.ndarray, series: dict[str, np.ndarray], la
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, markerscale=4)
   fig.savefig(path, dpi=90, bbox_inches="tight", metadata=metadata)
   plt.close(fig)
+
+
+def safe_stepping_figure(path: Path, tables: dict[str, dict], directions) -> None:
+  """Fig. 5 (a): safe stepping rate (%) against riser height per direction, ascent and descent.
+
+  ``tables`` maps a curve label (a map source, a policy) to its ``{"<direction>_<ascent|descent>":
+  [{"height", "safe_rate"}, ...]}`` table; cases with no footstep (``safe_rate`` None) are left out.
+  """
+  fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharey=True)
+  for ci, kind in enumerate(("ascent", "descent")):
+    for di, d in enumerate(directions):
+      ax = axes[ci, di]
+      for label, table in tables.items():
+        rows = [r for r in table[f"{d}_{kind}"] if r["safe_rate"] is not None]
+        ax.plot([r["height"] for r in rows], [100 * r["safe_rate"] for r in rows], "o-", label=label)
+      ax.set_title(f"{d} {kind}")
+      ax.set_ylim(0, 105)
+      ax.set_xlabel("riser height (m)")
+      if di == 0:
+        ax.set_ylabel("safe stepping rate (%)")
+  axes[0, 0].legend()
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+

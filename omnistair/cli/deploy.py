@@ -7,21 +7,15 @@ the metadata key. No torch and no mjlab are imported.
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 from typing import Literal
 
-from omnistair.cli.flags import JsonFlag
+from omnistair.cli.flags import JsonFlag, check_positive, check_stair_cases
 from omnistair.cli.output import print_json
 from omnistair.errors import InputFileError, UsageError
 
 MapMode = Literal["egau", "raw", "gt"]
-
-
-def _positive(flag: str, value: float | int, strict: bool = True) -> None:
-  if not (value > 0 if strict else value >= 0) or not math.isfinite(value):
-    raise UsageError(f"{flag} must be {'>' if strict else '>='} 0, got {value}")
 
 
 def _check_policy(policy: Path) -> None:
@@ -81,8 +75,8 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
     out: folder for timeline.csv (one row per tick: mode, base pose, command, map age, stage times) and
       summary.json (the JSON printed).
   """
-  _positive("--seconds", seconds)
-  _positive("--walk-at", walk_at, strict=False)
+  check_positive("--seconds", seconds)
+  check_positive("--walk-at", walk_at, strict=False)
   if recon_model is not None and maps != "egau":
     raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
   _check_policy(policy)
@@ -128,15 +122,7 @@ def evaluate(policy: Path, maps: tuple[MapMode, ...] = ("gt", "raw", "egau"),
   """
   if not maps:
     raise UsageError("--maps needs at least one of gt, raw, egau")
-  if not heights:
-    raise UsageError("--heights needs at least one riser height")
-  for h in heights:
-    _positive("--heights", h)
-  _positive("--tread", tread)
-  _positive("--duration-s", duration_s)
-  _positive("--settle-s", settle_s, strict=False)
-  if settle_s >= duration_s:
-    raise UsageError(f"--settle-s ({settle_s}) must be shorter than --duration-s ({duration_s})")
+  check_stair_cases(heights, tread, duration_s, settle_s)
   _check_policy(policy)
   from omnistair.sim.deploy_eval import EvalCfg, evaluate
 
@@ -172,7 +158,7 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
     terrain_spec: YAML/JSON terrain (default: the demo course).
     seed: seed of the sensor noise and odometry drift.
   """
-  _positive("--minutes", minutes)
+  check_positive("--minutes", minutes)
   _check_policy(policy)
   terrain = _terrain(terrain_spec)
   from omnistair.machine import machine_info, machine_label

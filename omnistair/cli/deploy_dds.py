@@ -15,19 +15,12 @@ import threading
 from pathlib import Path
 from typing import Literal
 
-from omnistair.cli.flags import JsonFlag
+from omnistair.cli.flags import JsonFlag, check_positive
 from omnistair.cli.output import print_json
 from omnistair.errors import UsageError
 from omnistair.machine import machine_info, machine_label
 
 CloudType = Literal["pointcloud2", "livox"]
-
-
-def _positive(flag: str, value, strict: bool = True) -> None:
-  if value is None:
-    return
-  if not math.isfinite(value) or not (value > 0 if strict else value >= 0):
-    raise UsageError(f"{flag} must be {'>' if strict else '>='} 0, got {value}")
 
 
 def _dds(domain_id: int, interface: str):
@@ -100,10 +93,10 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
       huge-cloud (10^6 points), nan-cloud.
     status: JSON file rewritten every second with the summary so far.
   """
-  _positive("--seconds", seconds)
-  _positive("--physics-dt", physics_dt)
-  _positive("--odom-hz", odom_hz)
-  _positive("--gantry-s", gantry_s, strict=False)
+  check_positive("--seconds", seconds)
+  check_positive("--physics-dt", physics_dt)
+  check_positive("--odom-hz", odom_hz)
+  check_positive("--gantry-s", gantry_s, strict=False)
   if physics_dt > 0.01:
     raise UsageError(f"--physics-dt must be <= 0.01 s, got {physics_dt}")
   from omnistair.sim.dds_bridge import BridgeCfg, parse_faults
@@ -186,12 +179,12 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     discovery_s: how long to listen for another rt/lowcmd publisher before the first command (s).
     out: folder for timeline.csv (one row per tick) and summary.json.
   """
-  _positive("--seconds", seconds)
-  _positive("--stand-at", stand_at, strict=False)
-  _positive("--walk-at", walk_at, strict=False)
-  _positive("--ramp-s", ramp_s)
-  _positive("--state-timeout-ms", state_timeout_ms)
-  _positive("--discovery-s", discovery_s)
+  check_positive("--seconds", seconds)
+  check_positive("--stand-at", stand_at, strict=False)
+  check_positive("--walk-at", walk_at, strict=False)
+  check_positive("--ramp-s", ramp_s)
+  check_positive("--state-timeout-ms", state_timeout_ms)
+  check_positive("--discovery-s", discovery_s)
   if max_cloud_points <= 0:
     raise UsageError(f"--max-cloud-points must be > 0, got {max_cloud_points}")
   if recon_model is not None and maps != "egau":

@@ -1,8 +1,11 @@
-"""Shared CLI flag types."""
+"""Shared CLI flag types and checks."""
 
+import math
 from typing import Annotated
 
 import tyro
+
+from omnistair.errors import UsageError
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json", help="print JSON instead of a table")]
 """`--json`: machine-readable output (keys documented in docs/cli.md)."""
@@ -13,3 +16,25 @@ JsonLineFlag = Annotated[bool, tyro.conf.arg(name="json", help="print the JSON o
 def comma_list(text: str) -> tuple[str, ...]:
   """Items of a comma-separated flag value, stripped, blanks dropped ("a, b," -> ("a", "b"))."""
   return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def check_positive(flag: str, value: float | int | None, minimum: float = 0.0, strict: bool = True) -> None:
+  """UsageError unless ``value`` is finite and above (``strict``) or at least ``minimum``; None passes."""
+  if value is None:
+    return
+  if not math.isfinite(value) or not (value > minimum if strict else value >= minimum):
+    raise UsageError(f"{flag} must be {'>' if strict else '>='} {minimum:g}, got {value}")
+
+
+def check_stair_cases(heights: tuple[float, ...], tread: float, duration_s: float, settle_s: float) -> None:
+  """The flags of the safe stepping evaluation (`loco eval`, `deploy eval`): risers, tread, durations."""
+  if not heights:
+    raise UsageError("--heights needs at least one riser height")
+  for h in heights:
+    check_positive("--heights", h)
+  check_positive("--tread", tread)
+  check_positive("--duration-s", duration_s)
+  check_positive("--settle-s", settle_s, strict=False)
+  if settle_s >= duration_s:
+    raise UsageError(f"--settle-s ({settle_s}) must be shorter than --duration-s ({duration_s})")
+

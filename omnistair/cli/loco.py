@@ -14,7 +14,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from omnistair.cli.flags import JsonLineFlag
+from omnistair.cli.flags import JsonLineFlag, check_positive, check_stair_cases
 from omnistair.cli.output import print_json, stdout_to_stderr
 from omnistair.errors import InputFileError, UsageError
 
@@ -30,11 +30,6 @@ TaskId = Annotated[str, tyro.conf.arg(
        f"(e.g. mjlab's {STOCK_TASK}; an unknown id is an error that lists them all).")]
 StockTaskId = Annotated[str, tyro.conf.arg(
   help="registered mjlab task to compare with, same number of envs (see --task for the ids).")]
-
-
-def _positive(flag: str, value: float | int | None, minimum: float = 0.0, strict: bool = True) -> None:
-  if value is not None and not (value > minimum if strict else value >= minimum):
-    raise UsageError(f"{flag} must be {'>' if strict else '>='} {minimum:g}, got {value}")
 
 
 def check_checkpoint(path: str, flag: str = "--checkpoint") -> None:
@@ -102,10 +97,10 @@ def train(task: TaskId = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, ma
     joint_torques_weight: weight of the ||tau||^2 reward term instead of the task's -2e-5 (Table I
       prints -0.2, which outweighs every other term: docs/loco.md; -0.2 trains as printed).
   """
-  _positive("--num-envs", num_envs)
-  _positive("--max-iterations", max_iterations)
-  _positive("--minutes", minutes)
-  _positive("--num-steps-per-env", num_steps_per_env)
+  check_positive("--num-envs", num_envs)
+  check_positive("--max-iterations", max_iterations)
+  check_positive("--minutes", minutes)
+  check_positive("--num-steps-per-env", num_steps_per_env)
   if resume is not None:
     check_checkpoint(resume, "--resume")
   _known_task(task)
@@ -146,16 +141,8 @@ def evaluate(checkpoint: str | None = None, policy: Literal["checkpoint", "zero"
     raise UsageError("give --checkpoint FILE, or --policy zero for zero actions")
   if policy == "zero" and checkpoint is not None:
     raise UsageError("--policy zero runs no checkpoint: drop --checkpoint or --policy zero")
-  if not heights:
-    raise UsageError("--heights needs at least one stair height")
-  for h in heights:
-    _positive("--heights", h)
-  _positive("--tread", tread)
-  _positive("--duration-s", duration_s)
-  _positive("--repeats", repeats)
-  _positive("--settle-s", settle_s, strict=False)
-  if settle_s >= duration_s:
-    raise UsageError(f"--settle-s ({settle_s}) must be shorter than --duration-s ({duration_s})")
+  check_stair_cases(heights, tread, duration_s, settle_s)
+  check_positive("--repeats", repeats)
   if checkpoint is not None:
     check_checkpoint(checkpoint)
   _known_task(task)
@@ -204,11 +191,11 @@ def bench(task: TaskId = "Omnistair-Stairs-Unitree-G1", stock_task: StockTaskId 
       is steadier).
     device: 'auto' (CUDA when available), 'cpu', 'cuda' or 'cuda:N'.
   """
-  _positive("--num-envs", num_envs)
-  _positive("--steps", steps)
-  _positive("--warmup", warmup, strict=False)
-  _positive("--chunk", chunk)
-  _positive("--threads", threads, strict=False)
+  check_positive("--num-envs", num_envs)
+  check_positive("--steps", steps)
+  check_positive("--warmup", warmup, strict=False)
+  check_positive("--chunk", chunk)
+  check_positive("--threads", threads, strict=False)
   _known_task(task, stock_task)
   import sys
 

@@ -131,32 +131,10 @@ def evaluate(policy: str | Path, cfg: EvalCfg = EvalCfg(), out_dir: Path | None 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "deploy_eval.json").write_text(strict_json.dumps(res, indent=2))
-    _plot(res, out)
+    from omnistair.viz import safe_stepping_figure
+
+    safe_stepping_figure(out / "safe_stepping.png", res["safe_stepping"], DIRECTIONS)
   return res
-
-
-def _plot(res: dict, out: Path) -> None:
-  import matplotlib
-
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
-
-  fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharey=True)
-  for ci, kind in enumerate(("ascent", "descent")):
-    for di, d in enumerate(DIRECTIONS):
-      ax = axes[ci, di]
-      for m, table in res["safe_stepping"].items():
-        rows = [r for r in table[f"{d}_{kind}"] if r["safe_rate"] is not None]
-        ax.plot([r["height"] for r in rows], [100 * r["safe_rate"] for r in rows], "o-", label=m)
-      ax.set_title(f"{d} {kind}")
-      ax.set_ylim(0, 105)
-      ax.set_xlabel("riser height (m)")
-      if di == 0:
-        ax.set_ylabel("safe stepping rate (%)")
-  axes[0, 0].legend()
-  fig.tight_layout()
-  fig.savefig(out / "safe_stepping.png", dpi=100)
-  plt.close(fig)
 
 
 # ------------------------------------------------------------------------------------------ bench

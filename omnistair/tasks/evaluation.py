@@ -168,22 +168,9 @@ def _plot(result: dict, out: Path) -> None:
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
-  fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharey=True)
-  for ci, kind in enumerate(("ascent", "descent")):
-    for di, d in enumerate(DIRECTIONS):
-      ax = axes[ci, di]
-      rows = result["safe_stepping"][f"{d}_{kind}"]
-      hs = [r["height"] for r in rows if r["safe_rate"] is not None]
-      rs = [100 * r["safe_rate"] for r in rows if r["safe_rate"] is not None]
-      ax.plot(hs, rs, "o-")
-      ax.set_title(f"{d} {kind}")
-      ax.set_ylim(0, 105)
-      ax.set_xlabel("stair height (m)")
-      if di == 0:
-        ax.set_ylabel("safe stepping rate (%)")
-  fig.tight_layout()
-  fig.savefig(out / "safe_stepping.png", dpi=100)
-  plt.close(fig)
+  from omnistair.viz import safe_stepping_figure
+
+  safe_stepping_figure(out / "safe_stepping.png", {"policy": result["safe_stepping"]}, DIRECTIONS)
   vt = result["velocity_tracking"]
   fig, ax = plt.subplots(figsize=(6, 3))
   t = [i * vt["dt"] for i in range(len(vt["vx"]))]

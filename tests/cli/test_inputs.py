@@ -193,7 +193,7 @@ def test_a_checkpoint_with_the_rsl_rl_keys_passes_the_check(tmp_path):
 
 @pytest.mark.parametrize("args,message", [
   (["loco", "eval", "--policy", "zero", "--checkpoint", "x.pt"], "--policy zero runs no checkpoint"),
-  (["loco", "eval", "--policy", "zero", "--heights"], "--heights needs at least one stair height"),
+  (["loco", "eval", "--policy", "zero", "--heights"], "--heights needs at least one riser height"),
   (["loco", "eval", "--policy", "zero", "--duration-s", "0.2", "--settle-s", "0.5"], "must be shorter than"),
   (["loco", "train", "--num-envs", "0"], "--num-envs must be > 0, got 0"),
   (["loco", "train", "--resume", "missing.pt"], "--resume missing.pt: no such file"),
