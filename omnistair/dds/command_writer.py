@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from omnistair.dds.background import BackgroundLoop
 from omnistair.dds.transport import write_raw
 from omnistair.dds.unitree_hg import LOWCMD, NUM_MOTORS, lowcmd_image
 from omnistair.deploy.messages import JointCommand
@@ -34,12 +35,15 @@ def period_stats(periods_s: np.ndarray) -> dict:
           "max_ms": float(ms.max()), "mean_ms": float(ms.mean())}
 
 
-class CommandWriter:
+class CommandWriter(BackgroundLoop):
   """Writes the latest :class:`JointCommand` (robot joint order) to ``rt/lowcmd`` at ``rate_hz``."""
+
+  thread_name = "lowcmd-writer"
 
   def __init__(self, writer, motor_index: np.ndarray, rate_hz: float = 500.0, keep: int = 1 << 19,
                send=None):
     """``motor_index[j]``: the motor of robot joint j; ``send(bytes)`` overrides the DDS write (tests)."""
+    super().__init__()
     self.writer = writer
     self.motor_index = np.asarray(motor_index, np.intp)
     if self.motor_index.size and (self.motor_index.max() >= NUM_MOTORS or self.motor_index.min() < 0):
@@ -57,8 +61,6 @@ class CommandWriter:
     self.errors = 0
     self.last_error: str | None = None
     self.last_write: float | None = None
-    self._stop = threading.Event()
-    self._thread: threading.Thread | None = None
 
   # ---------------------------------------------------------------- inputs
   def set(self, cmd: JointCommand | None) -> None:
@@ -93,17 +95,6 @@ class CommandWriter:
       return self._sample
 
   # ---------------------------------------------------------------- thread
-  def start(self) -> "CommandWriter":
-    self._thread = threading.Thread(target=self._run, name="lowcmd-writer", daemon=True)
-    self._thread.start()
-    return self
-
-  def stop(self) -> None:
-    self._stop.set()
-    if self._thread is not None:
-      self._thread.join(timeout=2.0)
-      self._thread = None
-
   def _run(self) -> None:
     nxt = time.perf_counter()
     last = None

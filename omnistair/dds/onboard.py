@@ -37,6 +37,7 @@ from omnistair.dds.command_writer import CommandWriter
 from omnistair.dds.remote import RemoteKeys, decode_remote
 from omnistair.dds.ros2_msgs import (DEFAULT_CLOUD_TOPIC, DEFAULT_ODOM_TOPIC, CloudTooLarge, CustomMsg_, Odometry_,
                                      PointCloud2_, decode_custommsg, decode_odometry, decode_pointcloud2)
+from omnistair.dds.background import BackgroundLoop
 from omnistair.dds.transport import DdsCfg, Node, matched_writers, take_raw
 from omnistair.dds.unitree_hg import G1_JOINTS, TOPIC_LOWCMD, TOPIC_LOWSTATE, LowCmd_, LowState_, decode_lowstate
 from omnistair.deploy.commands import CommandSegment, LatestCommand, ScriptedCommand
@@ -108,11 +109,14 @@ def robot_joint_order(policy_joints: tuple[str, ...], source: str = "policy") ->
   return names, np.array([G1_JOINTS.index(n) for n in names], np.intp)
 
 
-class Inbox:
+class Inbox(BackgroundLoop):
   """The receive thread: decodes what the readers get and keeps it for the control loop."""
+
+  thread_name = "dds-inbox"
 
   def __init__(self, node: Node, topics: WireTopics, motor_index: np.ndarray, writer: CommandWriter | None,
                max_cloud_points: int):
+    super().__init__()
     self.node = node
     self.motor_index = motor_index
     self.writer = writer
@@ -134,19 +138,6 @@ class Inbox:
                   "clouds": 0, "clouds_oversize": 0, "clouds_malformed": 0, "clouds_empty": 0,
                   "cloud_points_nonfinite": 0, "clouds_backlog_dropped": 0, "errors": 0}
     self.last_error: str | None = None
-    self._stop = threading.Event()
-    self._thread: threading.Thread | None = None
-
-  def start(self) -> "Inbox":
-    self._thread = threading.Thread(target=self._run, name="dds-inbox", daemon=True)
-    self._thread.start()
-    return self
-
-  def stop(self) -> None:
-    self._stop.set()
-    if self._thread is not None:
-      self._thread.join(timeout=2.0)
-      self._thread = None
 
   def _run(self) -> None:
     while not self._stop.is_set():
