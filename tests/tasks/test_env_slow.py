@@ -107,11 +107,11 @@ def test_smoke_train_export_eval(tmp_path):
   rows = (tmp_path / "run" / "terrain_levels.csv").read_text().splitlines()
   assert rows[0] == "iteration,mean_terrain_level,mean_episode_return,mean_episode_length" and len(rows) == 3
   assert [int(r.split(",")[0]) for r in rows[1:]] == [0, 1]
-  # Resume continues the iteration count (rsl_rl restarts at the loaded iteration; a fresh
-  # one-iteration run would end at 0).
+  # Resume continues the iteration count with the next iteration (a checkpoint's iteration is its last
+  # finished one; a fresh one-iteration run would end at 0). tests/tasks/test_resume.py checks the rest.
   s2 = train(TASK, num_envs=4, max_iterations=1, minutes=None, log_dir=str(tmp_path / "run2"), device="cpu",
              num_steps_per_env=4, resume=s["checkpoint"], reward_weights={"joint_torques": -2e-5})
-  assert s2["last_iteration"] == s["last_iteration"] == 1
+  assert s2["last_iteration"] == s["last_iteration"] + 1 == 2
   assert s2["reward_weight_overrides"] == {"joint_torques": -2e-5}
   with pytest.raises(KeyError, match="unknown reward term"):
     train(TASK, num_envs=4, max_iterations=1, minutes=None, log_dir=str(tmp_path / "run3"), device="cpu",
