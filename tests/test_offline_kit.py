@@ -130,7 +130,8 @@ def test_two_versions_of_one_wheel_are_an_error(wheels, tmp_path):
 
 
 def _verify(folder):
-  return subprocess.run([sys.executable, str(OFFLINE / "kit.py"), "verify", str(folder)], capture_output=True, text=True)
+  return subprocess.run([sys.executable, str(OFFLINE / "kit.py"), "verify", str(folder)], capture_output=True,
+                        text=True)
 
 
 @pytest.mark.parametrize("damage, message", [
@@ -217,7 +218,10 @@ def test_the_part_size_leaves_room_for_the_repo_in_one_transfer(monkeypatch):
 def test_the_kit_lists_are_consistent():
   """kit_requirements.txt carries nothing the host has, and one version of each distribution."""
   norm = kit.normalize
-  lines = lambda f: [ln.split("#")[0].strip() for ln in (OFFLINE / f).read_text().splitlines() if ln.split("#")[0].strip()]
+  def lines(f):
+    stripped = (ln.split("#")[0].strip() for ln in (OFFLINE / f).read_text().splitlines())
+    return [ln for ln in stripped if ln]
+
   host = {norm(ln.split("==")[0]) for ln in lines("host_packages.txt")}
   carried = [norm(ln.split("==")[0]) for ln in lines("kit_requirements.txt")]
   assert len(carried) == len(set(carried)) and not set(carried) & host

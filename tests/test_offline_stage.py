@@ -87,7 +87,8 @@ def _work(tmp_path, last_iteration=9, iterations=10):
   (work / "timings.tsv").write_text("train\t130.2\t0\ncompact\t1.5\t0\neval\t40.0\t0\n")
   (work / "compact.json").write_text(json.dumps({"bytes": 14_100_000, "moments": "bfloat16"}))
   (work / "bench.json").write_text(json.dumps({"steps_per_s": 5e5, "stock_steps_per_s": 6e5}))
-  row = {"height": 0.05, "steps": 40, "hazards": 4, "riser_collisions": 4, "edge_landings": 0, "safe_rate": 0.9, "fell": 1}
+  row = {"height": 0.05, "steps": 40, "hazards": 4, "riser_collisions": 4, "edge_landings": 0, "safe_rate": 0.9,
+         "fell": 1}
   (out / "loco_eval.json").write_text(json.dumps({
     "task": "Omnistair-Stairs-Unitree-G1", "tread": 0.3, "duration_s": 10.0, "settle_s": 0.5, "repeats": 1,
     "safe_stepping": {"forward_ascent": [row]},

@@ -29,7 +29,6 @@ import hashlib
 import io
 import json
 import lzma
-import os
 import re
 import shutil
 import subprocess
@@ -452,7 +451,8 @@ def register(pyproject: Path, site: Path) -> Path:
   (di / "entry_points.txt").write_text("".join(
     f"[{g}]\n" + "".join(f"{k} = {v}\n" for k, v in eps.items()) + "\n" for g, eps in groups.items()))
   (di / "INSTALLER").write_text("omnistair-kit\n")
-  (di / "RECORD").write_text("".join(f"{di.name}/{f},,\n" for f in ("METADATA", "entry_points.txt", "INSTALLER", "RECORD")))
+  listed = ("METADATA", "entry_points.txt", "INSTALLER", "RECORD")
+  (di / "RECORD").write_text("".join(f"{di.name}/{f},,\n" for f in listed))
   return di
 
 

@@ -68,7 +68,8 @@ def stub_wheel(folder: Path, name: str, version: str) -> Path:
   path = folder / f"{dist}-{v}-py3-none-any.whl"
   di = f"{dist}-{v}.dist-info"
   files = {f"{di}/METADATA": f"Metadata-Version: 2.1\nName: {name}\nVersion: {v}\n",
-           f"{di}/WHEEL": "Wheel-Version: 1.0\nGenerator: omnistair-resolve\nRoot-Is-Purelib: true\nTag: py3-none-any\n"}
+           f"{di}/WHEEL": "Wheel-Version: 1.0\nGenerator: omnistair-resolve\nRoot-Is-Purelib: true\n"
+                          "Tag: py3-none-any\n"}
   with zipfile.ZipFile(path, "w") as z:
     record = []
     for k, text in files.items():
