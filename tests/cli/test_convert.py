@@ -1,7 +1,6 @@
 """`omnistair convert`: .npy / .pcd / .ply files with poses -> a bag `omnistair replay` reads; a real curb scan
 converted and replayed reads its ground and its curb top at the right heights."""
 
-import json
 import struct
 from pathlib import Path
 
@@ -10,20 +9,9 @@ import pytest
 
 from omnistair.cli.main import main
 from omnistair.io.pointfiles import lzf_decompress, read_points, read_tum
+from contract_checks import one_error_line, strict_json
 
 CURB = Path(__file__).resolve().parents[1] / "data" / "curb_w_grass_decimated.npy"
-
-
-def strict_json(text: str):
-  def reject(name):
-    raise ValueError(f"{name} is not JSON")
-
-  return json.loads(text, parse_constant=reject)
-
-
-def one_error_line(err: str, command: str, *parts: str) -> None:
-  assert err.startswith(f"omnistair {command}: error: ") and err.count("\n") == 1, err
-  assert "Traceback" not in err and all(p in err for p in parts), err
 
 
 PTS = np.array([[1.0, 2.0, 3.0], [-0.5, 0.25, 4.0], [7.0, -8.0, 0.125]], np.float32)

@@ -2,7 +2,6 @@
 before the work starts; --json output is one strict JSON document."""
 
 import io
-import json
 import os
 import subprocess
 import sys
@@ -11,19 +10,7 @@ import numpy as np
 import pytest
 
 from omnistair.cli.main import main
-
-
-def strict_json(text: str):
-  """json.loads that rejects NaN and Infinity (RFC 8259)."""
-  def reject(name):
-    raise ValueError(f"{name} is not JSON")
-
-  return json.loads(text, parse_constant=reject)
-
-
-def one_error_line(err: str, command: str, *parts: str) -> None:
-  assert err.startswith(f"omnistair {command}: error: ") and err.count("\n") == 1, err
-  assert "Traceback" not in err and all(p in err for p in parts), err
+from contract_checks import one_error_line, strict_json
 
 
 @pytest.fixture(scope="module")

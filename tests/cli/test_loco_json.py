@@ -4,12 +4,12 @@ tables, Warp's module loads and rsl_rl's printed networks go to stderr). Slow: b
 One checkpoint, trained one iteration, serves the whole module.
 """
 
-import json
 import os
 import subprocess
 import sys
 
 import pytest
+from contract_checks import strict_json
 
 pytestmark = pytest.mark.slow
 TASK = "Omnistair-Stairs-Unitree-G1"
@@ -23,13 +23,6 @@ def omnistair(*args: str, code: int = 0) -> subprocess.CompletedProcess:
                      timeout=1200, env=env)
   assert r.returncode == code, r.stderr[-3000:]
   return r
-
-
-def strict_json(text: str):
-  def reject(name):
-    raise ValueError(f"{name} is not JSON")
-
-  return json.loads(text, parse_constant=reject)
 
 
 @pytest.fixture(scope="module")

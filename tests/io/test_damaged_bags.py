@@ -2,7 +2,6 @@
 readable: a malformed sqlite page, an mcap or ROS 1 bag cut at half, a damaged chunk length, bytes flipped
 mid-file, a folder whose metadata.yaml was never written. Nothing readable is one line and exit 2."""
 
-import json
 import shutil
 import sqlite3
 import struct
@@ -13,13 +12,7 @@ from synthetic_bags import CLOUD, ODOM, storage_file, write_bag
 
 from omnistair.cli.main import main
 from omnistair.io.storage import open_storage
-
-
-def strict_json(text: str):
-  def reject(name):
-    raise ValueError(f"{name} is not JSON")
-
-  return json.loads(text, parse_constant=reject)
+from contract_checks import strict_json
 
 
 def replay_json(path, capsys) -> tuple[int, dict | None, str]:

@@ -1,7 +1,6 @@
 """Real recordings' ordinary content never stops a replay: odometry before the first cloud, bad poses, an offset
 lidar clock, clouds that find no pose, malformed messages, topics of the wrong type, all-NaN clouds."""
 
-import json
 import weakref
 
 import numpy as np
@@ -14,18 +13,7 @@ from omnistair.perception.local_map import LocalMap
 from omnistair.perception.recon_onnx import (SHIPPED_INT8_MODEL, SHIPPED_LIGHT_MODEL, SHIPPED_MODEL, ReconRunner)
 from omnistair.perception.rolling_map import RollingMap
 from omnistair.replay import ReplayCfg, replay
-
-
-def strict_json(text: str):
-  def reject(name):
-    raise ValueError(f"{name} is not JSON")
-
-  return json.loads(text, parse_constant=reject)
-
-
-def one_error_line(err: str, command: str, *parts: str) -> None:
-  assert err.startswith(f"omnistair {command}: error: ") and err.count("\n") == 1, err
-  assert "Traceback" not in err and all(p in err for p in parts), err
+from contract_checks import one_error_line, strict_json
 
 
 def run_json(args, capsys) -> tuple[int, dict | None, str]:
