@@ -2,9 +2,12 @@
 
 Works on a stream of :class:`omnistair.io.ros2.BagEvent` (from a bag, or any source):
 
-* each cloud is put in the odometry frame with the odometry pose nearest to its stamp (within
-  ``max_pose_gap`` s; otherwise the cloud is dropped and counted) and the base-to-sensor
-  extrinsic (clouds already in the odometry frame, e.g. DLIO's deskewed output, skip that
+* each cloud is put in the odometry frame with the base pose interpolated at its stamp, as the onboard
+  controller does (:class:`omnistair.deploy.odometry.OdometryBuffer`: position linear, orientation slerp
+  between the two odometry samples around the stamp; after the newest sample its pose is held for up to
+  ``max_pose_hold`` s). A cloud stamped before the first odometry sample, later than that hold, or between
+  two samples more than ``max_odometry_gap`` s apart (an odometry dropout) is dropped and counted; then the
+  base-to-sensor extrinsic (clouds already in the odometry frame, e.g. DLIO's deskewed output, skip that
   transform; the extrinsic still places the sensor origin for the range check);
 * a cloud waits for an odometry stamp at or after its own, but at most ``max_pending_clouds`` clouds
   wait: when more arrive, the oldest is matched at once (or dropped, counted), so clouds whose clock
@@ -14,8 +17,9 @@ Works on a stream of :class:`omnistair.io.ros2.BagEvent` (from a bag, or any sou
 * a reconstructor (the ONNX runner) fills each raw map when given.
 
 Bad input is counted in :class:`ReplayStats`, never raised: an odometry pose with a non-finite position
-or quaternion, or a quaternion of (near) zero norm, is dropped (``bad_poses``); a cloud without a pose
-near its stamp is dropped (``clouds_without_pose``); the rolling map counts its own drops
+or quaternion, or a quaternion of (near) zero norm, is dropped (``bad_poses``); one stamped at or before
+the previous usable one is dropped (``odometry_out_of_order``); a cloud without a pose at its stamp is
+dropped (``clouds_without_pose``); the rolling map counts its own drops
 (``ReplayStats.map``, see :mod:`omnistair.perception.rolling_map`).
 """
 
@@ -29,6 +33,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from omnistair.deploy.odometry import OdometryBuffer, poses_at
 from omnistair.errors import InputWarning
 from omnistair.perception.frames import G1_NOMINAL_BASE_HEIGHT, FootFrame, quat_to_mat
 from omnistair.perception.inputs import finite_vector
@@ -69,8 +74,15 @@ class ReplayCfg:
   """Local-map extraction rate in odometry time (Hz)."""
   nominal_base_height: float = G1_NOMINAL_BASE_HEIGHT
   """Pelvis height above the support surface used for the foot frame (m)."""
-  max_pose_gap: float = 0.05
-  """A cloud farther than this from every odometry stamp is dropped (s)."""
+  max_pose_hold: float = 0.05
+  """A cloud stamped up to this long after the newest odometry sample takes that sample's pose; later, it is
+  dropped (s). Before the first sample there is no pose (the onboard rule)."""
+  max_odometry_gap: float = 0.2
+  """A cloud stamped between two odometry samples more than this apart (a dropout) is dropped (s); 0.2 s is
+  10 lost samples of 50 Hz odometry, over which a walking pelvis moves ~0.2 m."""
+  odometry_capacity: int = 256
+  """Odometry samples kept for the interpolation (256: 2.5 s of 100 Hz odometry, more than the pending clouds
+  span)."""
   max_pending_clouds: int = 10
   """Most clouds waiting for a later odometry stamp (10: 1 s of a 10 Hz lidar)."""
   cloud_time_offset: float = 0.0
@@ -106,6 +118,8 @@ class ReplayStats:
   clouds_without_pose: int = 0
   bad_poses: int = 0
   """Odometry messages dropped: non-finite position or quaternion, or a quaternion of norm < 1e-6."""
+  odometry_out_of_order: int = 0
+  """Odometry messages dropped: stamped at or before the previous usable one."""
   deskewed: int = 0
   """Clouds placed point by point with the pose at each point's time."""
   clouds_queue_full: int = 0
@@ -132,35 +146,19 @@ def clean_pose(pos, quat) -> tuple[np.ndarray, np.ndarray] | None:
   return (p, q / n) if n > 1e-6 else None
 
 
-def poses_at(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-  """Positions [K, 3] (linear) and unit quaternions [K, 4] (slerp, the short way) at times ``at`` [K] of a
-  trajectory sampled at increasing times ``t`` [M] (pos [M, 3], unit quat [M, 4] wxyz); held at the ends."""
-  t, pos, quat, at = (np.asarray(a, np.float64) for a in (t, pos, quat, at))
-  if len(t) == 1:
-    return np.repeat(pos, len(at), 0), np.repeat(quat, len(at), 0)
-  k = np.clip(np.searchsorted(t, at, side="right"), 1, len(t) - 1)
-  u = np.clip((at - t[k - 1]) / np.maximum(t[k] - t[k - 1], 1e-12), 0.0, 1.0)[:, None]
-  q0, q1 = quat[k - 1], quat[k]
-  d = np.sum(q0 * q1, axis=1, keepdims=True)
-  q1, d = np.where(d < 0, -q1, q1), np.abs(d)
-  th = np.arccos(np.clip(d, -1.0, 1.0))
-  s = np.sin(th)
-  near = s < 1e-6  # (nearly) the same orientation: normalized lerp
-  w0 = np.where(near, 1 - u, np.sin((1 - u) * th) / np.where(near, 1.0, s))
-  w1 = np.where(near, u, np.sin(u * th) / np.where(near, 1.0, s))
-  q = w0 * q0 + w1 * q1
-  return pos[k - 1] + u * (pos[k] - pos[k - 1]), q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-def deskew(points: np.ndarray, times: np.ndarray, poses: list, p_bs: np.ndarray, r_bs: np.ndarray,
+def deskew(points: np.ndarray, times: np.ndarray, poses: list | OdometryBuffer, p_bs: np.ndarray, r_bs: np.ndarray,
            bins: int = 10) -> np.ndarray:
   """Sensor-frame points [N, 3] measured at ``times`` [N] (s) in the odometry frame, each with the base pose
-  interpolated at its time bin (``bins`` equal bins over the cloud's time span), float64 [N, 3]."""
+  interpolated (:func:`~omnistair.deploy.odometry.poses_at`) at its time bin (``bins`` equal bins over the
+  cloud's time span), float64 [N, 3]. ``poses``: an OdometryBuffer or a list of (t, pos [3], quat [4])."""
   t0, t1 = float(times.min()), float(times.max())
   centers = t0 + (np.arange(bins) + 0.5) * (t1 - t0) / bins if t1 > t0 else np.full(1, t0)
   b = np.clip(((times - t0) / max(t1 - t0, 1e-12) * len(centers)).astype(np.int64), 0, len(centers) - 1)
-  pos, quat = poses_at(np.array([p[0] for p in poses]), np.array([p[1] for p in poses]),
-                       np.array([p[2] for p in poses]), centers)
+  if isinstance(poses, OdometryBuffer):
+    pos, quat = poses_at(*poses.samples(), centers)
+  else:
+    pos, quat = poses_at(np.array([p[0] for p in poses]), np.array([p[1] for p in poses]),
+                         np.array([p[2] for p in poses]), centers)
   r_wb = quat_to_mat(quat)  # [K, 3, 3]
   rot = r_wb @ r_bs  # sensor axes in the odometry frame per bin
   origin = pos + r_wb @ p_bs  # [K, 3]
@@ -192,28 +190,24 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
     raise ValueError(f"cloud_frame must be 'sensor' or 'odom', got {cfg.cloud_frame!r}")
   p_bs, r_bs = extrinsic if extrinsic is not None else g1_mid360_extrinsic()
   stats = ReplayStats(map=m.stats)
-  poses: list[tuple[float, np.ndarray, np.ndarray]] = []  # recent odometry, oldest first
+  odometry = OdometryBuffer(cfg.odometry_capacity, max_hold_s=cfg.max_pose_hold, max_gap_s=cfg.max_odometry_gap)
   pending: list = []  # clouds waiting for an odometry stamp at or after them
   next_extract = -np.inf
   period = 1.0 / cfg.extract_rate
   warned: set = set()
 
   def fuse(cloud) -> None:
-    if not poses:
+    pose = odometry.pose_at(cloud.t)
+    if pose is None:
       stats.clouds_without_pose += 1
       return
-    stamps = np.array([p[0] for p in poses])
-    k = int(np.argmin(np.abs(stamps - cloud.t)))
-    if not abs(stamps[k] - cloud.t) <= cfg.max_pose_gap:
-      stats.clouds_without_pose += 1
-      return
-    _, pos, quat = poses[k]
+    pos, quat = pose
     r_wb = quat_to_mat(quat)
     s_pos, s_mat = pos + r_wb @ p_bs, r_wb @ r_bs  # the sensor origin also serves the range check
     if cfg.cloud_frame == "odom":
       pts = cloud.points
     elif _deskews(cloud):
-      pts = deskew(cloud.points, cloud.t + cloud.point_dt, poses, p_bs, r_bs, cfg.deskew_bins)
+      pts = deskew(cloud.points, cloud.t + cloud.point_dt, odometry, p_bs, r_bs, cfg.deskew_bins)
       stats.deskewed += 1
     else:
       pts = sensor_to_odom(cloud.points, s_pos, s_mat)
@@ -266,14 +260,15 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
       if pose is None or not np.isfinite(ev.t):
         stats.bad_poses += 1
         continue
+      if not odometry.add(ev.t, *pose):  # stamped at or before the previous sample
+        stats.odometry_out_of_order += 1
+        continue
       _span(stats.odom_t, ev.t)
-      poses.append((ev.t, *pose))
-      del poses[:-64]  # enough to span a deskewed cloud at 200 Hz odometry
-    while pending and poses and poses[-1][0] >= t_last(pending[0]):
+    while pending and odometry.newest_t is not None and odometry.newest_t >= t_last(pending[0]):
       fuse(pending.pop(0))
     if ev.kind == "odom" and ev.t >= next_extract - 1e-6:
       next_extract = ev.t + period
-      pos, quat = poses[-1][1], poses[-1][2]
+      _, pos, quat = odometry.newest()
       frame = FootFrame.from_base(pos, quat, nominal_height=cfg.nominal_base_height)
       t0 = time.perf_counter()
       lm = m.extract(frame, ev.t, pos)

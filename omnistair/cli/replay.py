@@ -134,7 +134,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
                    f"storage errors, {bag_stats.get('bad_messages', 0)} bad messages; last: {why})")
   if stats.clouds and not stats.fused and stats.odom_t[0] <= stats.odom_t[1]:
     c0, c1, o0, o1 = (*stats.cloud_t, *stats.odom_t)
-    warnings.warn(f"no cloud found an odometry pose within {cfg.max_pose_gap} s: cloud stamps span [{c0:.3f}, "
+    warnings.warn(f"no cloud found an odometry pose (inside the odometry's span, or up to {cfg.max_pose_hold} s after "
+                  f"it): cloud stamps span [{c0:.3f}, "
                   f"{c1:.3f}] s, odometry stamps [{o0:.3f}, {o1:.3f}] s (clouds start {c0 - o0:+.3f} s from the "
                   "odometry; --cloud-time-offset shifts the clouds)", InputWarning)
   cov = np.array([(~f.invalid).mean() for f in frames]) if frames else np.zeros(0)
@@ -144,7 +145,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
          "frames": len(frames), "clouds": stats.clouds, "clouds_fused": stats.fused,
          "clouds_without_pose": stats.clouds_without_pose, "clouds_queue_full": stats.clouds_queue_full,
          "clouds_deskewed": stats.deskewed,
-         "odometry": stats.odometry, "bad_poses": stats.bad_poses,
+         "odometry": stats.odometry, "bad_poses": stats.bad_poses, "odometry_out_of_order": stats.odometry_out_of_order,
          "bad_messages": bag_stats.get("bad_messages", 0), "storage_errors": bag_stats.get("storage_errors", 0),
          "coverage_mean": float(cov.mean()) if cov.size else 0.0,
          "fusion_ms_median": float(np.median(fus)) if fus.size else float("nan"),
