@@ -23,6 +23,19 @@ def _check_return(x, y, z, origin, min_r2, max_r2):  # pragma: no cover - compil
   return RETURN_OUT_OF_RANGE if r2 < min_r2 or r2 > max_r2 else RETURN_OK
 
 
+@njit(cache=True, nogil=True, inline="always")  # a call per return otherwise costs more than its work
+def above_terrain_band(dx, dy, rise, max_rise, slope2):  # pragma: no cover - compiled
+  """Whether a return ``rise`` m above the robot's soles, at horizontal offset (dx, dy) from the base, lies
+  above the terrain band: higher than ``max_rise + slope * d`` (d = hypot(dx, dy), ``slope2`` = slope^2).
+
+  No stair the robot can stand at the foot of rises faster than the band, so what lies above it
+  (ceilings, door lintels, the underside of a flight overhead, table tops and handrails near the robot)
+  is structure, not terrain. Compares squares: no square root per return.
+  """
+  over = rise - max_rise
+  return over > 0.0 and over * over > slope2 * (dx * dx + dy * dy)
+
+
 @njit(cache=True, nogil=True)
 def _recycle_column(ix, iy, gx, gy, col_gx, col_gy, slot_t, slot_n):  # pragma: no cover - compiled
   """Key the storage column (ix, iy), which held another place, to the place (gx, gy): it forgets its points.
@@ -36,10 +49,11 @@ def _recycle_column(ix, iy, gx, gy, col_gx, col_gy, slot_t, slot_n):  # pragma: 
 
 @njit(cache=True, nogil=True)
 def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
-                res, merge_dz, max_n, t_expired):  # pragma: no cover - compiled
+                res, merge_dz, max_n, t_expired, bx, by, soles_z, max_rise, slope2):  # pragma: no cover - compiled
   """Validate and insert odometry-frame points [N, 3] into the rolling column grid (one pass).
 
-  Returns (n_nonfinite, n_out_of_range, n_outside_window).
+  A return above the terrain band (:func:`above_terrain_band`: base at (bx, by), soles at ``soles_z``) is
+  dropped before it can take a slot. Returns (n_nonfinite, n_out_of_range, n_overhead, n_outside_window).
   """
   w = col_gx.shape[0]
   k_slots = slot_t.shape[2]
@@ -47,6 +61,7 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
   outside = 0
   nonfinite = 0
   out_of_range = 0
+  overhead = 0
   for p in range(pts.shape[0]):
     x = float(pts[p, 0])
     y = float(pts[p, 1])
@@ -55,6 +70,9 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
     if why != RETURN_OK:
       nonfinite += why == RETURN_NONFINITE
       out_of_range += why == RETURN_OUT_OF_RANGE
+      continue
+    if above_terrain_band(x - bx, y - by, z - soles_z, max_rise, slope2):
+      overhead += 1
       continue
     gx = int(math.floor(x / res))
     gy = int(math.floor(y / res))
@@ -87,7 +105,7 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
       slot_xyz[ix, iy, oldest, 2] = z
       slot_t[ix, iy, oldest] = t
       slot_n[ix, iy, oldest] = 1
-  return nonfinite, out_of_range, outside
+  return nonfinite, out_of_range, overhead, outside
 
 
 @njit(cache=True, nogil=True, inline="always")  # a call per point otherwise costs more than its work
@@ -166,8 +184,8 @@ def expire_rows(row0, nrows, slot_t, t_expired):  # pragma: no cover - compiled
   return live
 
 
-STAT_MEDIAN, STAT_MAX, STAT_LEVEL = 0, 1, 2
-"""Cell statistics of :func:`rasterize` (``RollingMapCfg.cell_statistic`` 'median', 'max', 'level')."""
+STAT_MEDIAN, STAT_MAX, STAT_LEVEL, STAT_TOP = 0, 1, 2, 3
+"""Cell statistics of :func:`rasterize` (``RollingMapCfg.cell_statistic`` 'median', 'max', 'level', 'top')."""
 
 
 @njit(cache=True, nogil=True)
@@ -183,20 +201,16 @@ def _sort_by_height(h, px, py):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
-  """(height, centroid x, centroid y) of the level whose points' xy centroid is nearest the cell centre (cx, cy).
+def split_levels(h, px, py, gap, lv):  # pragma: no cover - compiled
+  """Split a cell's points into levels; returns their number L and fills ``lv[:L]`` with (median height,
+  centroid x, centroid y, point count), lowest level first.
 
-  The heights [n] are split into levels where the sorted heights jump by more than ``gap``; the
-  height is the median of the chosen level. For a cell split by a straight riser into two
-  uniformly sampled treads, the tread holding the centre has the nearer centroid. Sorts the
-  three arrays in place.
+  The heights [n] are sorted (with their xy, in place) and a jump of more than ``gap`` between sorted
+  heights starts a new level. ``lv``: [>= n, 4] scratch.
   """
   _sort_by_height(h, px, py)
   n = h.shape[0]
-  best_d = np.inf
-  best = 0.0
-  best_x = cx
-  best_y = cy
+  nl = 0
   start = 0
   sx = 0.0
   sy = 0.0
@@ -205,42 +219,113 @@ def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
     sy += py[q]
     if q == n - 1 or h[q + 1] - h[q] > gap:
       m = q + 1 - start
-      d = (sx / m - cx) ** 2 + (sy / m - cy) ** 2
-      if d < best_d:
-        best_d = d
-        mid = start + m // 2
-        best = h[mid] if m % 2 else 0.5 * (h[mid - 1] + h[mid])
-        best_x = sx / m
-        best_y = sy / m
+      mid = start + m // 2
+      lv[nl, 0] = h[mid] if m % 2 else 0.5 * (h[mid - 1] + h[mid])
+      lv[nl, 1] = sx / m
+      lv[nl, 2] = sy / m
+      lv[nl, 3] = m
+      nl += 1
       start = q + 1
       sx = 0.0
       sy = 0.0
-  return best, best_x, best_y
+  return nl
 
 
 @njit(cache=True, nogil=True)
-def _cell_value(h, px, py, cx, cy, mode, gap):  # pragma: no cover - compiled
-  """(height, centroid x, centroid y) of the points the cell statistic chose (all of them but for 'level')."""
-  if mode == STAT_LEVEL:
-    return level_statistic(h, px, py, cx, cy, gap)
-  value = h.max() if mode == STAT_MAX else np.median(h)
-  return value, px.mean(), py.mean()
+def nearest_level(lv, nl, cx, cy):  # pragma: no cover - compiled
+  """Index of the level of ``lv[:nl]`` whose centroid is nearest the cell centre (cx, cy) (the lowest on a tie)."""
+  best = 0
+  best_d = np.inf
+  for k in range(nl):
+    d = (lv[k, 1] - cx) ** 2 + (lv[k, 2] - cy) ** 2
+    if d < best_d:
+      best_d = d
+      best = k
+  return best
+
+
+@njit(cache=True, nogil=True)
+def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
+  """(height, centroid x, centroid y) of the level whose points' xy centroid is nearest the cell centre (cx, cy).
+
+  The heights [n] are split into levels (:func:`split_levels`); the height is the median of the chosen
+  level. For a cell split by a straight riser into two uniformly sampled treads, the tread holding the
+  centre has the nearer centroid. Sorts the three arrays in place.
+  """
+  lv = np.empty((h.shape[0], 4))
+  k = nearest_level(lv, split_levels(h, px, py, gap, lv), cx, cy)
+  return lv[k, 0], lv[k, 1], lv[k, 2]
+
+
+@njit(cache=True, nogil=True)
+def _neighbours_hold(lv, nlv, i, j, height, gap):  # pragma: no cover - compiled
+  """Whether every measured 4-neighbour of cell (i, j), and at least two, has a level within ``gap`` of ``height``."""
+  nx, ny = nlv.shape
+  seen = 0
+  for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+    a = i + di
+    b = j + dj
+    if a < 0 or a >= nx or b < 0 or b >= ny or nlv[a, b] == 0:
+      continue
+    seen += 1
+    held = False
+    for k in range(nlv[a, b]):
+      if abs(lv[a, b, k, 0] - height) <= gap:
+        held = True
+        break
+    if not held:
+      return False
+  return seen >= 2
+
+
+@njit(cache=True, nogil=True)
+def top_levels(lv, nlv, x_min, y_min, res, centre_r2, min_points, gap):  # pragma: no cover - compiled
+  """The 'top' cell statistic over the grid: the index [nx, ny] of the level each cell reads.
+
+  ``lv`` [nx, ny, L, 4] and ``nlv`` [nx, ny] are every cell's levels (:func:`split_levels`). A cell reads
+  the highest level of at least ``min_points`` points that is a surface spanning the cell: its centroid
+  within sqrt(``centre_r2``) of the cell centre, or a level every measured 4-neighbour also holds (within
+  ``gap``). Levels below the one nearest the centre are never read: when no higher level qualifies, the
+  cell reads the nearest, as 'level' does. So the bar tops of a grating, centred in a cell or held by its
+  neighbours, win over the floor seen through its gaps; a sliver of the upper tread at a solid nosing,
+  neither centred nor held by the neighbour below the riser, does not.
+  """
+  nx, ny = nlv.shape
+  chosen = np.zeros((nx, ny), np.int64)
+  for i in range(nx):
+    cx = x_min + (i + 0.5) * res
+    for j in range(ny):
+      cy = y_min + (j + 0.5) * res
+      nl = nlv[i, j]
+      if nl == 0:
+        continue
+      near = nearest_level(lv[i, j], nl, cx, cy)
+      k = nl - 1
+      while k > near:
+        if lv[i, j, k, 3] >= min_points:
+          d = (lv[i, j, k, 1] - cx) ** 2 + (lv[i, j, k, 2] - cy) ** 2
+          if d <= centre_r2 or _neighbours_hold(lv, nlv, i, j, lv[i, j, k, 0], gap):
+            break
+        k -= 1
+      chosen[i, j] = k
+  return chosen
 
 
 @njit(cache=True, nogil=True)
 def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
               bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_per_cell,
-              mode, level_gap):  # pragma: no cover
+              mode, level_gap, centre_radius, min_points):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
-  Cell statistic (``mode``): the median, the highest, or the nearest level (:func:`level_statistic`)
-  of the cell's *supported* points (slots merged from >= 2 returns); a cell with single returns
-  only takes the same statistic of those, so one stray return never sets a cell that has support.
-  Beyond ``max_per_cell`` points a cell keeps the first ones (the running maximum for 'max').
-  Returns (height, invalid, confidence, offset): ``offset`` [nx, ny, 2] is the xy centroid of the
-  points the statistic chose (for 'level' the chosen level), relative to the cell centre in cells (in
-  [-0.5, 0.5]), 0 in invalid cells: a cell whose height comes from a sliver of an upper tread at its
-  side reads far off centre, a fully seen tread cell near 0.
+  Cell statistic (``mode``): the median, the highest, the nearest level (:func:`level_statistic`) or the
+  highest spanning level (:func:`top_levels`, ``centre_radius`` m, ``min_points``) of the cell's
+  *supported* points (slots merged from >= 2 returns); a cell with single returns only takes the same
+  statistic of those, so one stray return never sets a cell that has support. Beyond ``max_per_cell``
+  points a cell keeps the first ones (the running maximum for 'max'). Returns (height, invalid,
+  confidence, offset): ``offset`` [nx, ny, 2] is the xy centroid of the points the statistic chose (for
+  'level' and 'top' the chosen level), relative to the cell centre in cells (in [-0.5, 0.5]), 0 in invalid
+  cells: a cell whose height comes from a sliver of an upper tread at its side reads far off centre, a fully
+  seen tread cell near 0.
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
@@ -288,6 +373,8 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
   offset = np.zeros((nx, ny, 2), np.float32)
+  lv = np.empty((nx, ny, max_per_cell, 4))  # every cell's levels ('level', 'top'), or its one value
+  nlv = np.zeros((nx, ny), np.int64)
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
@@ -300,8 +387,29 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         n = nsing[i, j]
       else:
         continue
-      height[i, j], mx, my = _cell_value(v[0, :n], v[1, :n], v[2, :n], cx, cy, mode, level_gap)
-      offset[i, j, 0] = (mx - cx) / res
-      offset[i, j, 1] = (my - cy) / res
+      if mode == STAT_LEVEL or mode == STAT_TOP:
+        nlv[i, j] = split_levels(v[0, :n], v[1, :n], v[2, :n], level_gap, lv[i, j])
+      else:
+        lv[i, j, 0, 0] = v[0, :n].max() if mode == STAT_MAX else np.median(v[0, :n])
+        lv[i, j, 0, 1] = v[1, :n].mean()
+        lv[i, j, 0, 2] = v[2, :n].mean()
+        nlv[i, j] = 1
+  if mode == STAT_TOP:
+    chosen = top_levels(lv, nlv, x_min, y_min, res, centre_radius * centre_radius, min_points, level_gap)
+  for i in range(nx):
+    cx = x_min + (i + 0.5) * res
+    for j in range(ny):
+      cy = y_min + (j + 0.5) * res
+      if nlv[i, j] == 0:
+        continue
+      if mode == STAT_TOP:
+        k = chosen[i, j]
+      elif mode == STAT_LEVEL:
+        k = nearest_level(lv[i, j], nlv[i, j], cx, cy)
+      else:
+        k = 0
+      height[i, j] = lv[i, j, k, 0]
+      offset[i, j, 0] = (lv[i, j, k, 1] - cx) / res
+      offset[i, j, 1] = (lv[i, j, k, 2] - cy) / res
       invalid[i, j] = False
   return height, invalid, conf_cell, offset

@@ -24,6 +24,9 @@ Bad input (each counted in :attr:`RollingMap.stats`, none raises on the runtime 
 non-finite points            dropped (``dropped_nonfinite``)
 points outside range         dropped (``dropped_range``: distance to the sensor origin
                              outside [min_range, max_range])
+points above the terrain band  dropped (``dropped_overhead``: higher than ``max_rise + max_rise_slope
+                             * d`` above the soles, d the horizontal distance to the base; ceilings,
+                             door lintels, a flight overhead, table tops and rails near the robot)
 points outside the window    dropped (``dropped_outside``)
 clouds > max_points_per_frame  decimated by a uniform stride (``decimated_points``)
 empty cloud                  a no-op fusion that still refreshes the snapshot (``empty_frames``)
@@ -46,13 +49,14 @@ import numpy as np
 
 from omnistair.grid import GRID, GridSpec
 from omnistair.perception import kernels
-from omnistair.perception.frames import FootFrame
+from omnistair.perception.frames import G1_NOMINAL_BASE_HEIGHT, FootFrame
 from omnistair.perception.inputs import (FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok,
                                          teleported, window_cells)
 from omnistair.perception.local_map import LocalMap
 
 
-CELL_STATISTICS = {"median": kernels.STAT_MEDIAN, "max": kernels.STAT_MAX, "level": kernels.STAT_LEVEL}
+CELL_STATISTICS = {"top": kernels.STAT_TOP, "level": kernels.STAT_LEVEL, "median": kernels.STAT_MEDIAN,
+                   "max": kernels.STAT_MAX}
 
 
 @dataclass(frozen=True)
@@ -84,14 +88,36 @@ class RollingMapCfg(FrameInputCfg):
   """Column rows swept for expired points at each fusion (the whole window every W/40 fusions)."""
   max_points_per_cell: int = 32
   """Points kept per output cell for the cell statistic."""
-  cell_statistic: str = "level"
-  """'level' (default), 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
+  cell_statistic: str = "top"
+  """'top' (default), 'level', 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
   level_gap: float = 0.03
-  """'level' statistic: a jump above this between sorted heights starts a new level (m)."""
+  """'level' and 'top': a jump above this between sorted heights starts a new level (m)."""
+  top_centre_radius: float = 0.25
+  """'top': a level whose xy centroid lies within this many cells of the cell centre spans the cell."""
+  top_min_points: int = 2
+  """'top': a level above the nearest one needs at least this many points (one stray high return is never
+  the top)."""
+  max_rise: float | None = 0.3
+  """Terrain band: returns higher than ``max_rise + max_rise_slope * d`` above the soles (d: horizontal
+  distance to the base, m) are structure overhead, not terrain, and are dropped at fusion (``dropped_overhead``);
+  None keeps every height."""
+  max_rise_slope: float = 0.9
+  """Terrain band: its rise per metre from the base (0.9: steeper than any stair, 0.2 m risers on 0.25 m treads
+  rise 0.8)."""
+  base_height: float = G1_NOMINAL_BASE_HEIGHT
+  """Base origin above the soles (m): the band's soles are at the fused base height minus this."""
 
   def __post_init__(self):
     if self.cell_statistic not in CELL_STATISTICS:
       raise ValueError(f"cell_statistic must be one of {tuple(CELL_STATISTICS)}, got {self.cell_statistic!r}")
+    if self.max_rise is not None and not (math.isfinite(self.max_rise) and self.max_rise >= 0.0):
+      raise ValueError(f"max_rise must be a height >= 0 in m (or None: no terrain band), got {self.max_rise!r}")
+    for name in ("max_rise_slope", "base_height", "top_centre_radius"):
+      v = getattr(self, name)
+      if not (math.isfinite(v) and v >= 0.0):
+        raise ValueError(f"{name} must be a finite value >= 0, got {v!r}")
+    if self.top_min_points < 1:
+      raise ValueError(f"top_min_points must be >= 1, got {self.top_min_points!r}")
 
 
 @dataclass(frozen=True)
@@ -135,7 +161,7 @@ class RollingMap:
     self._last_t = -math.inf
     self._last_base: np.ndarray | None = None
     self._expire_row = 0
-    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS}
+    self.stats: dict[str, int] = {k: 0 for k in FRAME_COUNTERS + ("dropped_overhead",)}
 
   @property
   def max_age(self) -> float:
@@ -156,7 +182,7 @@ class RollingMap:
   def warmup(self) -> None:
     """Compile (or load from the on-disk cache) every kernel on a throwaway map, so the first real
     fusion and extraction run at full speed."""
-    scratch = RollingMap(RollingMapCfg(window_size=1.0), self.grid)
+    scratch = RollingMap(RollingMapCfg(window_size=1.0, max_rise=None), self.grid)
     pts = np.array([[0.1, 0.1, 0.0], [0.1, 0.1, 0.0]])
     for t, dtype in ((1.0, np.float32), (2.0, np.float64)):
       scratch.fuse(pts.astype(dtype), np.array([0.0, 0.0, 1.0]), np.zeros(3), t)
@@ -199,13 +225,16 @@ class RollingMap:
     res = c.column_resolution
     cgx, cgy = int(math.floor(base[0] / res)), int(math.floor(base[1] / res))
     t_exp = t - self.max_age
-    n_bad, n_range, n_out = kernels.fuse_points(
+    max_rise = math.inf if c.max_rise is None else c.max_rise
+    n_bad, n_range, n_over, n_out = kernels.fuse_points(
       pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
-      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp)
+      self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp,
+      base[0], base[1], base[2] - c.base_height, max_rise, c.max_rise_slope ** 2)
     st["dropped_nonfinite"] += n_bad
     st["dropped_range"] += n_range
+    st["dropped_overhead"] += n_over
     st["dropped_outside"] += n_out
-    accepted = pts.shape[0] - n_bad - n_range - n_out
+    accepted = pts.shape[0] - n_bad - n_range - n_over - n_out
     st["points_fused"] += accepted
     st["fused_frames"] += 1
     rows = min(c.expire_rows_per_fusion, self._w)
@@ -250,7 +279,8 @@ class RollingMap:
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap)
+      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap,
+      c.top_centre_radius * g.resolution, c.top_min_points)
     info = {"status": "ok", "version": snap.version, "snapshot_t": snap.t, "n_points": int(snap.xyz.shape[0]),
             "confidence": conf.astype(np.float32), "cell_offset": offset}
     return LocalMap(height, invalid, float(t), info)
