@@ -240,13 +240,14 @@ def default_bench_terrain():
   return TerrainSpec((ahead, left), name="bench_stairs")
 
 
-def bench_lidar(n_frames: int = 50, seed: int = 0, cfg: Mid360Cfg = Mid360Cfg()) -> dict:
-  """Per-frame time of Mid360.scan on the default stair scene with a walking G1 (one thread)."""
+def bench_lidar(n_frames: int = 50, seed: int = 0, cfg: Mid360Cfg = Mid360Cfg(), terrain=None) -> dict:
+  """Per-frame time of Mid360.scan on a stair scene (default :func:`default_bench_terrain`) with a walking
+  G1 (one thread)."""
   from omnistair.sim.robot import KinematicG1, gait_base_height, gait_joint_pos
   from omnistair.sim.scene import build_scene
 
   t0 = time.perf_counter()
-  model = build_scene(default_bench_terrain())
+  model = build_scene(terrain if terrain is not None else default_bench_terrain())
   build_s = time.perf_counter() - t0
   robot = KinematicG1(model)
   lidar = Mid360(model, cfg, np.random.default_rng(seed))
@@ -278,5 +279,6 @@ def bench_lidar(n_frames: int = 50, seed: int = 0, cfg: Mid360Cfg = Mid360Cfg())
     "robot_returns_per_frame": float(np.mean(robot_hits)),
     "realtime_factor": cfg.frame_dt / (median / 1e3),
     "scene_build_s": build_s,
+    "geoms": int(model.ngeom),
     "geom_groups": list(cfg.geom_groups),
   }

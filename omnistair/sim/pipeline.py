@@ -210,7 +210,7 @@ def spawn_pose(spec: TerrainSpec, rng: np.random.Generator) -> tuple[tuple[float
   """A start pose on the first stairs (or slope) feature, away from its sides, random heading."""
   from omnistair.terrain.spec import Slope, Stairs
 
-  feats = [f for f in spec.features if isinstance(f, (Stairs, Slope))]
+  feats = [f for f in spec.walkable() if isinstance(f, (Stairs, Slope))]  # never an overhead flight
   if not feats:
     return (float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5))), float(rng.uniform(-math.pi, math.pi))
   f = feats[int(rng.integers(len(feats)))]

@@ -1,4 +1,9 @@
-"""Ground-truth local maps from a terrain spec on the project grid (robot excluded by construction)."""
+"""Ground-truth local maps from a terrain spec on the project grid (robot excluded by construction).
+
+The ground truth is the walkable surface (:func:`omnistair.terrain.heights.height_at`): structures a
+sensor sees above it (ceilings, handrails, tables, door frames, the underside of a flight above) are
+not in it, and open or grated treads count with their top surface.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,11 @@
-"""Exact, vectorized height query h(x, y) of a terrain spec (numpy only)."""
+"""Exact, vectorized height query h(x, y) of a terrain spec (numpy only).
+
+h is the walkable surface: the ground plane and the top of every stairs, slope and box feature.
+Structures (ceiling slabs, handrails, tables, door frames, overhead flights;
+:func:`omnistair.terrain.spec.is_structure`) are not in it: the sensor sees them, nobody walks on
+them, and a 2.5D terrain map must not hold them. Open and grated treads count with their top surface,
+as solid ones.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +13,7 @@ import math
 
 import numpy as np
 
-from omnistair.terrain.spec import Box, Feature, Slope, Stairs, TerrainSpec
+from omnistair.terrain.spec import Box, Feature, Slope, Stairs, TerrainSpec, is_structure
 
 
 def _to_local(x: np.ndarray, y: np.ndarray, origin: tuple[float, float], yaw: float):
@@ -16,8 +23,11 @@ def _to_local(x: np.ndarray, y: np.ndarray, origin: tuple[float, float], yaw: fl
 
 
 def feature_height(f: Feature, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-  """Top surface of one feature at (x, y), -inf outside its footprint; same shape as x."""
+  """Walkable top surface of one feature at (x, y), -inf outside its footprint (and everywhere for a
+  structure); same shape as x."""
   out = np.full(np.shape(x), -np.inf)
+  if is_structure(f):
+    return out
   if isinstance(f, Stairs):
     u, v = _to_local(x, y, f.origin, f.yaw)
     inside = (np.abs(v) <= f.width / 2) & (u >= -f.landing) & (u < f.length)
@@ -38,10 +48,11 @@ def feature_height(f: Feature, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def height_at(spec: TerrainSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-  """Terrain height h(x, y): the highest feature surface, or the ground plane (0)."""
+  """Terrain height h(x, y): the highest walkable feature surface, or the ground plane (0); structures
+  are left out."""
   x = np.asarray(x, dtype=np.float64)
   y = np.asarray(y, dtype=np.float64)
   h = np.zeros(np.broadcast(x, y).shape)
-  for f in spec.features:  # a handful of features; every point is handled at once
+  for f in spec.walkable():  # a handful of features; every point is handled at once
     h = np.maximum(h, feature_height(f, x, y))
   return h

@@ -27,6 +27,42 @@ Features are solid columns standing on the ground; where they overlap the highes
 Descending features (negative risers or angle) default their ``start_height`` to the total drop
 so that they end at ground level.
 
+Stairs may have see-through treads: ``tread_kind: open`` (slabs ``tread_thickness`` thick, open
+risers, nothing below) or ``tread_kind: grated`` (each tread a grating of bearing bars running
+along the climbing direction, ``bar_width`` wide, ``bar_pitch`` apart, ``bar_depth`` deep; open
+risers). Their walkable surface, and so the ground truth, is the tread's top as for solid stairs.
+
+Structures are seen by the sensor but are never walkable terrain (nor ground truth)::
+
+      - type: slab            # a ceiling: bottom face at `bottom`
+        center: [0.0, 0.0]
+        size: [20.0, 20.0]
+        bottom: 5.0
+        thickness: 0.3        # optional
+      - type: handrail        # a rail from `start` to `end` (x, y, z), posts down to the terrain
+        start: [1.0, 0.9, 0.9]
+        end: [3.0, 0.9, 1.8]
+        radius: 0.025         # optional
+        post_spacing: 1.0     # optional
+      - type: table           # top surface at `height`, four legs
+        center: [-2.0, 2.0]
+        size: [1.6, 0.8]
+        height: 0.75
+      - type: door_frame      # an opening `width` x `height`, crossed along `yaw`
+        center: [-1.0, 0.0]
+        width: 0.9
+        height: 2.1
+      - type: stairs          # the underside of a flight above: any stairs with `overhead: true`
+        overhead: true
+        origin: [0.0, -3.0]
+        treads: [0.28, 0.28, 0.28, 1.0]
+        risers: [0.17, 0.17, 0.17, 0.17]
+        start_height: 2.6
+        width: 1.2
+
+Tables and door frames stand on the walkable surface under their centre; handrail posts go down
+to the walkable surface under them.
+
 A field that is not one of a feature's fields is an error that names it and the nearest known
 field (a misspelt ``yow`` would otherwise leave the flight at yaw 0); values that parse but no
 stairs the G1 walks have (a riser above :data:`MAX_PLAUSIBLE_RISER`, a tread below
@@ -54,6 +90,23 @@ MIN_PLAUSIBLE_TREAD = 0.1
 """m; a shorter tread (other than the last, the landing) warns (a G1 sole is 0.2 m long)."""
 MAX_PLAUSIBLE_SLOPE = math.radians(45.0)
 """rad; a steeper slope warns."""
+MIN_PLAUSIBLE_CLEARANCE = 1.5
+"""m; a ceiling slab, lintel or overhead flight lower than this above the ground warns (the G1 is 1.32 m tall)."""
+TABLE_HEIGHT_RANGE = (0.3, 1.2)
+"""m; a table top outside this range warns."""
+MAX_PLAUSIBLE_BAR_PITCH = 0.1
+"""m; gratings with wider gaps between bearing bars warn (real ones: 25-41 mm)."""
+
+TREAD_KINDS = ("solid", "open", "grated")
+"""Stairs treads: solid columns, open slabs (open risers) or gratings of bearing bars (open risers)."""
+OPEN_TREAD_THICKNESS = 0.04
+"""m; default slab thickness of open treads (and of an overhead flight's treads)."""
+GRATING_BAR_WIDTH = 0.005
+"""m; default bearing-bar width of grated treads."""
+GRATING_BAR_PITCH = 0.03
+"""m; default centre-to-centre spacing of bearing bars."""
+GRATING_BAR_DEPTH = 0.03
+"""m; default bearing-bar depth (height)."""
 
 
 class TerrainSpecError(InputFileError):
@@ -96,6 +149,32 @@ def _vec2(feat: dict, key: str, where: str) -> tuple[float, float]:
   return (float(val[0]), float(val[1]))
 
 
+def _vec3(feat: dict, key: str, where: str) -> tuple[float, float, float]:
+  val = feat.get(key)
+  if val is None:
+    raise TerrainSpecError(f"{where}: missing field '{key}'")
+  if (not isinstance(val, (list, tuple)) or len(val) != 3
+      or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in val)):
+    raise TerrainSpecError(f"{where}: field '{key}' must be a list of three finite numbers, got {val!r}")
+  return (float(val[0]), float(val[1]), float(val[2]))
+
+
+def _size2(feat: dict, key: str, where: str) -> tuple[float, float]:
+  size = _vec2(feat, key, where)
+  if size[0] <= 0 or size[1] <= 0:
+    raise TerrainSpecError(f"{where}: field '{key}' must be positive, got {list(size)}")
+  return size
+
+
+def _flag(feat: dict, key: str, where: str, default: bool) -> bool:
+  if key not in feat:
+    return default
+  val = feat[key]
+  if not isinstance(val, bool):
+    raise TerrainSpecError(f"{where}: field '{key}' must be true or false, got {val!r}")
+  return val
+
+
 def _list(feat: dict, key: str, where: str, positive: bool) -> tuple[float, ...]:
   val = feat.get(key)
   if val is None:
@@ -121,6 +200,15 @@ class Stairs:
   risers: tuple[float, ...]
   start_height: float = 0.0
   landing: float = 0.0
+  tread_kind: str = "solid"
+  """solid | open | grated (:data:`TREAD_KINDS`)."""
+  tread_thickness: float = OPEN_TREAD_THICKNESS
+  """m; slab thickness of open treads and of an overhead flight's solid or open treads."""
+  bar_width: float = GRATING_BAR_WIDTH
+  bar_pitch: float = GRATING_BAR_PITCH
+  bar_depth: float = GRATING_BAR_DEPTH
+  overhead: bool = False
+  """The underside of a flight above: a structure (seen, never walked; not in the ground truth)."""
   type: str = "stairs"
 
   def step_heights(self) -> np.ndarray:
@@ -156,7 +244,76 @@ class Box:
   type: str = "box"
 
 
-Feature = Stairs | Slope | Box
+@dataclass(frozen=True)
+class Slab:
+  """A ceiling slab (structure): a box from ``bottom`` to ``bottom + thickness``."""
+
+  center: tuple[float, float]
+  size: tuple[float, float]
+  bottom: float
+  thickness: float = 0.3
+  yaw: float = 0.0
+  type: str = "slab"
+
+
+@dataclass(frozen=True)
+class Handrail:
+  """A rail (structure): a capsule of ``radius`` from ``start`` to ``end`` (x, y, z in m), with posts
+  of the same radius down to the walkable surface at both ends and every ``post_spacing`` between."""
+
+  start: tuple[float, float, float]
+  end: tuple[float, float, float]
+  radius: float = 0.025
+  post_spacing: float = 1.0
+  type: str = "handrail"
+
+  def post_xy(self) -> np.ndarray:
+    """Horizontal positions of the posts along the rail, [P, 2] (P >= 2: both ends included)."""
+    a, b = np.asarray(self.start), np.asarray(self.end)
+    n = max(1, int(math.ceil(math.hypot(*(b[:2] - a[:2])) / self.post_spacing - 1e-9)))
+    t = np.linspace(0.0, 1.0, n + 1)
+    return a[:2] + t[:, None] * (b[:2] - a[:2])
+
+  def z_at(self, t: np.ndarray) -> np.ndarray:
+    """Rail centre height at fractions t in [0, 1] of its length."""
+    return self.start[2] + np.asarray(t) * (self.end[2] - self.start[2])
+
+
+@dataclass(frozen=True)
+class Table:
+  """A table (structure): a top of ``thickness`` whose upper face is at ``height`` above the walkable
+  surface under its centre, on four square legs of side ``leg_size`` at the corners."""
+
+  center: tuple[float, float]
+  size: tuple[float, float]
+  height: float
+  yaw: float = 0.0
+  thickness: float = 0.04
+  leg_size: float = 0.05
+  type: str = "table"
+
+
+@dataclass(frozen=True)
+class DoorFrame:
+  """A door frame (structure): two posts and a lintel of square section ``thickness`` around an
+  opening ``width`` wide (along the frame's local y) and ``height`` high; crossed along ``yaw``."""
+
+  center: tuple[float, float]
+  width: float
+  height: float
+  yaw: float = 0.0
+  thickness: float = 0.1
+  type: str = "door_frame"
+
+
+Feature = Stairs | Slope | Box | Slab | Handrail | Table | DoorFrame
+STRUCTURE_TYPES = (Slab, Handrail, Table, DoorFrame)
+
+
+def is_structure(f: Feature) -> bool:
+  """True for what the sensor sees but nobody walks on: slabs, handrails, tables, door frames and
+  overhead flights; these are never part of the terrain height (:func:`omnistair.terrain.heights.height_at`)."""
+  return isinstance(f, STRUCTURE_TYPES) or (isinstance(f, Stairs) and f.overhead)
 
 
 @dataclass(frozen=True)
@@ -165,10 +322,24 @@ class TerrainSpec:
   name: str = "terrain"
 
   def stairs(self) -> list[Stairs]:
-    return [f for f in self.features if isinstance(f, Stairs)]
+    """The walkable flights (overhead flights are structures)."""
+    return [f for f in self.features if isinstance(f, Stairs) and not f.overhead]
+
+  def walkable(self) -> list[Feature]:
+    """The features that make the terrain (the ground truth)."""
+    return [f for f in self.features if not is_structure(f)]
+
+  def structures(self) -> list[Feature]:
+    """The features the sensor sees that are not terrain (:func:`is_structure`)."""
+    return [f for f in self.features if is_structure(f)]
 
 
-FEATURE_TYPES: dict[str, type] = {"stairs": Stairs, "slope": Slope, "box": Box}
+FEATURE_TYPES: dict[str, type] = {"stairs": Stairs, "slope": Slope, "box": Box, "slab": Slab, "handrail": Handrail,
+                                  "table": Table, "door_frame": DoorFrame}
+STAIRS_OPTIONAL_DEFAULTS = {"tread_kind": "solid", "tread_thickness": OPEN_TREAD_THICKNESS,
+                            "bar_width": GRATING_BAR_WIDTH, "bar_pitch": GRATING_BAR_PITCH,
+                            "bar_depth": GRATING_BAR_DEPTH, "overhead": False}
+"""Stairs fields :func:`terrain_to_dict` leaves out at their default (so older specs' dicts are unchanged)."""
 TOP_LEVEL_KEYS = ["name", "features"]
 
 
@@ -187,6 +358,20 @@ def _check_plausible(f: Feature, where: str) -> None:
       if t < MIN_PLAUSIBLE_TREAD:
         _warn(where, f"field 'treads[{k}]' is {t:g} m, below {MIN_PLAUSIBLE_TREAD:g} m (shorter than half a sole)")
         break
+    if f.overhead:
+      low = float(min(f.start_height, f.step_heights().min())) - f.tread_thickness
+      if low < MIN_PLAUSIBLE_CLEARANCE:
+        _warn(where, f"overhead flight's underside at {low:g} m, below {MIN_PLAUSIBLE_CLEARANCE:g} m "
+                     "(a robot walking under it would hit it; set 'start_height')")
+    if f.tread_kind == "grated" and f.bar_pitch > MAX_PLAUSIBLE_BAR_PITCH:
+      _warn(where, f"field 'bar_pitch' is {f.bar_pitch:g} m, above {MAX_PLAUSIBLE_BAR_PITCH:g} m (bar pitches are in metres)")
+  elif isinstance(f, Slab) and f.bottom < MIN_PLAUSIBLE_CLEARANCE:
+    _warn(where, f"field 'bottom' is {f.bottom:g} m, below {MIN_PLAUSIBLE_CLEARANCE:g} m (a ceiling the robot hits)")
+  elif isinstance(f, DoorFrame) and f.height < MIN_PLAUSIBLE_CLEARANCE:
+    _warn(where, f"field 'height' is {f.height:g} m, below {MIN_PLAUSIBLE_CLEARANCE:g} m (a door the robot hits)")
+  elif isinstance(f, Table) and not TABLE_HEIGHT_RANGE[0] <= f.height <= TABLE_HEIGHT_RANGE[1]:
+    _warn(where, f"field 'height' is {f.height:g} m, outside {TABLE_HEIGHT_RANGE[0]:g}-{TABLE_HEIGHT_RANGE[1]:g} m "
+                 "(heights are in metres)")
   elif isinstance(f, Slope) and abs(f.angle) > MAX_PLAUSIBLE_SLOPE:
     _warn(where, f"field 'angle' is {f.angle:g} rad, steeper than {math.degrees(MAX_PLAUSIBLE_SLOPE):.0f} deg "
                  "(angles are in radians)")
@@ -197,7 +382,7 @@ def _parse_feature(feat: Any, index: int, source: str = "") -> Feature:
     raise TerrainSpecError(f"{source}feature {index}: must be a mapping, got {type(feat).__name__}")
   kind = feat.get("type")
   if kind not in FEATURE_TYPES:
-    raise TerrainSpecError(f"{source}feature {index}: field 'type' must be one of stairs, slope, box; got "
+    raise TerrainSpecError(f"{source}feature {index}: field 'type' must be one of {', '.join(FEATURE_TYPES)}; got "
                            f"{kind!r}{nearest(str(kind), list(FEATURE_TYPES))}")
   where = f"{source}feature {index} ({kind})"
   _check_keys(feat, [f.name for f in fields(FEATURE_TYPES[kind])], where)
@@ -218,9 +403,28 @@ def _build_feature(feat: dict, kind: str, where: str) -> Feature:
     heights = start + np.cumsum(risers)
     if start < 0 or np.any(heights < -1e-9):
       raise TerrainSpecError(f"{where}: field 'start_height' ({start}) leaves steps below the ground")
+    kind = feat.get("tread_kind", "solid")
+    if kind not in TREAD_KINDS:
+      raise TerrainSpecError(f"{where}: field 'tread_kind' must be one of {', '.join(TREAD_KINDS)}; got "
+                             f"{kind!r}{nearest(str(kind), list(TREAD_KINDS))}")
+    overhead = _flag(feat, "overhead", where, default=False)
+    applies = {"tread_thickness": kind == "open" or (overhead and kind == "solid"),
+               **{k: kind == "grated" for k in ("bar_width", "bar_pitch", "bar_depth")}}
+    for key, ok in applies.items():
+      if key in feat and not ok:
+        need = "tread_kind open (or an overhead flight's solid treads)" if key == "tread_thickness" else \
+          "tread_kind grated"
+        raise TerrainSpecError(f"{where}: field '{key}' applies to {need} only (tread_kind is {kind!r})")
+    bars = {k: _num(feat, k, where, default=STAIRS_OPTIONAL_DEFAULTS[k], positive=True)
+            for k in ("bar_width", "bar_pitch", "bar_depth")}
+    if bars["bar_width"] >= bars["bar_pitch"]:
+      raise TerrainSpecError(f"{where}: field 'bar_width' ({bars['bar_width']:g}) must be below 'bar_pitch' "
+                             f"({bars['bar_pitch']:g}): the bars would close the grating")
     return Stairs(_vec2(feat, "origin", where), _num(feat, "yaw", where, default=0.0),
                   _num(feat, "width", where, positive=True), treads, risers, start,
-                  _num(feat, "landing", where, default=0.0))
+                  _num(feat, "landing", where, default=0.0), kind,
+                  _num(feat, "tread_thickness", where, default=OPEN_TREAD_THICKNESS, positive=True),
+                  overhead=overhead, **bars)
   if kind == "slope":
     length = _num(feat, "length", where, positive=True)
     angle = _num(feat, "angle", where)
@@ -233,11 +437,34 @@ def _build_feature(feat: dict, kind: str, where: str) -> Feature:
     return Slope(_vec2(feat, "origin", where), _num(feat, "yaw", where, default=0.0), length,
                  _num(feat, "width", where, positive=True), angle, start)
   if kind == "box":
-    size = _vec2(feat, "size", where)
-    if size[0] <= 0 or size[1] <= 0:
-      raise TerrainSpecError(f"{where}: field 'size' must be positive, got {list(size)}")
-    return Box(_vec2(feat, "center", where), size, _num(feat, "height", where, positive=True),
+    return Box(_vec2(feat, "center", where), _size2(feat, "size", where), _num(feat, "height", where, positive=True),
                _num(feat, "yaw", where, default=0.0))
+  if kind == "slab":
+    return Slab(_vec2(feat, "center", where), _size2(feat, "size", where), _num(feat, "bottom", where, positive=True),
+                _num(feat, "thickness", where, default=0.3, positive=True), _num(feat, "yaw", where, default=0.0))
+  if kind == "handrail":
+    start, end = _vec3(feat, "start", where), _vec3(feat, "end", where)
+    if math.hypot(end[0] - start[0], end[1] - start[1]) < 1e-6:
+      raise TerrainSpecError(f"{where}: fields 'start' and 'end' must be apart horizontally, got {list(start)} "
+                             f"and {list(end)}")
+    if min(start[2], end[2]) <= 0:
+      raise TerrainSpecError(f"{where}: the rail must be above the ground (z > 0), got z {start[2]:g} and {end[2]:g}")
+    return Handrail(start, end, _num(feat, "radius", where, default=0.025, positive=True),
+                    _num(feat, "post_spacing", where, default=1.0, positive=True))
+  if kind == "table":
+    size = _size2(feat, "size", where)
+    height = _num(feat, "height", where, positive=True)
+    thickness = _num(feat, "thickness", where, default=0.04, positive=True)
+    leg = _num(feat, "leg_size", where, default=0.05, positive=True)
+    if thickness >= height:
+      raise TerrainSpecError(f"{where}: field 'thickness' ({thickness:g}) must be below 'height' ({height:g})")
+    if leg > min(size) / 2:
+      raise TerrainSpecError(f"{where}: field 'leg_size' ({leg:g}) must be at most half the smaller side of 'size'")
+    return Table(_vec2(feat, "center", where), size, height, _num(feat, "yaw", where, default=0.0), thickness, leg)
+  if kind == "door_frame":
+    return DoorFrame(_vec2(feat, "center", where), _num(feat, "width", where, positive=True),
+                     _num(feat, "height", where, positive=True), _num(feat, "yaw", where, default=0.0),
+                     _num(feat, "thickness", where, default=0.1, positive=True))
   raise AssertionError(kind)
 
 
@@ -285,10 +512,20 @@ def load_terrain(path: str | Path) -> TerrainSpec:
   return parse_terrain(data, name=path.stem, source=str(path))
 
 
+def _applies(f: Stairs, key: str) -> bool:
+  """Whether a stairs field is one :func:`parse_terrain` accepts for this flight's tread kind."""
+  if key == "tread_thickness":
+    return f.tread_kind == "open" or (f.overhead and f.tread_kind == "solid")
+  return f.tread_kind == "grated"
+
+
 def terrain_to_dict(spec: TerrainSpec) -> dict:
   """Plain-data form of a spec (round-trips through :func:`parse_terrain`)."""
   feats = []
   for f in spec.features:
     d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in f.__dict__.items()}
+    if isinstance(f, Stairs):  # the see-through / overhead fields only where they say something
+      d = {k: v for k, v in d.items() if k not in STAIRS_OPTIONAL_DEFAULTS or (
+        v != STAIRS_OPTIONAL_DEFAULTS[k] and (k in ("tread_kind", "overhead") or _applies(f, k)))}
     feats.append(d)
   return {"name": spec.name, "features": feats}
