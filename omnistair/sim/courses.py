@@ -60,3 +60,45 @@ def stairs_traversals(f: Stairs, speed: float = 0.6, lateral_speed: float = 0.5,
   routes["in_place_landing"] = Route(up.start_xy, up.start_yaw,
                                      up.segments + (Segment(in_place, name="in_place_landing"),))
   return routes
+
+
+def structure_routes(spec: TerrainSpec, speed: float = 0.6, max_length: float = 6.0) -> dict[str, Route]:
+  """Straight forward walks through, under or past each structure of a spec, keyed ``structure<i>/<type>``.
+
+  Under a ceiling slab: across its centre along its yaw (at most ``max_length``, inside the slab);
+  through a door frame: across it, 2 m before to 2 m after; past a table: along its long side, 0.25 m
+  from its edge (so the top is in the local map); beside a handrail: along it, 0.3 m to its left
+  (start to end); under an overhead flight: along its centre line from 1 m before to 1 m after it.
+  """
+  from omnistair.terrain.spec import DoorFrame, Handrail, Slab, Table
+
+  def line(center, heading, length, name):
+    c, s = math.cos(heading), math.sin(heading)
+    start = (center[0] - c * length / 2, center[1] - s * length / 2)
+    return Route(start, heading, (Segment(length / speed, vx=speed, name=name),))
+
+  def offset(center, heading, side):
+    c, s = math.cos(heading), math.sin(heading)
+    return (center[0] - s * side, center[1] + c * side)
+
+  routes = {}
+  for i, f in enumerate(spec.features):
+    key = f"structure{i}/{f.type}"
+    if isinstance(f, Slab):
+      length = min(max_length, max(0.5, f.size[0] - 1.0))
+      routes[key] = line(f.center, f.yaw, length, "under_slab")
+    elif isinstance(f, DoorFrame):
+      routes[key] = line(f.center, f.yaw, 4.0, "through_door")
+    elif isinstance(f, Table):
+      routes[key] = line(offset(f.center, f.yaw, f.size[1] / 2 + 0.25), f.yaw, f.size[0] + 2.0, "past_table")
+    elif isinstance(f, Handrail):
+      dx, dy = f.end[0] - f.start[0], f.end[1] - f.start[1]
+      heading = math.atan2(dy, dx)
+      mid = ((f.start[0] + f.end[0]) / 2, (f.start[1] + f.end[1]) / 2)
+      routes[key] = line(offset(mid, heading, 0.3), heading, math.hypot(dx, dy) + 1.0, "beside_handrail")
+    elif isinstance(f, Stairs) and f.overhead:
+      c, s = math.cos(f.yaw), math.sin(f.yaw)
+      mid_u = (f.length - f.landing) / 2
+      routes[key] = line((f.origin[0] + c * mid_u, f.origin[1] + s * mid_u), f.yaw, f.length + f.landing + 2.0,
+                         "under_flight")
+  return routes
