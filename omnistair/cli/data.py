@@ -9,7 +9,7 @@ from omnistair.errors import UsageError
 def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | None = None,
              frames_per_terrain: int = 40, heldout_frames: int | None = None, shard_frames: int = 2000,
              workers: int = 2, cell_statistic: str | None = None, walk_in: bool = True,
-             warmup: float | None = None, noiseless: bool = False,
+             warmup: float | None = None, noiseless: bool = False, structures: bool = False,
              splits: str | None = None, progress: bool = True) -> int:
   """Curriculum terrains x random omnidirectional motion -> Mid-360 simulation -> rolling map.
 
@@ -30,6 +30,8 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
       cold starts). A 2.5 s walk-in leaves about a third of the map unseen.
     noiseless: no range noise and a perfect pose (ray drop and occlusion kept), to measure what the
       rasterization and the sensor's view alone leave.
+    structures: add random open / grated treads, ceilings, door frames, tables, handrails and
+      overhead flights to the curriculum terrains (off: the recipe of the datasets made before them).
     splits: generate only these splits, e.g. test,heldout (default: all); the terrains, routes and
       frames are those of the same splits of the full dataset.
     progress: show a progress bar.
@@ -41,7 +43,7 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     cfg = GenerateConfig(out=out, frames=frames, seed=seed, frames_per_terrain=frames_per_terrain,
                          heldout_frames=heldout_frames, terrain_spec=terrain_spec, shard_frames=shard_frames,
                          workers=workers, source="pipeline", cell_statistic=cell_statistic,
-                         walk_in=walk_in, warmup=warmup, noiseless=noiseless,
+                         walk_in=walk_in, warmup=warmup, noiseless=noiseless, structures=structures,
                          splits=None if splits is None else comma_list(splits))
     cfg.resolved_cell_statistic()
   except ValueError as e:

@@ -10,6 +10,13 @@ Terrain k of a dataset draws everything from ``numpy.random.default_rng([seed, k
 curriculum level, terrain parameters and the motion seed passed to the frame source. Terrain k
 goes to ``train`` if ``k % 10 < 8``, ``val`` if ``k % 10 == 8`` and ``test`` if ``k % 10 == 9``;
 the ``heldout`` terrains (narrow 0.20 m treads, 0.18-0.23 m risers) come after them.
+
+With ``structures`` (off by default, so the recipes of the existing datasets are unchanged),
+every curriculum and held-out terrain also gets random see-through treads and structures
+(:func:`omnistair.terrain.structures.add_structures`: ceilings, door frames, tables, handrails,
+overhead flights), drawn from a separate generator ``default_rng([seed, k, STRUCTURE_STREAM])``:
+the terrain's other draws, its motion seed and its ground truth are those of the same dataset
+without structures.
 """
 
 from __future__ import annotations
@@ -32,6 +39,10 @@ from omnistair.terrain.curriculum import (FAMILIES, NUM_LEVELS, CurriculumTerrai
                                           riser_for_level, sample_terrain)
 from omnistair.terrain.heights import height_at
 from omnistair.terrain.spec import Box, TerrainSpec, load_terrain, terrain_to_dict
+from omnistair.terrain.structures import STRUCTURE_PROBABILITIES, add_structures
+
+STRUCTURE_STREAM = 2
+"""Third seed word of the generator that draws a terrain's structures."""
 
 TRAIN_FAMILIES = ("stairs_up", "stairs_down", "slope_up", "slope_down", "flat", "mixed")
 TRAIN_FAMILY_WEIGHTS = (0.25, 0.25, 0.1, 0.1, 0.1, 0.2)
@@ -80,6 +91,10 @@ class GenerateConfig:
   noiseless: bool = False
   """Pipeline source: no range noise and a perfect pose (``sim.pipeline.noiseless_sensing``; ray drop
   and occlusion kept), to measure what the rasterization and the sensor's view alone leave."""
+  structures: bool = False
+  """Add random see-through treads and structures (ceilings, door frames, tables, handrails, overhead
+  flights) to every curriculum and held-out terrain, with ``STRUCTURE_PROBABILITIES`` (recorded in
+  meta.json); False keeps the recipe of the datasets made before they existed."""
   splits: tuple[str, ...] | None = None
   """Generate only the terrains of these splits (None: all). The plan is unchanged, so e.g. the test
   split alone holds the same terrains, routes and frames as the test split of the full dataset;
@@ -171,6 +186,8 @@ def plan_terrains(cfg: GenerateConfig) -> list[TerrainJob]:
       split, level = "heldout", -1
       family = HELDOUT_FAMILIES[(k - n_main) % len(HELDOUT_FAMILIES)]
       spec = heldout_terrain(family, rng)
+    if cfg.structures and family != "custom":
+      spec = add_structures(spec, np.random.default_rng([cfg.seed, k, STRUCTURE_STREAM]))
     jobs.append(TerrainJob(k, split, family, level, int(rng.integers(0, 2**31 - 1)), n, terrain_to_dict(spec)))
   assert all(f in FAMILIES + ("mixed", "custom") + HELDOUT_FAMILIES for f in (j.family for j in jobs))
   return jobs
@@ -333,7 +350,8 @@ def generate_dataset(cfg: GenerateConfig, progress: bool = True) -> dict:
     "source": SOURCES[cfg.source],
     "code_version": version,
     "config": {**{k: v for k, v in asdict(cfg).items() if k not in ("out", "workers")}, "cell_statistic": stat,
-               "warmup": warmup},
+               "warmup": warmup,
+               **({"structure_probabilities": dict(STRUCTURE_PROBABILITIES)} if cfg.structures else {})},
     "grid": {"nx": GRID.nx, "ny": GRID.ny, "resolution": GRID.resolution, "x_min": GRID.x_min, "y_min": GRID.y_min},
     "splits": {s: {"frames": counts[s], "terrains": sum(1 for j in jobs if j.split == s), "shards": shards[s]}
                for s in counts},
