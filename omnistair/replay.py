@@ -66,6 +66,25 @@ def g1_body_in_pelvis(body: str) -> tuple[np.ndarray, np.ndarray]:
   return robot.data.xpos[b.id].copy(), robot.data.xmat[b.id].reshape(3, 3).copy()
 
 
+class GuardrailTally:
+  """Sums ``LocalMap.info["guardrails"]`` (a flat dict of ints and bools a reconstruction reports) over frames:
+  an int is added, a bool counts the frames where it was true; a frame without the dict adds nothing."""
+
+  def __init__(self):
+    self.totals: dict[str, int] = {}
+    self.frames = 0
+
+  def add(self, guardrails: dict | None) -> None:
+    if not guardrails:
+      return
+    self.frames += 1
+    for k, v in guardrails.items():
+      if isinstance(v, (bool, np.bool_)):
+        self.totals[k] = self.totals.get(k, 0) + int(bool(v))
+      elif isinstance(v, (int, np.integer)):
+        self.totals[k] = self.totals.get(k, 0) + int(v)
+
+
 @dataclass(frozen=True)
 class ReplayCfg:
   cloud_frame: str = "sensor"
@@ -73,7 +92,8 @@ class ReplayCfg:
   extract_rate: float = 50.0
   """Local-map extraction rate in odometry time (Hz)."""
   nominal_base_height: float = G1_NOMINAL_BASE_HEIGHT
-  """Pelvis height above the support surface used for the foot frame (m)."""
+  """Pelvis height above the support surface used for the foot frame (m); the map's terrain band uses its own
+  ``map.base_height`` (``omnistair replay --nominal-base-height`` sets both)."""
   max_pose_hold: float = 0.05
   """A cloud stamped up to this long after the newest odometry sample takes that sample's pose; later, it is
   dropped (s). Before the first sample there is no pose (the onboard rule)."""

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
+
+from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_MAX_RISE, DEFAULT_MAX_RISE_SLOPE, MapFlags,
+                                     map_cfg_doc)
 
 METRIC_UNITS = (("g_mse", "G-MSE", "cm²", 1e-4), ("e_mae", "E-MAE", "cm", 1e-2), ("f_mae", "F-MAE", "mm", 1e-3))
 """(metrics.json key, name, unit, SI size of the unit) of the summary's error columns."""
@@ -171,8 +175,9 @@ def write_figures(out: Path, spec, sim, route, rec: dict, figure_steps: dict, re
 
 
 def demo_metrics(spec, seed: int, rec: dict, per_phase: dict, wall: float, machine: dict, recon, model_sha: str,
-                 map_stats: dict) -> dict:
-  """metrics.json: the run, its latencies (median, p99) and each phase's map scores."""
+                 map_stats: dict, map_cfg=None) -> dict:
+  """metrics.json: the run, its latencies (median, p99), each phase's map scores, the map's counters (and, given
+  its RollingMapCfg, the cell statistic and terrain band it used)."""
   from omnistair.sim.evaluation import CELL_SETS
 
   t = np.array(rec["t"])
@@ -191,11 +196,15 @@ def demo_metrics(spec, seed: int, rec: dict, per_phase: dict, wall: float, machi
     metrics["phases"][phase] = acc.result()
   metrics["cell_sets"] = {k: v for k, v in CELL_SETS.items() if any(k in p for p in metrics["phases"].values())}
   metrics["map_stats"] = dict(map_stats)
+  if map_cfg is not None:
+    metrics.update(map_cfg_doc(map_cfg))
   return metrics
 
 
 def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
-         with_baseline: bool = True, reconstruct: bool = True, recon_model: Path | None = None) -> int:
+         with_baseline: bool = True, reconstruct: bool = True, recon_model: Path | None = None,
+         cell_statistic: str = DEFAULT_CELL_STATISTIC, max_rise: str = DEFAULT_MAX_RISE,
+         max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE) -> int:
   """Walk the G1 over a stair course with the Mid-360, odometry and the rolling map; write figures.
 
   Args:
@@ -208,6 +217,11 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
     recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
       holds egau_int8.onnx and egau_light.onnx, faster on a CPU); a file given here that cannot be
       used is an error.
+    cell_statistic: height of a map cell from its points: top, level, median or max (docs/perception.md).
+    max_rise: terrain band: returns higher than max_rise + max_rise_slope * d above the soles (d: horizontal
+      distance to the base) are dropped as structure overhead (m; none: no band; metrics.json
+      map_stats.dropped_overhead).
+    max_rise_slope: terrain band: its rise per metre of horizontal distance from the base.
   """
   from rich.console import Console
 
@@ -219,6 +233,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
 
   if recon_model is not None and not reconstruct:
     raise UsageError(f"--recon-model {recon_model} with --no-reconstruct: the model would not run")
+  map_flags = MapFlags.parse(cell_statistic, max_rise, max_rise_slope)
   console = Console()
   if not console.is_terminal:
     console = Console(width=150)  # keep the table whole in logs and pipes
@@ -228,11 +243,13 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
   out.mkdir(parents=True, exist_ok=True)
   machine = machine_info()
   png_meta = {**viz.model_metadata(None if recon is None else recon.path), viz.MACHINE_KEY: machine_label(machine)}
-  sim = MappingSim(spec, PipelineCfg(with_baseline=with_baseline), seed=seed)
+  pipeline = PipelineCfg(with_baseline=with_baseline)
+  pipeline = dataclasses.replace(pipeline, map=map_flags.apply(pipeline.map))
+  sim = MappingSim(spec, pipeline, seed=seed)
   rec, per_phase, figure_steps, wall = walk(sim, route, recon, notes)
   write_figures(out, spec, sim, route, rec, figure_steps, recon, with_baseline, machine, png_meta)
   metrics = demo_metrics(spec, seed, rec, per_phase, wall, machine, recon, png_meta.get(viz.MODEL_SHA256_KEY),
-                         sim.map.stats)
+                         sim.map.stats, sim.map.cfg)
   (out / "metrics.json").write_text(dumps(metrics, indent=2))  # strict JSON: null where a metric has no cells
 
   console.print(f"omnistair demo: {spec.name}, {metrics['sim_s']:.1f} s simulated in {wall:.1f} s "

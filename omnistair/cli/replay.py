@@ -9,6 +9,8 @@ from typing import Literal
 import numpy as np
 
 from omnistair.cli.flags import JsonFlag
+from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_MAX_RISE, DEFAULT_MAX_RISE_SLOPE, MapFlags,
+                                     map_cfg_doc)
 from omnistair.cli.output import print_json
 from omnistair.errors import InputWarning, UsageError
 from omnistair.io.storage import BagError
@@ -68,7 +70,9 @@ def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
 def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odom_topic: str = ODOM_TOPIC,
          cloud_frame: Literal["sensor", "odom"] = "sensor", extrinsic: Path | None = None,
          sensor_xyz: tuple[float, float, float] | None = None, sensor_rpy: tuple[float, float, float] | None = None,
-         cloud_time_offset: float = 0.0, nominal_base_height: float = 0.78, reconstruct: bool = True,
+         cloud_time_offset: float = 0.0, nominal_base_height: float = 0.78,
+         cell_statistic: str = DEFAULT_CELL_STATISTIC, max_rise: str = DEFAULT_MAX_RISE,
+         max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE, reconstruct: bool = True,
          recon_model: Path | None = None, json_out: JsonFlag = False) -> int:
   """Replay a bag through the rolling map (and EGAU): timings, coverage, counts of what was dropped, saved maps.
 
@@ -89,7 +93,11 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     sensor_xyz: sensor origin in the pelvis frame (m), instead of --extrinsic.
     sensor_rpy: sensor roll, pitch, yaw in the pelvis frame (rad, URDF convention), with --sensor-xyz.
     cloud_time_offset: seconds added to every cloud stamp (a lidar clock offset from the odometry's).
-    nominal_base_height: pelvis height above the soles for the foot frame (m).
+    nominal_base_height: pelvis height above the soles for the foot frame and the terrain band (m).
+    cell_statistic: height of a map cell from its points: top, level, median or max (docs/perception.md).
+    max_rise: terrain band: returns higher than max_rise + max_rise_slope * d above the soles (d: horizontal
+      distance to the base) are dropped as structure overhead (m; none: no band; JSON map.dropped_overhead).
+    max_rise_slope: terrain band: its rise per metre of horizontal distance from the base.
     reconstruct: run the shipped EGAU ONNX model on every map.
     recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
       holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
@@ -100,12 +108,13 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   from omnistair.io.extrinsic import resolve_extrinsic
   from omnistair.io.ros2 import read_bag
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
-  from omnistair.replay import ReplayCfg, replay
+  from omnistair.replay import GuardrailTally, ReplayCfg, replay
 
   if not nominal_base_height > 0:
     raise UsageError(f"--nominal-base-height must be a positive height in m, got {nominal_base_height}")
   if not math.isfinite(cloud_time_offset):
     raise UsageError(f"--cloud-time-offset must be a finite number of seconds, got {cloud_time_offset}")
+  map_flags = MapFlags.parse(cell_statistic, max_rise, max_rise_slope)  # bad flags fail before the bag is read
   ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)  # a missing or unreadable bag fails here
@@ -118,9 +127,16 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
         raise
       warnings.warn(f"reconstruction skipped: {e}", InputWarning)
   cfg = ReplayCfg(cloud_frame=cloud_frame, nominal_base_height=nominal_base_height,
-                  cloud_time_offset=cloud_time_offset, cloud_frame_ids=ext.frame_ids, map=rolling_map_cfg(runner))
-  gen = replay(events, cfg, extrinsic=ext.as_tuple(),
-               reconstruct=None if runner is None else (lambda lm: runner.reconstruct(lm)[0].height))
+                  cloud_time_offset=cloud_time_offset, cloud_frame_ids=ext.frame_ids,
+                  map=map_flags.apply(rolling_map_cfg(runner), base_height=nominal_base_height))
+  guardrails = GuardrailTally()
+
+  def reconstruct_map(lm):
+    rec = runner.reconstruct(lm)[0]
+    guardrails.add(rec.info.get("guardrails"))
+    return rec.height
+
+  gen = replay(events, cfg, extrinsic=ext.as_tuple(), reconstruct=None if runner is None else reconstruct_map)
   frames = []
   while True:
     try:
@@ -161,7 +177,9 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   doc["frame_ids"] = {"clouds": stats.cloud_frames, "odometry": stats.odom_frames}
   doc["extrinsic"] = {"source": ext.source, "xyz": np.round(ext.xyz, 9).tolist(),
                       "rotation": (np.round(ext.rot, 9) + 0.0).tolist()}
+  doc.update(map_cfg_doc(cfg.map))
   doc["map"] = stats.map
+  doc["guardrails"] = guardrails.totals
   if out is not None and frames:
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "maps.npz", t=np.array([f.t for f in frames]),
