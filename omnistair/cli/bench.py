@@ -79,11 +79,31 @@ def _time_map(make_map, frames: list[RecordedFrame], extract_with_base: bool) ->
   return out
 
 
-def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
+def dense_frames(rec: list[RecordedFrame], points: int) -> list[RecordedFrame]:
+  """``points``-point frames from real ones: consecutive frames concatenated until they hold ``points`` returns
+  and cut there, each taking its last frame's time and poses (a denser scan of the same scene); the frames do
+  not overlap, and an incomplete rest is left out."""
+  out, acc = [], []
+  for f in rec:
+    acc.append(f)
+    if sum(a.points.shape[0] for a in acc) >= points:
+      out.append(dataclasses.replace(f, points=np.vstack([a.points for a in acc])[:points]))
+      acc = []
+  return out
+
+
+# issue targets for the fusion median of an N-point frame (ms, one thread)
+FUSION_TARGETS_MS = {24_000: 2.0, 75_000: 5.0}
+
+
+def mapping(frames: int = 60, points: int = 24_000, seed: int = 0, json_out: JsonFlag = False) -> int:
   """Per-frame fusion and extraction time of the rolling map and the probabilistic baseline, one thread.
 
   Args:
     frames: number of real 24k-ray Mid-360 frames (demo course, demo route) to fuse.
+    points: cloud size of the "N-point frame" figures (fusion_ms_*_<N/1000>k): consecutive real frames
+      concatenated and cut at this many points (a real frame returns about 12k of its 24k rays, so 24000
+      merges two, 75000 about seven: give --frames 300 or more for enough of them).
     seed: simulation seed.
     json_out: print JSON instead of a table.
   """
@@ -92,26 +112,35 @@ def mapping(frames: int = 60, seed: int = 0, json_out: JsonFlag = False) -> int:
 
   if frames < 2:
     raise UsageError(f"--frames must be >= 2 (pairs of frames make the 24k-point frames), got {frames}")
+  if points < 1:
+    raise UsageError(f"--points must be a positive number of points, got {points}")
   rec = record_frames(frames, seed)
+  # A real frame returns about half of its 24,000 rays (sky, range, drop, self-filter): consecutive frames
+  # merged and cut at --points give the "N-point frame" figures.
+  merged = dense_frames(rec, points)
+  if len(merged) < 2:
+    need = math.ceil(2 * points / max(1.0, np.mean([f.points.shape[0] for f in rec])))
+    raise UsageError(f"--frames {frames} make {len(merged)} {points}-point frame(s); give --frames {need} or more")
   ours = _time_map(RollingMap, rec, True)
   base = _time_map(ProbElevationMap, rec, False)
-  # A real frame returns about half of its 24,000 rays (sky, range, drop, self-filter); two
-  # consecutive frames merged and cut at 24,000 points give the "24k-point frame" figures.
-  merged = [dataclasses.replace(a, points=np.vstack([a.points, b.points])[:24_000])
-            for a, b in zip(rec[::2], rec[1::2])]
-  ours24 = _time_map(RollingMap, merged, True)
-  base24 = _time_map(ProbElevationMap, merged, False)
+  ours_n = _time_map(RollingMap, merged, True)
+  base_n = _time_map(ProbElevationMap, merged, False)
+  label = f"{points // 1000}k" if points % 1000 == 0 else str(points)
   result = dict(ours)
   result.update({f"baseline_{k}": v for k, v in base.items()})
-  for prefix, r in (("", ours24), ("baseline_", base24)):
-    result[f"{prefix}fusion_ms_median_24k"] = r["fusion_ms_median"]
-    result[f"{prefix}fusion_ms_p99_24k"] = r["fusion_ms_p99"]
-    result[f"{prefix}points_per_frame_24k"] = r["points_per_frame"]
+  for prefix, r in (("", ours_n), ("baseline_", base_n)):
+    result[f"{prefix}fusion_ms_median_{label}"] = r["fusion_ms_median"]
+    result[f"{prefix}fusion_ms_p99_{label}"] = r["fusion_ms_p99"]
+    result[f"{prefix}points_per_frame_{label}"] = r["points_per_frame"]
   result["frames"] = len(rec)
-  result["targets"] = {"fusion_ms_median_24k": 2.0, "points_per_s": 1e7, "extract_ms_median": 0.5}
-  result["targets_met"] = {"fusion_24k": ours24["fusion_ms_median"] <= 2.0,
-                           "points_per_s_10M": ours["points_per_s"] >= 1e7,
+  result["points"] = points
+  result[f"frames_{label}"] = len(merged)
+  result["targets"] = {"points_per_s": 1e7, "extract_ms_median": 0.5}
+  result["targets_met"] = {"points_per_s_10M": ours["points_per_s"] >= 1e7,
                            "extraction": ours["extract_ms_median"] <= 0.5}
+  if points in FUSION_TARGETS_MS:
+    result["targets"][f"fusion_ms_median_{label}"] = FUSION_TARGETS_MS[points]
+    result["targets_met"][f"fusion_{label}"] = ours_n["fusion_ms_median"] <= FUSION_TARGETS_MS[points]
   print_result(result, json_out, "bench mapping (one thread, real Mid-360 frames)")
   return 0
 
