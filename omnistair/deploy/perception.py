@@ -5,9 +5,12 @@ odometry frame with the base pose *interpolated to the cloud's stamp*
 (:class:`~omnistair.deploy.odometry.OdometryBuffer`) and fused into the rolling map (10 Hz), on the
 caller's thread (deterministic, for lockstep simulation) or on the fusion thread
 (:class:`~omnistair.perception.runtime.AsyncFusion`, on the robot). Every control tick the map is
-extracted for the current foot frame and, with a reconstruction model, completed by EGAU; the policy
-takes the reconstructed heights (``egau``) or the raw ones with 0 in unmeasured cells (``raw``, the
-value the training's dropout gives them).
+extracted for the current foot frame and, with a reconstruction model, completed by EGAU inside its
+guardrails (:mod:`omnistair.perception.guardrails`); the policy takes the reconstructed heights
+(``egau``) or the raw ones with 0 in unmeasured cells (``raw``, the value the training's dropout gives
+them). Where too little is measured the guardrails fall back to the raw map, which the policy then
+takes as in ``raw`` mode; such ticks are counted (``recon_fallbacks``), and so are the outlier cells
+removed (``recon_outliers``) and the cells whose output was bounded (``recon_clamped``).
 
 A cloud without a pose at its stamp is dropped and counted (``clouds_without_pose``); a malformed one
 (``bad_clouds``) too. The map's age is the time since the newest fused cloud's stamp.
@@ -39,6 +42,7 @@ class PolicyMap:
   edge_prob: np.ndarray | None = None  # EGAU's edge probability
   extract_ms: float = 0.0
   recon_ms: float = 0.0
+  guardrails: dict | None = None  # what EGAU's guardrails did (LocalMap.info["guardrails"]); None without EGAU
 
 
 class OnboardPerception:
@@ -54,9 +58,11 @@ class OnboardPerception:
       self.fusion = AsyncFusion(self.map).start()
     else:
       self.map.warmup()
-    if recon is not None:  # onnxruntime's first run allocates and is slow: not in the first tick
-      recon.reconstruct(LocalMap.empty(0.0, **{k: v for k, v in self._zero_cells().items()}))
-    self.stats = {"clouds": 0, "clouds_without_pose": 0, "bad_clouds": 0, "fuse_ms_total": 0.0}
+    if recon is not None:  # onnxruntime's first run allocates and is slow: not in the first tick (the bare
+      empty = LocalMap.empty(0.0)  # network: the guardrails would fall back on the empty map and skip it)
+      recon.run(empty.height, empty.invalid, self._zero_cells())
+    self.stats = {"clouds": 0, "clouds_without_pose": 0, "bad_clouds": 0, "fuse_ms_total": 0.0,
+                  "recon_fallbacks": 0, "recon_outliers": 0, "recon_clamped": 0}
     self.last_fuse_ms = float("nan")
 
   def _zero_cells(self) -> dict:
@@ -108,7 +114,8 @@ class OnboardPerception:
     return None if snap is None else float(t - snap.t)
 
   def policy_map(self, t: float, frame: FootFrame, base_pos: np.ndarray) -> PolicyMap:
-    """Extraction for the foot frame at time t, then EGAU when a model is given."""
+    """Extraction for the foot frame at time t, then EGAU in its guardrails when a model is given (the
+    raw map with 0 in unmeasured cells where they fall back)."""
     t0 = time.perf_counter()
     local = self.map.extract(frame, t, base_pos)
     t1 = time.perf_counter()
@@ -116,5 +123,9 @@ class OnboardPerception:
       return PolicyMap(local.height.astype(np.float32, copy=False), self.age(t), local, None, (t1 - t0) * 1e3)
     recon, edge = self.recon.reconstruct(local)
     t2 = time.perf_counter()
+    g = recon.info["guardrails"]
+    self.stats["recon_fallbacks"] += int(g["fallback"])
+    self.stats["recon_outliers"] += g["outliers"]
+    self.stats["recon_clamped"] += g["clamped"]
     return PolicyMap(recon.height.astype(np.float32, copy=False), self.age(t), local, edge, (t1 - t0) * 1e3,
-                     (t2 - t1) * 1e3)
+                     (t2 - t1) * 1e3, g)

@@ -10,6 +10,11 @@ file whose grid differs from :data:`omnistair.grid.GRID`.
 
 Providers: CUDA when onnxruntime offers it, else CPU (``providers`` overrides). ``num_threads``
 sets onnxruntime's intra-op threads (0: onnxruntime's default, all cores).
+
+:meth:`ReconRunner.run` is the bare network; :meth:`ReconRunner.reconstruct` and
+:meth:`ReconRunner.run_guarded` put the guardrails of :mod:`omnistair.perception.guardrails` around it
+(outlier cells rejected, the output bounded at measured cells, the raw map below a coverage threshold),
+on by default (``guardrails`` of the runner or of the call; ``GuardrailCfg(enabled=False)`` turns them off).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import numpy as np
 
 from omnistair.errors import InputFileError
 from omnistair.grid import GRID
+from omnistair.perception.guardrails import Guarded, GuardrailCfg, guarded_reconstruction
 from omnistair.perception.local_map import CELL_ARRAY_SHAPES, CELL_ARRAYS, LocalMap, network_cell_inputs
 from omnistair.perception.rolling_map import RollingMapCfg
 
@@ -60,9 +66,11 @@ class ReconRunner:
   """Runs a reconstruction ONNX file on 28 x 20 maps."""
 
   def __init__(self, path: str | Path | None = None, num_threads: int = 0, providers: list[str] | None = None,
-               profile_prefix: str | None = None):
+               profile_prefix: str | None = None, guardrails: GuardrailCfg = GuardrailCfg()):
     import onnxruntime as ort
 
+    self.guardrails = guardrails
+    """The guardrails :meth:`reconstruct` applies unless its call gives others."""
     self.path = Path(path) if path is not None else SHIPPED_MODEL
     if not self.path.exists():
       hint = " (the shipped model; train and export one with `omnistair recon train` / `recon export`)" \
@@ -157,24 +165,48 @@ class ReconRunner:
     a = np.ascontiguousarray(a, dtype=np.float32)
     return a[None] if len(map_shape) == 2 else a
 
+  def _network(self, h: np.ndarray, m: np.ndarray, cells: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The session on checked batches [B, NX, NY] and checked cell inputs (those the model takes are used)."""
+    feeds = {"sparse_height": h, "invalid": m, **{n: cells[n] for n in self.cell_inputs}}
+    out_h, out_e = self.session.run(None, feeds)
+    return out_h, out_e
+
+  def _checked_cells(self, cell_inputs: dict | None, map_shape: tuple[int, ...], extra: tuple[str, ...] = ()) -> dict:
+    """The cell inputs the model takes (required) and those of ``extra`` that are given, checked, batched."""
+    given = cell_inputs or {}
+    names = list(self.cell_inputs) + [n for n in extra if n not in self.cell_inputs and given.get(n) is not None]
+    return {n: self._check_cell_input(n, given.get(n), map_shape) for n in names}
+
   def run(self, height: np.ndarray, invalid: np.ndarray,
           cell_inputs: dict[str, np.ndarray] | None = None) -> Reconstruction:
     """Reconstruct one map [NX, NY] or a batch [B, NX, NY]; ``cell_inputs`` by name, shaped like the map
     (+ ``CELL_ARRAY_SHAPES[name]``), are needed for the ones the model takes (:attr:`cell_inputs`) and
-    ignored otherwise."""
+    ignored otherwise. The bare network, no guardrails."""
     h, m, single = self._check(height, invalid)
-    feeds = {"sparse_height": h, "invalid": m}
-    for name in self.cell_inputs:
-      feeds[name] = self._check_cell_input(name, (cell_inputs or {}).get(name), np.shape(height))
-    out_h, out_e = self.session.run(None, feeds)
+    out_h, out_e = self._network(h, m, self._checked_cells(cell_inputs, np.shape(height)))
     return Reconstruction(out_h[0], out_e[0]) if single else Reconstruction(out_h, out_e)
 
-  def reconstruct(self, local_map: LocalMap) -> tuple[LocalMap, np.ndarray]:
-    """(dense LocalMap with no invalid cells, edge probability [NX, NY]) of a raw local map (its
-    ``info`` supplies the cell inputs the model takes)."""
-    r = self.run(local_map.height, local_map.invalid, local_map.info)
-    info = dict(local_map.info, reconstructed=True, model=self.path.name)
-    return LocalMap(r.height, np.zeros(GRID.shape, bool), local_map.t, info), r.edge_prob
+  def run_guarded(self, height: np.ndarray, invalid: np.ndarray, cell_inputs: dict[str, np.ndarray] | None = None,
+                  guardrails: GuardrailCfg | None = None) -> Guarded:
+    """The network inside the guardrails (``guardrails``, default :attr:`guardrails`) on one map [NX, NY]
+    or a batch [B, NX, NY], always returned batched [B, ...]; ``cell_inputs`` as in :meth:`run`, and
+    ``cell_offset``, when given, also sets the bound of each measured cell."""
+    h, m, _ = self._check(height, invalid)
+    cells = self._checked_cells(cell_inputs, np.shape(height), extra=("cell_offset",))
+    return guarded_reconstruction(self._network, h, m, cells, self.guardrails if guardrails is None else guardrails)
+
+  def reconstruct(self, local_map: LocalMap, guardrails: GuardrailCfg | None = None) -> tuple[LocalMap, np.ndarray]:
+    """(map, edge probability [NX, NY]) of a raw local map (its ``info`` supplies the cell inputs the model
+    takes) through the guardrails (``guardrails``, default :attr:`guardrails`). The map is dense (no
+    invalid cell), or, where the coverage fallback applies, the raw map (outlier cells removed, 0 in
+    unmeasured cells) with its mask and an all-zero edge probability. ``info["guardrails"]`` says what
+    the guardrails did (:data:`omnistair.perception.guardrails.REPORT_KEYS`), ``info["reconstructed"]``
+    whether the network's output is returned."""
+    cfg = self.guardrails if guardrails is None else guardrails
+    g = self.run_guarded(local_map.height, local_map.invalid, local_map.info, cfg)
+    report = g.report(0, cfg.enabled)
+    info = dict(local_map.info, reconstructed=not report["fallback"], model=self.path.name, guardrails=report)
+    return LocalMap(g.height[0], g.invalid[0], local_map.t, info), g.edge_prob[0]
 
 
 def rolling_map_cfg(runner: ReconRunner | None, cfg: RollingMapCfg = RollingMapCfg()) -> RollingMapCfg:

@@ -67,23 +67,44 @@ def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
                "train_frames": ck.get("train_frames")}
 
 
-def onnx_predictor(path: str | Path | None, num_threads: int = 0) -> tuple[Predictor, dict]:
+def onnx_predictor(path: str | Path | None, num_threads: int = 0, guardrails: bool = False) -> tuple[Predictor, dict]:
+  """Predictor of an ONNX file run by onnxruntime; ``guardrails=True`` runs it inside the runtime's
+  guardrails (:mod:`omnistair.perception.guardrails`, defaults), so fallback frames score the raw map
+  with 0 in its holes, as the policy takes it; the predictor's ``last_counts`` then sums what they did
+  on its last call ({frames, outliers, clamped, clamped_unmeasured, fallback}), which :func:`evaluate`
+  records per split."""
   import json
 
+  from omnistair.perception.guardrails import GuardrailCfg
   from omnistair.perception.recon_onnx import ReconRunner
 
-  runner = ReconRunner(path, num_threads=num_threads)
+  runner = ReconRunner(path, num_threads=num_threads, guardrails=GuardrailCfg(enabled=guardrails))
+  net = json.loads(runner.metadata.get("omnistair.net_config", "{}"))
+  info = {"kind": "onnx", "path": str(runner.path), "model": net.get("model"), "params": runner.params,
+          "guardrails": guardrails}
 
   def run(raw: np.ndarray, inv: np.ndarray, cell_inputs: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     hs, es = [], []
+    counts = dict.fromkeys(("outliers", "clamped", "clamped_unmeasured", "fallback"), 0)
     for s in range(0, len(raw), 256):
-      r = runner.run(raw[s:s + 256], inv[s:s + 256], {k: v[s:s + 256] for k, v in (cell_inputs or {}).items()})
-      hs.append(r.height)
-      es.append(r.edge_prob)
+      cells = {k: v[s:s + 256] for k, v in (cell_inputs or {}).items()}
+      if guardrails:
+        g = runner.run_guarded(raw[s:s + 256], inv[s:s + 256], cells)
+        h, e = g.height, g.edge_prob
+        for k in counts:
+          counts[k] += int(getattr(g, k).sum())
+      else:
+        r = runner.run(raw[s:s + 256], inv[s:s + 256], cells)
+        h, e = r.height, r.edge_prob
+      hs.append(h)
+      es.append(e)
+    if guardrails:
+      run.last_counts = {"frames": len(raw), **counts}
+    if not hs:
+      return np.zeros((0,) + GRID.shape, np.float32), np.zeros((0,) + GRID.shape, np.float32)
     return np.concatenate(hs), np.concatenate(es)
 
-  net = json.loads(runner.metadata.get("omnistair.net_config", "{}"))
-  return run, {"kind": "onnx", "path": str(runner.path), "model": net.get("model"), "params": runner.params}
+  return run, info
 
 
 def model_predictor(spec: str) -> Predictor:
@@ -225,7 +246,8 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
   "coverage": ..., "edges": ..., "regions": ...}}; the last four (network only) group the frames by
   terrain family and by input coverage (:data:`COVERAGE_BINS`), the edge cells by class
   (:func:`edge_scores`) and all cells by region (:func:`region_scores`); ``breakdowns=False`` skips
-  them. ``terrain_sums=True`` adds the network's per-terrain metric sums
+  them. A predictor in the guardrails (:func:`onnx_predictor`) adds their counts (``"guardrails"``).
+  ``terrain_sums=True`` adds the network's per-terrain metric sums
   (:func:`~omnistair.recon.compare.group_sums`, numpy arrays) for a terrain bootstrap."""
   meta = read_meta(data)
   out = {}
@@ -236,6 +258,8 @@ def evaluate(predictor: Predictor | None, data: str, splits: tuple[str, ...] = (
     pred = predictor(fr.raw, fr.invalid, fr.cell_inputs())[0] if predictor is not None else None
     rows = score_frames(pred, fr, name, references)
     entry = {"frames": len(fr), "rows": rows, "table2": {k: in_table2_units(v) for k, v in rows.items()}}
+    if getattr(predictor, "last_counts", None) is not None:  # an ONNX predictor in the guardrails
+      entry["guardrails"] = dict(predictor.last_counts)
     if breakdowns and pred is not None:
       entry["families"] = grouped_scores(pred, fr, terrain_families(meta, fr), name)
       entry["coverage"] = grouped_scores(pred, fr, coverage_groups(fr), name)

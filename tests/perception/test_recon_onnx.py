@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from omnistair.grid import GRID, NX, NY
+from omnistair.perception.guardrails import GuardrailCfg
 from omnistair.perception.local_map import LocalMap
 from omnistair.perception.recon_onnx import (SHIPPED_LIGHT_MODEL, SHIPPED_MODEL, ReconInputError, ReconModelError,
                                               ReconRunner, rolling_map_cfg)
@@ -147,7 +148,8 @@ def test_a_model_that_fills_off_centre_cells_takes_the_offset_runs_at_parity_and
   np.testing.assert_allclose(r.run(raw, inv, cells).height, as_holes, atol=1e-6)
   one = r.run(raw[0], inv[0], {k: v[0] for k, v in cells.items()})
   assert np.abs(one.height - th[0]).max() <= PARITY
-  dense, _ = r.reconstruct(LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()}))
+  dense, _ = r.reconstruct(LocalMap(raw[0], inv[0], t=2.0, info={k: v[0] for k, v in cells.items()}),
+                           GuardrailCfg(enabled=False))  # the bare network (tests/perception/test_guardrails.py)
   assert np.abs(dense.height - th[0]).max() <= PARITY  # the rolling map's info supplies the offset
   with pytest.raises(ReconInputError, match="takes the cell input 'cell_offset'"):
     r.run(raw, inv)
