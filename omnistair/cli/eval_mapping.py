@@ -122,9 +122,10 @@ def _has_see_through(spec) -> bool:
 
 def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.6, lateral_speed: float = 0.5,
                      cell_statistic: str | None = None, noiseless: bool = False, egau: str = "auto",
-                     structure_max_length: float = 6.0):
+                     structure_max_length: float = 6.0, map_cfg=None):
   """Walk every stairs feature in every direction and every structure (through, under, past it);
-  returns the JSON document (see `main`).
+  returns the JSON document (see `main`). ``map_cfg``: a whole ``RollingMapCfg`` (then
+  ``cell_statistic`` is not used), e.g. ``max_rise=None`` for a rolling map without the terrain band.
 
   Only the last segment of each route is scored (the walk itself, or the stepping in place after
   walking onto the landing); the segments before it populate the map as an approach would.
@@ -137,14 +138,16 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
 
   from omnistair.grid import GRID
 
-  map_cfg = RollingMapCfg(cell_statistic=cell_statistic or RollingMapCfg.cell_statistic)
+  if map_cfg is None:
+    map_cfg = RollingMapCfg(cell_statistic=cell_statistic or RollingMapCfg.cell_statistic)
   use_egau = egau == "on" or (egau == "auto" and (bool(spec.structures()) or _has_see_through(spec)))
   runner = None
   if use_egau:
     from omnistair.perception.recon_onnx import ReconRunner
 
     runner = ReconRunner(num_threads=1)
-  doc = {"terrain": spec.name, "seed": seed, "cell_statistic": map_cfg.cell_statistic, "noiseless": noiseless,
+  doc = {"terrain": spec.name, "seed": seed, "cell_statistic": map_cfg.cell_statistic,
+         "max_rise": getattr(map_cfg, "max_rise", None), "noiseless": noiseless,
          "speed": speed, "lateral_speed": lateral_speed, "egau_model": runner.path.name if runner else None,
          "routes": {}, "per_direction": {}}
   lidar_cfg, odom_cfg = noiseless_sensing() if noiseless else (None, None)
