@@ -66,6 +66,7 @@ def test_added_structures_parse_without_warnings_and_round_trip(family):
       assert parse_terrain(terrain_to_dict(spec)) == spec
 
 
+@pytest.mark.slow
 def test_the_pipeline_source_runs_a_terrain_with_structures():
   from omnistair.recon.generate import TerrainJob, run_job
   from omnistair.terrain.curriculum import CurriculumTerrainCfg, make_stairs
