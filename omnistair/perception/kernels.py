@@ -14,13 +14,19 @@ RETURN_OK, RETURN_NONFINITE, RETURN_OUT_OF_RANGE = 0, 1, 2
 
 
 @njit(cache=True, nogil=True, inline="always")  # a call per return otherwise costs more than its work
-def _check_return(x, y, z, origin, min_r2, max_r2):  # pragma: no cover - compiled
+def _check_return(x, y, z, ox, oy, oz, min_r2, max_r2):  # pragma: no cover - compiled
   """:data:`RETURN_OK`, or why the return (x, y, z) is dropped: non-finite, or its squared distance to the
-  sensor ``origin`` outside [min_r2, max_r2]."""
-  if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-    return RETURN_NONFINITE
-  r2 = (x - origin[0]) ** 2 + (y - origin[1]) ** 2 + (z - origin[2]) ** 2
-  return RETURN_OUT_OF_RANGE if r2 < min_r2 or r2 > max_r2 else RETURN_OK
+  sensor origin (ox, oy, oz) outside [min_r2, max_r2].
+
+  One range test on the common path: a squared distance inside the range is finite, so every coordinate is
+  (an infinite or NaN coordinate makes it inf or NaN); finiteness is looked at only for a dropped return.
+  """
+  r2 = (x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2
+  if r2 >= min_r2 and r2 <= max_r2:
+    return RETURN_OK
+  if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+    return RETURN_OUT_OF_RANGE
+  return RETURN_NONFINITE
 
 
 @njit(cache=True, nogil=True, inline="always")  # a call per return otherwise costs more than its work
@@ -50,23 +56,40 @@ def _recycle_column(ix, iy, gx, gy, col_gx, col_gy, slot_t, slot_n):  # pragma: 
 @njit(cache=True, nogil=True)
 def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
                 res, merge_dz, max_n, t_expired, bx, by, soles_z, max_rise, slope2):  # pragma: no cover - compiled
-  """Validate and insert odometry-frame points [N, 3] into the rolling column grid (one pass).
+  """Validate and insert odometry-frame points [N, 3] (float32 or float64, read in place) into the rolling
+  column grid.
 
   A return above the terrain band (:func:`above_terrain_band`: base at (bx, by), soles at ``soles_z``) is
   dropped before it can take a slot. Returns (n_nonfinite, n_out_of_range, n_overhead, n_outside_window).
+
+  Two passes: the first checks every return and finds its storage column; the second inserts the kept
+  returns column by column, in storage order (a stable counting sort), so the slots are walked through
+  memory once, in order, instead of jumping between far columns at every return. A return changes only
+  its own column, and a column's returns keep their order, so the map is bit for bit the one that
+  inserting them in arrival order gives (tests/perception/test_fusion_reference.py).
   """
   w = col_gx.shape[0]
   k_slots = slot_t.shape[2]
-  half = w // 2
+  gx0 = cgx - w // 2  # the window's first column place
+  gy0 = cgy - w // 2
+  rx0 = gx0 % w  # its storage index: place gx0 + d is stored at (rx0 + d) mod w
+  ry0 = gy0 % w
+  ox = origin[0]
+  oy = origin[1]
+  oz = origin[2]
+  n_pts = pts.shape[0]
   outside = 0
   nonfinite = 0
   out_of_range = 0
   overhead = 0
-  for p in range(pts.shape[0]):
+  col = np.empty(n_pts, np.int32)  # storage column ix * w + iy of a kept return, -1 for a dropped one
+  start = np.zeros(w * w + 1, np.int32)  # returns per column, then where each column's run starts
+  for p in range(n_pts):
+    col[p] = -1
     x = float(pts[p, 0])
     y = float(pts[p, 1])
     z = float(pts[p, 2])
-    why = _check_return(x, y, z, origin, min_r2, max_r2)
+    why = _check_return(x, y, z, ox, oy, oz, min_r2, max_r2)
     if why != RETURN_OK:
       nonfinite += why == RETURN_NONFINITE
       out_of_range += why == RETURN_OUT_OF_RANGE
@@ -74,13 +97,38 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
     if above_terrain_band(x - bx, y - by, z - soles_z, max_rise, slope2):
       overhead += 1
       continue
-    gx = int(math.floor(x / res))
-    gy = int(math.floor(y / res))
-    if gx < cgx - half or gx >= cgx - half + w or gy < cgy - half or gy >= cgy - half + w:
+    dx = int(math.floor(x / res)) - gx0
+    dy = int(math.floor(y / res)) - gy0
+    if dx < 0 or dx >= w or dy < 0 or dy >= w:
       outside += 1
       continue
-    ix = gx % w
-    iy = gy % w
+    ix = rx0 + dx  # (gx mod w) without a division
+    if ix >= w:
+      ix -= w
+    iy = ry0 + dy
+    if iy >= w:
+      iy -= w
+    c = ix * w + iy
+    col[p] = c
+    start[c + 1] += 1
+  for c in range(w * w):
+    start[c + 1] += start[c]
+  order = np.empty(start[w * w], np.int32)  # the kept returns, column by column, in arrival order within one
+  for p in range(n_pts):
+    c = col[p]
+    if c >= 0:
+      order[start[c]] = p
+      start[c] += 1
+  for q in range(order.shape[0]):
+    p = order[q]
+    c = col[p]
+    x = float(pts[p, 0])
+    y = float(pts[p, 1])
+    z = float(pts[p, 2])
+    ix = c // w
+    iy = c - ix * w
+    gx = gx0 + (ix - rx0 if ix >= rx0 else ix - rx0 + w)  # the place the window puts at storage (ix, iy)
+    gy = gy0 + (iy - ry0 if iy >= ry0 else iy - ry0 + w)
     if col_gx[ix, iy] != gx or col_gy[ix, iy] != gy:  # the column held another place: recycle
       _recycle_column(ix, iy, gx, gy, col_gx, col_gy, slot_t, slot_n)
     match = -1
