@@ -60,8 +60,8 @@ class GuardrailCfg:
   0.25 m tread is a grade of 0.92)."""
   measured_bound: float | None = 0.03
   """m; the output may leave a measured cell whose returns lie at its centre by at most this (None:
-  unbounded): about the sensor's range noise (1.5-2 cm) plus margin; of 0.02 / 0.03 / 0.05 m it scored
-  best on the test and held-out splits together (docs/guardrails.md)."""
+  unbounded): about the sensor's range noise (1.5-2 cm) plus margin, the tightest bound that regressed
+  no Table II metric in the sweep of docs/guardrails.md."""
   off_centre_bound: float | None = 0.25
   """m; the same for a measured cell whose returns' centroid lies more than ``centre_offset`` from its
   centre (``cell_offset``), whose height may come from a sliver of the next tread and which the network
@@ -71,8 +71,8 @@ class GuardrailCfg:
   """cells; the off-centre limit (the shipped ``egau.onnx``'s ``max_cell_offset``)."""
   unmeasured_margin: float | None = None
   """m; when set, the output at unmeasured cells is kept within [lowest - margin, highest + margin] of
-  the map's measured heights (default None, unbounded: even one riser's margin cuts off the treads a
-  cold-start map's network rightly extrapolates, +14 % G-MSE on a held-out split; docs/guardrails.md)."""
+  the map's measured heights (default None, unbounded: even one riser's margin cuts off the treads the
+  network rightly extrapolates from a cold-start map of a flight; docs/guardrails.md)."""
   min_coverage: float = 0.01
   """Below this fraction of measured cells (under 6 of 560) the network does not run and the raw map is
   returned: below it the network scores no better than the raw map with 0 in its holes, above it far

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 from omnistair.grid import GRID
+from omnistair.perception.guardrails import GuardrailCfg
 from omnistair.perception.metrics import (TABLE2_SCALE, TABLE2_TITLES, edge_error_breakdown, in_table2_units,
                                          map_metrics, squared_error_breakdown)
 from omnistair.recon.compare import group_sums
@@ -67,18 +68,21 @@ def checkpoint_predictor(path: str | Path) -> tuple[Predictor, dict]:
                "train_frames": ck.get("train_frames")}
 
 
-def onnx_predictor(path: str | Path | None, num_threads: int = 0, guardrails: bool = False) -> tuple[Predictor, dict]:
-  """Predictor of an ONNX file run by onnxruntime; ``guardrails=True`` runs it inside the runtime's
-  guardrails (:mod:`omnistair.perception.guardrails`, defaults), so fallback frames score the raw map
-  with 0 in its holes, as the policy takes it; the predictor's ``last_counts`` then sums what they did
+def onnx_predictor(path: str | Path | None, num_threads: int = 0,
+                   guardrails: bool | GuardrailCfg = False) -> tuple[Predictor, dict]:
+  """Predictor of an ONNX file run by onnxruntime; ``guardrails`` True (or a
+  :class:`~omnistair.perception.guardrails.GuardrailCfg`) runs it inside the runtime's guardrails
+  (:mod:`omnistair.perception.guardrails`, their defaults or that config), so fallback frames score the
+  raw map with 0 in its holes, as the policy takes it; the predictor's ``last_counts`` then sums what they did
   on its last call ({frames, outliers, clamped, clamped_unmeasured, fallback}), which :func:`evaluate`
   records per split."""
   import json
 
-  from omnistair.perception.guardrails import GuardrailCfg
   from omnistair.perception.recon_onnx import ReconRunner
 
-  runner = ReconRunner(path, num_threads=num_threads, guardrails=GuardrailCfg(enabled=guardrails))
+  cfg = guardrails if isinstance(guardrails, GuardrailCfg) else GuardrailCfg(enabled=bool(guardrails))
+  guardrails = cfg.enabled
+  runner = ReconRunner(path, num_threads=num_threads, guardrails=cfg)
   net = json.loads(runner.metadata.get("omnistair.net_config", "{}"))
   info = {"kind": "onnx", "path": str(runner.path), "model": net.get("model"), "params": runner.params,
           "guardrails": guardrails}
