@@ -92,8 +92,8 @@ class ReplayCfg:
   extract_rate: float = 50.0
   """Local-map extraction rate in odometry time (Hz)."""
   nominal_base_height: float = G1_NOMINAL_BASE_HEIGHT
-  """Pelvis height above the support surface used for the foot frame (m); the map's terrain band uses its own
-  ``map.base_height`` (``omnistair replay --nominal-base-height`` sets both)."""
+  """Pelvis height above the support surface (m): of the foot frame, and of the map's terrain band (it replaces
+  ``map.base_height`` in the map :func:`replay` builds)."""
   max_pose_hold: float = 0.05
   """A cloud stamped up to this long after the newest odometry sample takes that sample's pose; later, it is
   dropped (s). Before the first sample there is no pose (the onboard rule)."""
@@ -204,7 +204,7 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
   ``reconstruct(local_map) -> height`` is applied to every raw :class:`LocalMap` when given (its
   ``info`` carries the cell inputs a network may take).
   """
-  m = rolling_map or RollingMap(cfg.map)
+  m = rolling_map or RollingMap(dataclasses.replace(cfg.map, base_height=cfg.nominal_base_height))
   m.warmup()
   if cfg.cloud_frame not in ("sensor", "odom"):
     raise ValueError(f"cloud_frame must be 'sensor' or 'odom', got {cfg.cloud_frame!r}")
