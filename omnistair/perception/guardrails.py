@@ -220,7 +220,7 @@ def guarded_reconstruction(net: Network, height: np.ndarray, invalid: np.ndarray
   cells = {k: np.where(out_cells.reshape(out_cells.shape + (1,) * (v.ndim - 3)), 0, v).astype(v.dtype, copy=False)
            for k, v in cells.items()}
   measured = (~inv).sum(axis=(1, 2))
-  fallback = measured < cfg.min_coverage * inv[0].size
+  fallback = measured < cfg.min_coverage * inv.shape[-2] * inv.shape[-1]
   res_h = h_in.copy()
   res_e = np.zeros(h_in.shape, np.float32)
   res_inv = inv.copy()

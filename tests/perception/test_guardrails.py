@@ -217,6 +217,8 @@ def test_an_all_fallback_batch_never_calls_the_network():
   net = CountingNet()
   g = guarded_reconstruction(net, np.zeros((2, NX, NY), np.float32), np.ones((2, NX, NY), bool))
   assert net.calls == [] and g.fallback.all()
+  empty = guarded_reconstruction(net, np.zeros((0, NX, NY), np.float32), np.ones((0, NX, NY), bool))
+  assert empty.height.shape == (0, NX, NY) and empty.fallback.shape == (0,) and net.calls == []
 
 
 def test_empty_map_falls_back_and_every_report_value_is_an_int_or_bool(runner):
