@@ -53,6 +53,11 @@ def _recycle_column(ix, iy, gx, gy, col_gx, col_gy, slot_t, slot_n):  # pragma: 
     slot_n[ix, iy, k] = 0
 
 
+SORTED_INSERT_MIN_POINTS = 16_384
+"""Clouds of at least this many returns are inserted column by column (:func:`fuse_points`); smaller ones in
+arrival order, where the sort's fixed cost (a pass over the w * w columns, ~0.1 ms) outweighs its gain."""
+
+
 @njit(cache=True, nogil=True)
 def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_xyz, slot_t, slot_n,
                 res, merge_dz, max_n, t_expired, bx, by, soles_z, max_rise, slope2):  # pragma: no cover - compiled
@@ -63,10 +68,11 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
   dropped before it can take a slot. Returns (n_nonfinite, n_out_of_range, n_overhead, n_outside_window).
 
   Two passes: the first checks every return and finds its storage column; the second inserts the kept
-  returns column by column, in storage order (a stable counting sort), so the slots are walked through
-  memory once, in order, instead of jumping between far columns at every return. A return changes only
-  its own column, and a column's returns keep their order, so the map is bit for bit the one that
-  inserting them in arrival order gives (tests/perception/test_fusion_reference.py).
+  returns, in a cloud of at least :data:`SORTED_INSERT_MIN_POINTS` column by column in storage order (a
+  stable counting sort), so the slots are walked through memory once, in order, instead of jumping between
+  far columns at every return. A return changes only its own column, and a column's returns keep their
+  order, so the map is bit for bit the one that inserting them in arrival order gives
+  (tests/perception/test_fusion_reference.py).
   """
   w = col_gx.shape[0]
   k_slots = slot_t.shape[2]
@@ -83,7 +89,9 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
   out_of_range = 0
   overhead = 0
   col = np.empty(n_pts, np.int32)  # storage column ix * w + iy of a kept return, -1 for a dropped one
-  start = np.zeros(w * w + 1, np.int32)  # returns per column, then where each column's run starts
+  by_column = n_pts >= SORTED_INSERT_MIN_POINTS
+  start = np.zeros(w * w + 1 if by_column else 1, np.int32)  # returns per column, then where each column's run starts
+  kept = 0
   for p in range(n_pts):
     col[p] = -1
     x = float(pts[p, 0])
@@ -110,15 +118,24 @@ def fuse_points(pts, origin, min_r2, max_r2, t, cgx, cgy, col_gx, col_gy, slot_x
       iy -= w
     c = ix * w + iy
     col[p] = c
-    start[c + 1] += 1
-  for c in range(w * w):
-    start[c + 1] += start[c]
-  order = np.empty(start[w * w], np.int32)  # the kept returns, column by column, in arrival order within one
-  for p in range(n_pts):
-    c = col[p]
-    if c >= 0:
-      order[start[c]] = p
-      start[c] += 1
+    kept += 1
+    if by_column:
+      start[c + 1] += 1
+  order = np.empty(kept, np.int32)  # the kept returns in insertion order
+  if by_column:  # column by column, in arrival order within one
+    for c in range(w * w):
+      start[c + 1] += start[c]
+    for p in range(n_pts):
+      c = col[p]
+      if c >= 0:
+        order[start[c]] = p
+        start[c] += 1
+  else:  # in arrival order
+    q = 0
+    for p in range(n_pts):
+      if col[p] >= 0:
+        order[q] = p
+        q += 1
   for q in range(order.shape[0]):
     p = order[q]
     c = col[p]

@@ -1,6 +1,6 @@
 """kernels.fuse_points against a straightforward reference (plain Python, one return at a time in arrival order): on
-random clouds with every kind of drop, merges, slot replacement and recycled columns, the slots and the counters
-are bit for bit the same."""
+random clouds with every kind of drop, merges, slot replacement and recycled columns, small ones (inserted in arrival
+order) and large ones (inserted column by column), the slots and the counters are bit for bit the same."""
 
 import math
 
@@ -87,11 +87,12 @@ def test_fused_slots_are_the_reference_ones(dtype):
   ours, ref = _empty_state(), _empty_state()
   centre = np.array([0.31, -0.42])
   t = 0.0
-  for frame in range(8):
+  small, large = 3000, kernels.SORTED_INSERT_MIN_POINTS + 1000
+  for frame, n in enumerate([small, large, small, large, small, large, small, small]):
     t += 0.1
     if frame == 5:
       centre = centre + [0.43, 0.37]  # the window moves: columns are recycled to new places
-    pts = _cloud(rng, centre, 3000).astype(dtype)
+    pts = _cloud(rng, centre, n).astype(dtype)
     origin = np.array([centre[0], centre[1], 0.8])
     cgx, cgy = math.floor(centre[0] / RES), math.floor(centre[1] / RES)
     t_exp = t - 0.35  # slots older than 3.5 frames are expired: replaced, never merged into
