@@ -135,3 +135,22 @@ def test_demo_metrics_echo_the_statistic_and_band(tmp_path, capsys):
   assert m["cell_statistic"] == "level"
   assert m["terrain_band"] == {"max_rise": None, "max_rise_slope": 0.7, "base_height": 0.78}
   assert m["map_stats"]["dropped_overhead"] == 0 and m["map_stats"]["points_fused"] > 0
+
+
+def test_replay_json_sums_the_guardrail_reports_of_the_reconstructed_maps(tmp_path, capsys):
+  from omnistair.perception.guardrails import REPORT_KEYS
+  from omnistair.perception.recon_onnx import SHIPPED_MODEL
+
+  if not SHIPPED_MODEL.exists():
+    pytest.skip(f"the shipped model {SHIPPED_MODEL} is not installed")
+  bag = _bag(tmp_path / "bag")
+  rc = main(["replay", "--bag", str(bag), "--cloud-topic", "/cloud", "--odom-topic", "/odom", "--cloud-frame", "odom",
+             "--json"])
+  out, err = capsys.readouterr()
+  assert rc == 0, err
+  doc = strict_json(out)
+  g = doc["guardrails"]
+  assert set(g) == set(REPORT_KEYS) and all(isinstance(v, int) for v in g.values())
+  assert g["enabled"] == doc["frames"] == 50  # a bool: the frames where it held
+  # the maps before the first cloud (0.2 s of 50 Hz extraction) hold no measured cell: the raw-map fallback
+  assert 10 <= g["fallback"] < doc["frames"] and g["measured"] > 0
