@@ -265,13 +265,19 @@ def _sort_by_height(h, px, py):  # pragma: no cover - compiled
     h[b + 1], px[b + 1], py[b + 1] = vh, vx, vy
 
 
-@njit(cache=True, nogil=True)
-def split_levels(h, px, py, gap, lv):  # pragma: no cover - compiled
-  """Split a cell's points into levels; returns their number L and fills ``lv[:L]`` with (median height,
-  centroid x, centroid y, point count), lowest level first.
+LEVEL_FIELDS = 5
+"""Columns of a level row of :func:`split_levels`: median height, centroid x, centroid y, point count, and the
+bit mask of the cell quadrants its points lie in (bit ``(x >= cx) + 2 * (y >= cy)``; 15: all four)."""
+ALL_QUADRANTS = 15
 
-  The heights [n] are sorted (with their xy, in place) and a jump of more than ``gap`` between sorted
-  heights starts a new level. ``lv``: [>= n, 4] scratch.
+
+@njit(cache=True, nogil=True)
+def split_levels(h, px, py, cx, cy, gap, lv):  # pragma: no cover - compiled
+  """Split a cell's points into levels; returns their number L and fills ``lv[:L]`` with the
+  :data:`LEVEL_FIELDS` of each level (quadrants around the cell centre (cx, cy)), lowest level first.
+
+  The heights [n] are sorted (with their xy, in place) and a jump of more than
+  ``gap`` between sorted heights starts a new level. ``lv``: [>= n, LEVEL_FIELDS] scratch.
   """
   _sort_by_height(h, px, py)
   n = h.shape[0]
@@ -279,9 +285,11 @@ def split_levels(h, px, py, gap, lv):  # pragma: no cover - compiled
   start = 0
   sx = 0.0
   sy = 0.0
+  quads = 0
   for q in range(n):
     sx += px[q]
     sy += py[q]
+    quads |= 1 << ((px[q] >= cx) + 2 * (py[q] >= cy))
     if q == n - 1 or h[q + 1] - h[q] > gap:
       m = q + 1 - start
       mid = start + m // 2
@@ -289,10 +297,12 @@ def split_levels(h, px, py, gap, lv):  # pragma: no cover - compiled
       lv[nl, 1] = sx / m
       lv[nl, 2] = sy / m
       lv[nl, 3] = m
+      lv[nl, 4] = quads
       nl += 1
       start = q + 1
       sx = 0.0
       sy = 0.0
+      quads = 0
   return nl
 
 
@@ -317,73 +327,88 @@ def level_statistic(h, px, py, cx, cy, gap):  # pragma: no cover - compiled
   level. For a cell split by a straight riser into two uniformly sampled treads, the tread holding the
   centre has the nearer centroid. Sorts the three arrays in place.
   """
-  lv = np.empty((h.shape[0], 4))
-  k = nearest_level(lv, split_levels(h, px, py, gap, lv), cx, cy)
+  lv = np.empty((h.shape[0], LEVEL_FIELDS))
+  k = nearest_level(lv, split_levels(h, px, py, cx, cy, gap, lv), cx, cy)
   return lv[k, 0], lv[k, 1], lv[k, 2]
 
 
 @njit(cache=True, nogil=True)
-def _neighbours_hold(lv, nlv, i, j, height, gap):  # pragma: no cover - compiled
-  """Whether every measured 4-neighbour of cell (i, j), and at least two, has a level within ``gap`` of ``height``."""
-  nx, ny = nlv.shape
-  seen = 0
-  for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-    a = i + di
-    b = j + dj
-    if a < 0 or a >= nx or b < 0 or b >= ny or nlv[a, b] == 0:
-      continue
-    seen += 1
-    held = False
-    for k in range(nlv[a, b]):
-      if abs(lv[a, b, k, 0] - height) <= gap:
-        held = True
-        break
-    if not held:
-      return False
-  return seen >= 2
+def _holds(lv, nlv, a, b, height, gap, spanning):  # pragma: no cover - compiled
+  """Whether cell (a, b) has a level within ``gap`` of ``height`` (with points in all four quadrants, if
+  ``spanning``)."""
+  for k in range(nlv[a, b]):
+    if abs(lv[a, b, k, 0] - height) <= gap and (not spanning or lv[a, b, k, 4] == ALL_QUADRANTS):
+      return True
+  return False
 
 
 @njit(cache=True, nogil=True)
-def top_levels(lv, nlv, x_min, y_min, res, centre_r2, min_points, gap):  # pragma: no cover - compiled
-  """The 'top' cell statistic over the grid: the index [nx, ny] of the level each cell reads.
+def _seen_through(lv, nlv, i, j, upper, lower, gap):  # pragma: no cover - compiled
+  """Whether every one of the 8 neighbours of cell (i, j) inside the grid (at least three) holds both the
+  heights ``upper`` and ``lower`` (within ``gap``): a surface seen through everywhere around, as the floor
+  under a grating is. Beyond a solid nosing the cells above the riser hold no lower tread."""
+  nx, ny = nlv.shape
+  seen = 0
+  for a in range(i - 1, i + 2):
+    for b in range(j - 1, j + 2):
+      if (a == i and b == j) or a < 0 or a >= nx or b < 0 or b >= ny:
+        continue
+      if not (_holds(lv, nlv, a, b, upper, gap, False) and _holds(lv, nlv, a, b, lower, gap, False)):
+        return False
+      seen += 1
+  return seen >= 3
 
-  ``lv`` [nx, ny, L, 4] and ``nlv`` [nx, ny] are every cell's levels (:func:`split_levels`). A cell reads
-  the highest level of at least ``min_points`` points that is a surface spanning the cell: its centroid
-  within sqrt(``centre_r2``) of the cell centre, or a level every measured 4-neighbour also holds (within
-  ``gap``). Levels below the one nearest the centre are never read: when no higher level qualifies, the
-  cell reads the nearest, as 'level' does. So the bar tops of a grating, centred in a cell or held by its
-  neighbours, win over the floor seen through its gaps; a sliver of the upper tread at a solid nosing,
-  neither centred nor held by the neighbour below the riser, does not.
+
+@njit(cache=True, nogil=True)
+def top_levels(lv, nlv, lv_all, nlv_all, x_min, y_min, res, gap):  # pragma: no cover - compiled
+  """The 'top' cell statistic over the grid: (height, centroid x, centroid y) [nx, ny, 3] each cell reads.
+
+  ``lv`` / ``nlv`` are every cell's levels (:func:`split_levels`) of the points 'level' uses (the supported
+  ones when there are any), ``lv_all`` / ``nlv_all`` those of all its points, single returns included (a
+  grating's bar tops are often seen once). A cell reads the highest level of all its points, of at least
+  two points and more than ``gap`` above its 'level' reading (the level nearest the centre), that is a
+  surface spanning the cell: a level of ``lv`` at its height (within ``gap``) has points in all four
+  quadrants around the cell centre, or the 'level' reading is seen through it (every one of the 8
+  neighbours inside the grid, at least three, holds both heights within ``gap``). Else the cell reads what
+  'level' reads. The bar tops of a grating span the cell, or lie over the floor in every neighbour too,
+  and win over the floor seen through its gaps. A tread beyond a riser that crosses the cell never spans it
+  (a half-plane that misses the centre misses a whole quadrant) and is not seen through (the cells above the
+  riser hold no lower tread): at a solid nosing the tread under the centre is read.
   """
   nx, ny = nlv.shape
-  chosen = np.zeros((nx, ny), np.int64)
+  out = np.zeros((nx, ny, 3))
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
       cy = y_min + (j + 0.5) * res
-      nl = nlv[i, j]
-      if nl == 0:
+      if nlv[i, j] == 0:
         continue
-      near = nearest_level(lv[i, j], nl, cx, cy)
-      k = nl - 1
-      while k > near:
-        if lv[i, j, k, 3] >= min_points:
-          d = (lv[i, j, k, 1] - cx) ** 2 + (lv[i, j, k, 2] - cy) ** 2
-          if d <= centre_r2 or _neighbours_hold(lv, nlv, i, j, lv[i, j, k, 0], gap):
-            break
-        k -= 1
-      chosen[i, j] = k
-  return chosen
+      near = nearest_level(lv[i, j], nlv[i, j], cx, cy)
+      reading = lv[i, j, near, 0]
+      out[i, j, 0] = reading
+      out[i, j, 1] = lv[i, j, near, 1]
+      out[i, j, 2] = lv[i, j, near, 2]
+      for k in range(nlv_all[i, j] - 1, -1, -1):
+        top = lv_all[i, j, k]
+        if top[0] <= reading + gap:
+          break
+        spans = _holds(lv, nlv, i, j, top[0], gap, True)
+        if top[3] >= 2 and (spans or _seen_through(lv_all, nlv_all, i, j, top[0], reading, gap)):
+          out[i, j, 0] = top[0]
+          out[i, j, 1] = top[1]
+          out[i, j, 2] = top[2]
+          break
+  return out
 
 
 @njit(cache=True, nogil=True)
 def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_conf,
               bx, by, bz, protect_r, protect_depth, nx, ny, res, x_min, y_min, max_per_cell,
-              mode, level_gap, centre_radius, min_points):  # pragma: no cover
+              mode, level_gap):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
   Cell statistic (``mode``): the median, the highest, the nearest level (:func:`level_statistic`) or the
-  highest spanning level (:func:`top_levels`, ``centre_radius`` m, ``min_points``) of the cell's
+  highest level spanning the cell (:func:`top_levels`) of the cell's
   *supported* points (slots merged from >= 2 returns); a cell with single returns only takes the same
   statistic of those, so one stray return never sets a cell that has support. Beyond ``max_per_cell``
   points a cell keeps the first ones (the running maximum for 'max'). Returns (height, invalid,
@@ -438,8 +463,12 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   height = np.zeros((nx, ny), np.float32)
   invalid = np.ones((nx, ny), np.bool_)
   offset = np.zeros((nx, ny, 2), np.float32)
-  lv = np.empty((nx, ny, max_per_cell, 4))  # every cell's levels ('level', 'top'), or its one value
+  lv = np.empty((nx, ny, max_per_cell, LEVEL_FIELDS))  # every cell's levels ('level', 'top'), or its value
   nlv = np.zeros((nx, ny), np.int64)
+  top = mode == STAT_TOP
+  lv_all = np.empty((nx, ny, 2 * max_per_cell if top else 1, LEVEL_FIELDS))  # 'top': of every point
+  nlv_all = np.zeros((nx, ny), np.int64)
+  pts = np.empty((3, 2 * max_per_cell))  # one cell's (height, x, y) for 'top'
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
@@ -452,29 +481,34 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         n = nsing[i, j]
       else:
         continue
-      if mode == STAT_LEVEL or mode == STAT_TOP:
-        nlv[i, j] = split_levels(v[0, :n], v[1, :n], v[2, :n], level_gap, lv[i, j])
+      if mode == STAT_LEVEL or top:
+        nlv[i, j] = split_levels(v[0, :n], v[1, :n], v[2, :n], cx, cy, level_gap, lv[i, j])
       else:
         lv[i, j, 0, 0] = v[0, :n].max() if mode == STAT_MAX else np.median(v[0, :n])
         lv[i, j, 0, 1] = v[1, :n].mean()
         lv[i, j, 0, 2] = v[2, :n].mean()
         nlv[i, j] = 1
-  if mode == STAT_TOP:
-    chosen = top_levels(lv, nlv, x_min, y_min, res, centre_radius * centre_radius, min_points, level_gap)
+      if top:
+        ns, n1 = nsup[i, j], nsing[i, j]
+        pts[:, :ns] = sup[i, j, :, :ns]
+        pts[:, ns:ns + n1] = singles[i, j, :, :n1]
+        m = ns + n1
+        nlv_all[i, j] = split_levels(pts[0, :m], pts[1, :m], pts[2, :m], cx, cy, level_gap, lv_all[i, j])
+  if top:
+    read = top_levels(lv, nlv, lv_all, nlv_all, x_min, y_min, res, level_gap)
   for i in range(nx):
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
       cy = y_min + (j + 0.5) * res
       if nlv[i, j] == 0:
         continue
-      if mode == STAT_TOP:
-        k = chosen[i, j]
-      elif mode == STAT_LEVEL:
-        k = nearest_level(lv[i, j], nlv[i, j], cx, cy)
+      if top:
+        hv, mx, my = read[i, j, 0], read[i, j, 1], read[i, j, 2]
       else:
-        k = 0
-      height[i, j] = lv[i, j, k, 0]
-      offset[i, j, 0] = (lv[i, j, k, 1] - cx) / res
-      offset[i, j, 1] = (lv[i, j, k, 2] - cy) / res
+        k = nearest_level(lv[i, j], nlv[i, j], cx, cy) if mode == STAT_LEVEL else 0
+        hv, mx, my = lv[i, j, k, 0], lv[i, j, k, 1], lv[i, j, k, 2]
+      height[i, j] = hv
+      offset[i, j, 0] = (mx - cx) / res
+      offset[i, j, 1] = (my - cy) / res
       invalid[i, j] = False
   return height, invalid, conf_cell, offset

@@ -92,11 +92,6 @@ class RollingMapCfg(FrameInputCfg):
   """'top' (default), 'level', 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
   level_gap: float = 0.03
   """'level' and 'top': a jump above this between sorted heights starts a new level (m)."""
-  top_centre_radius: float = 0.25
-  """'top': a level whose xy centroid lies within this many cells of the cell centre spans the cell."""
-  top_min_points: int = 2
-  """'top': a level above the nearest one needs at least this many points (one stray high return is never
-  the top)."""
   max_rise: float | None = 0.3
   """Terrain band: returns higher than ``max_rise + max_rise_slope * d`` above the soles (d: horizontal
   distance to the base, m) are structure overhead, not terrain, and are dropped at fusion (``dropped_overhead``);
@@ -112,12 +107,10 @@ class RollingMapCfg(FrameInputCfg):
       raise ValueError(f"cell_statistic must be one of {tuple(CELL_STATISTICS)}, got {self.cell_statistic!r}")
     if self.max_rise is not None and not (math.isfinite(self.max_rise) and self.max_rise >= 0.0):
       raise ValueError(f"max_rise must be a height >= 0 in m (or None: no terrain band), got {self.max_rise!r}")
-    for name in ("max_rise_slope", "base_height", "top_centre_radius"):
+    for name in ("max_rise_slope", "base_height"):
       v = getattr(self, name)
       if not (math.isfinite(v) and v >= 0.0):
         raise ValueError(f"{name} must be a finite value >= 0, got {v!r}")
-    if self.top_min_points < 1:
-      raise ValueError(f"top_min_points must be >= 1, got {self.top_min_points!r}")
 
 
 @dataclass(frozen=True)
@@ -279,8 +272,7 @@ class RollingMap:
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap,
-      c.top_centre_radius * g.resolution, c.top_min_points)
+      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap)
     info = {"status": "ok", "version": snap.version, "snapshot_t": snap.t, "n_points": int(snap.xyz.shape[0]),
             "confidence": conf.astype(np.float32), "cell_offset": offset}
     return LocalMap(height, invalid, float(t), info)

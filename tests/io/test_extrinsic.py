@@ -60,8 +60,10 @@ def _floor(tmp_path, args, capsys, name):
 def test_a_cloud_from_the_other_mount_needs_its_extrinsic(tmp_path, capsys):
   other = make_extrinsic(UPRIGHT["xyz"], UPRIGHT["rpy"], parent="torso_link")
   bag = _bag_seen_from(tmp_path / "bag", other.xyz, other.rot)
-  wrong = _floor(tmp_path, ["--bag", str(bag)], capsys, "wrong")  # omnistair's upside-down mount assumed
-  assert wrong.size > 300 and np.median(wrong) > 2.0  # the floor, seen upside down, lands 2.5 m up
+  # omnistair's upside-down mount assumed: the floor, seen upside down, lands 2.5 m up, above the terrain band
+  wrong = _floor(tmp_path, ["--bag", str(bag), "--max-rise", "none"], capsys, "wrong")
+  assert wrong.size > 300 and np.median(wrong) > 2.0
+  assert _floor(tmp_path, ["--bag", str(bag)], capsys, "wrong_band").size < 0.1 * wrong.size
   f = tmp_path / "upright.yaml"
   f.write_text(json.dumps(UPRIGHT | {"frame_id": "livox_frame"}))  # JSON is YAML
   right = _floor(tmp_path, ["--bag", str(bag), "--extrinsic", str(f)], capsys, "right")

@@ -67,14 +67,17 @@ def test_the_band_follows_the_robot_up_the_stairs():
 
 def test_band_config_is_checked():
   for bad in ({"max_rise": -0.1}, {"max_rise": float("nan")}, {"max_rise_slope": -1.0},
-              {"base_height": float("inf")}, {"top_min_points": 0}, {"top_centre_radius": -0.1}):
+              {"base_height": float("inf")}):
     with pytest.raises(ValueError, match=next(iter(bad))):
       RollingMapCfg(**bad)
 
 
+ALL = 15  # points in all four quadrants of the cell
+
+
 def levels(cells, nx=3, ny=3):
-  """lv [nx, ny, 4, 4], nlv [nx, ny] from {(i, j): [(height, x, y, count), ...]} (lowest level first)."""
-  lv = np.zeros((nx, ny, 4, 4))
+  """lv [nx, ny, 4, 5], nlv [nx, ny] from {(i, j): [(height, x, y, count, quadrants), ...]} (lowest first)."""
+  lv = np.zeros((nx, ny, 4, kernels.LEVEL_FIELDS))
   nlv = np.zeros((nx, ny), np.int64)
   for (i, j), rows in cells.items():
     lv[i, j, :len(rows)] = rows
@@ -82,52 +85,56 @@ def levels(cells, nx=3, ny=3):
   return lv, nlv
 
 
-# A 3 x 3 grid of 0.05 m cells from (0, 0): the centre cell (1, 1) is centred at (0.075, 0.075).
-R = 0.05
-CENTRE_R2 = (0.25 * R) ** 2
+def top_height(supported, every, i=1, j=1):
+  """The 'top' reading of cell (i, j) of a 3 x 3 grid of 0.05 m cells from (0, 0) (centre (1, 1) at 0.075)."""
+  return kernels.top_levels(*levels(supported), *levels(every), 0.0, 0.0, 0.05, 0.03)[i, j, 0]
 
 
 def test_split_levels_and_the_nearest_level():
   h, px, py = np.array([0.31, 0.0, 0.3, 0.01]), np.array([0.03, 0.0, 0.03, 0.0]), np.full(4, 0.025)
-  lv = np.empty((4, 4))
-  assert kernels.split_levels(h, px, py, 0.03, lv) == 2
-  np.testing.assert_allclose(lv[:2], [[0.005, 0.0, 0.025, 2], [0.305, 0.03, 0.025, 2]])
+  lv = np.empty((4, kernels.LEVEL_FIELDS))
+  assert kernels.split_levels(h, px, py, 0.025, 0.025, 0.03, lv) == 2
+  # quadrant bits (x >= 0.025) + 2 (y >= 0.025): both levels lie at y = 0.025, x 0 -> bit 2, x 0.03 -> bit 3
+  np.testing.assert_allclose(lv[:2], [[0.005, 0.0, 0.025, 2, 4], [0.305, 0.03, 0.025, 2, 8]])
   assert list(h) == [0.0, 0.01, 0.3, 0.31] and list(px) == [0.0, 0.0, 0.03, 0.03]  # sorted together
   assert kernels.nearest_level(lv, 2, 0.025, 0.025) == 1  # 0.005 m from the centre against 0.025 m
 
 
-def test_top_reads_a_grating_bar_at_the_cell_edge_that_every_neighbour_holds():
-  # centre cell: the floor seen through the gaps (-0.08, centred) and one bar at its edge (0.36, 0.02 m off)
-  floor, bars = (-0.08, 0.075, 0.075, 6), (0.36, 0.052, 0.075, 3)
-  cells = {(1, 1): [floor, (0.36, 0.052, 0.075, 3)]}
-  for i, j in ((0, 1), (2, 1), (1, 0), (1, 2)):
-    cells[(i, j)] = [floor, bars]
-  lv, nlv = levels(cells)
-  assert kernels.top_levels(lv, nlv, 0.0, 0.0, R, CENTRE_R2, 2, 0.03)[1, 1] == 1
-  # 'level' reads the floor: its centroid is the nearer
-  assert kernels.nearest_level(lv[1, 1], 2, 0.075, 0.075) == 0
-  # a single return is never the top (min_points 2), nor a level one neighbour lacks
-  cells[(1, 1)] = [floor, (0.36, 0.052, 0.075, 1)]
-  assert kernels.top_levels(*levels(cells), 0.0, 0.0, R, CENTRE_R2, 2, 0.03)[1, 1] == 0
-  cells[(1, 1)] = [floor, bars]
-  cells[(0, 1)] = [floor]
-  assert kernels.top_levels(*levels(cells), 0.0, 0.0, R, CENTRE_R2, 2, 0.03)[1, 1] == 0
+FLOOR = (-0.08, 0.075, 0.075, 6, ALL)  # the floor seen through a grating's gaps, over the whole cell
+BARS = (0.36, 0.052, 0.075, 3, 0b1010)  # one bar at the cell's +x edge: quadrants with x >= cx only
+NEIGHBOURS = [(a, b) for a in range(3) for b in range(3) if (a, b) != (1, 1)]
+
+
+def test_top_reads_a_grating_bar_over_the_floor_that_every_neighbour_holds_too():
+  supported = {c: [FLOOR] for c in [(1, 1)] + NEIGHBOURS}  # the bars seen once: single returns only
+  every = {c: [FLOOR, BARS] for c in [(1, 1)] + NEIGHBOURS}
+  assert top_height(supported, every) == pytest.approx(0.36)
+  assert kernels.nearest_level(levels(every)[0][1, 1], 2, 0.075, 0.075) == 0  # 'level' reads the floor
+  # a single return is never the top
+  every[(1, 1)] = [FLOOR, BARS[:3] + (1, BARS[4])]
+  assert top_height(supported, every) == pytest.approx(-0.08)
+  # nor a level one neighbour lacks
+  every[(1, 1)] = [FLOOR, BARS]
+  every[(0, 2)] = [FLOOR]
+  assert top_height(supported, every) == pytest.approx(-0.08)
+  # unless it spans the cell (supported points in all four quadrants)
+  supported[(1, 1)] = [FLOOR, (0.36, 0.075, 0.075, 4, ALL)]
+  assert top_height(supported, every) == pytest.approx(0.36)
 
 
 def test_top_keeps_the_tread_under_the_centre_at_a_solid_nosing():
-  # riser across the centre cell at x = 0.09: lower tread (0.0) over most of it, centroid 0.07; a sliver of
-  # the upper tread (0.15) at x 0.09-0.1, centroid 0.095 = 0.4 cells off. Below the riser (i = 0) only the
-  # lower tread, above it (i = 2) only the upper, beside it (j = 0, 2) the same two levels.
-  lower, upper = (0.0, 0.07, 0.075, 12), (0.15, 0.095, 0.075, 4)
-  cells = {(1, 1): [lower, upper], (0, 1): [(0.0, 0.025, 0.075, 16)], (2, 1): [(0.15, 0.125, 0.075, 16)],
-           (1, 0): [lower, upper], (1, 2): [lower, upper]}
-  assert kernels.top_levels(*levels(cells), 0.0, 0.0, R, CENTRE_R2, 2, 0.03)[1, 1] == 0
-  # the riser moved to x = 0.06: the upper tread is centred (centroid 0.08) and is read
-  cells[(1, 1)] = [(0.0, 0.055, 0.075, 4), (0.15, 0.08, 0.075, 12)]
-  assert kernels.top_levels(*levels(cells), 0.0, 0.0, R, CENTRE_R2, 2, 0.03)[1, 1] == 1
-  # a level below the nearest is never read
-  cells[(1, 1)] = [(-0.3, 0.075, 0.075, 8), (0.0, 0.075, 0.075, 8)]
-  assert kernels.top_levels(*levels(cells), 0.0, 0.0, R, CENTRE_R2, 2, 0.03)[1, 1] == 1
+  # riser across the centre cell at x = 0.09: the lower tread (0.0) over most of it, centroid 0.07; a sliver
+  # of the upper tread (0.15) at x 0.09-0.1, centroid 0.095, in the +x quadrants only. The cells below the
+  # riser (i = 0) hold only the lower tread, those above it (i = 2) only the upper, those beside it both.
+  lower, upper = (0.0, 0.07, 0.075, 12, ALL), (0.15, 0.095, 0.075, 4, 0b1010)
+  cells = {(1, 1): [lower, upper], (1, 0): [lower, upper], (1, 2): [lower, upper]}
+  for b in range(3):
+    cells[(0, b)] = [(0.0, 0.025, 0.025 + 0.05 * b, 16, ALL)]
+    cells[(2, b)] = [(0.15, 0.125, 0.025 + 0.05 * b, 16, ALL)]
+  assert top_height(cells, cells) == pytest.approx(0.0)
+  # the riser moved to x = 0.06: the upper tread covers the centre and all four quadrants, and is read
+  cells[(1, 1)] = [(0.0, 0.055, 0.075, 4, 0b0101), (0.15, 0.08, 0.075, 12, ALL)]
+  assert top_height(cells, cells) == pytest.approx(0.15)
 
 
 def test_a_fused_grating_reads_its_bar_tops():

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from omnistair.perception.metrics import edge_flat_masks
+from omnistair.perception.rolling_map import RollingMapCfg
 from omnistair.recon.dataset import DatasetError, dataset_dirs, load_split, read_meta, read_shard
 from omnistair.recon.generate import GenerateConfig, generate_dataset, plan_terrains, split_of
 
@@ -93,7 +94,7 @@ def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
   assert np.abs(lev.cell_offset).max() <= 0.5 and np.abs(lev.cell_offset[~lev.invalid]).max() > 0
   assert not np.array_equal(med.raw, lev.raw)  # cells crossed by a riser read differently
   assert _cfg(tmp_path, source="pipeline", cell_statistic="level").resolved_cell_statistic() == "level"
-  assert _cfg(tmp_path, source="pipeline").resolved_cell_statistic() in ("median", "level")
+  assert _cfg(tmp_path, source="pipeline").resolved_cell_statistic() == RollingMapCfg.cell_statistic
   assert _cfg(tmp_path).resolved_cell_statistic() is None  # synthetic frames have no map
   with pytest.raises(ValueError, match="cell_statistic"):
     _cfg(tmp_path, source="pipeline", cell_statistic="mean").resolved_cell_statistic()
