@@ -155,7 +155,8 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
   treads = [TreadStats(f) for f in spec.stairs()]
   floor_all, floor_routes = FloorStats(), {}
   walks = [(f"stairs{fi}/{name}", name, route, 1000 * fi)
-           for fi, flight in enumerate(spec.stairs()) for name, route in stairs_traversals(flight, speed, lateral_speed).items()]
+           for fi, flight in enumerate(spec.stairs())
+           for name, route in stairs_traversals(flight, speed, lateral_speed).items()]
   walks += [(key, None, route, 500 + 1000 * k)
             for k, (key, route) in enumerate(structure_routes(spec, speed, structure_max_length).items())]
   centers = GRID.centers_xy()

@@ -364,7 +364,8 @@ def _check_plausible(f: Feature, where: str) -> None:
         _warn(where, f"overhead flight's underside at {low:g} m, below {MIN_PLAUSIBLE_CLEARANCE:g} m "
                      "(a robot walking under it would hit it; set 'start_height')")
     if f.tread_kind == "grated" and f.bar_pitch > MAX_PLAUSIBLE_BAR_PITCH:
-      _warn(where, f"field 'bar_pitch' is {f.bar_pitch:g} m, above {MAX_PLAUSIBLE_BAR_PITCH:g} m (bar pitches are in metres)")
+      _warn(where, f"field 'bar_pitch' is {f.bar_pitch:g} m, above {MAX_PLAUSIBLE_BAR_PITCH:g} m "
+                   "(bar pitches are in metres)")
   elif isinstance(f, Slab) and f.bottom < MIN_PLAUSIBLE_CLEARANCE:
     _warn(where, f"field 'bottom' is {f.bottom:g} m, below {MIN_PLAUSIBLE_CLEARANCE:g} m (a ceiling the robot hits)")
   elif isinstance(f, DoorFrame) and f.height < MIN_PLAUSIBLE_CLEARANCE:

@@ -44,7 +44,8 @@ def _local(f, u: float, v: float) -> tuple[float, float]:
 def _see_through(f: Stairs, rng: np.random.Generator, p: dict) -> Stairs:
   u = float(rng.random())
   thickness = float(rng.uniform(0.03, 0.06))
-  width, pitch, depth = float(rng.uniform(0.004, 0.006)), float(rng.uniform(0.025, 0.035)), float(rng.uniform(0.025, 0.04))
+  width, pitch = float(rng.uniform(0.004, 0.006)), float(rng.uniform(0.025, 0.035))
+  depth = float(rng.uniform(0.025, 0.04))
   if u < p["open_treads"]:
     return dataclasses.replace(f, tread_kind="open", tread_thickness=thickness)
   if u < p["open_treads"] + p["grated_treads"]:
@@ -64,17 +65,20 @@ def add_structures(spec: TerrainSpec, rng: np.random.Generator,
   if draws["slab"] < p["slab"]:
     feats.append(Slab((float(rng.uniform(-1.0, 3.0)), float(rng.uniform(-1.5, 1.5))),
                       (float(rng.uniform(6.0, 14.0)), float(rng.uniform(6.0, 14.0))),
-                      bottom=top + float(rng.uniform(2.2, 8.0)), thickness=0.3, yaw=float(rng.uniform(-math.pi, math.pi))))
+                      bottom=top + float(rng.uniform(2.2, 8.0)), thickness=0.3,
+                      yaw=float(rng.uniform(-math.pi, math.pi))))
   if draws["door_frame"] < p["door_frame"]:
     if lead is not None:
       center, yaw = _local(lead, float(rng.uniform(-2.5, -0.8)), float(rng.uniform(-1.0, 1.0))), lead.yaw
     else:
-      center, yaw = (float(rng.uniform(-2.0, 2.0)), float(rng.uniform(-2.0, 2.0))), float(rng.uniform(-math.pi, math.pi))
+      center = (float(rng.uniform(-2.0, 2.0)), float(rng.uniform(-2.0, 2.0)))
+      yaw = float(rng.uniform(-math.pi, math.pi))
     feats.append(DoorFrame(center, width=float(rng.uniform(0.8, 1.6)), height=float(rng.uniform(2.0, 2.6)), yaw=yaw,
                            thickness=float(rng.uniform(0.06, 0.15))))
   if draws["table"] < p["table"]:
     feats.append(Table((float(rng.uniform(-2.5, 2.5)), float(rng.uniform(-2.5, 2.5))),
-                       (float(rng.uniform(0.6, 1.8)), float(rng.uniform(0.5, 0.9))), height=float(rng.uniform(0.65, 0.8)),
+                       (float(rng.uniform(0.6, 1.8)), float(rng.uniform(0.5, 0.9))),
+                       height=float(rng.uniform(0.65, 0.8)),
                        yaw=float(rng.uniform(-math.pi, math.pi))))
   if draws["handrail"] < p["handrail"] and flights:
     f = flights[int(rng.integers(len(flights)))]
@@ -87,7 +91,8 @@ def add_structures(spec: TerrainSpec, rng: np.random.Generator,
   if draws["overhead_flight"] < p["overhead_flight"]:
     n = int(rng.integers(6, 11))
     riser = float(rng.uniform(0.15, 0.18))
-    feats.append(Stairs((float(rng.uniform(-2.0, 2.0)), float(rng.uniform(-2.0, 2.0))), float(rng.uniform(-math.pi, math.pi)),
+    feats.append(Stairs((float(rng.uniform(-2.0, 2.0)), float(rng.uniform(-2.0, 2.0))),
+                        float(rng.uniform(-math.pi, math.pi)),
                         float(rng.uniform(1.0, 1.6)), (0.28,) * n + (1.0,), (riser,) * (n + 1),
                         start_height=top + float(rng.uniform(2.2, 3.5)),
                         tread_kind=str(rng.choice(TREAD_KINDS)), overhead=True))

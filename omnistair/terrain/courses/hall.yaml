@@ -14,8 +14,8 @@ features:
     size: [8.0, 14.0]
     bottom: 9.0
     thickness: 0.4
-  - type: door_frame        # crossed along +x
-    center: [-3.0, 0.0]
+  - type: door_frame        # crossed along +x, apart from the 5 m bay's roof route (y = 0)
+    center: [-3.0, -5.0]
     width: 1.0
     height: 2.1
   - type: table
