@@ -19,7 +19,7 @@ def check_machine(doc: dict, threads: int) -> None:
 
 @pytest.mark.parametrize("args,threads", [
   (["bench", "lidar", "--frames", "2"], 1),
-  (["bench", "mapping", "--frames", "2"], 1),
+  (["bench", "mapping", "--frames", "4"], 1),  # 4 real frames make the one 24,000-point frame it times
   (["bench", "soak", "--minutes", "0.11"], 1),
   (["bench", "recon", "--iters", "2", "--warmup", "1", "--no-light"], 1),
 ])
