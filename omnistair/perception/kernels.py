@@ -344,19 +344,20 @@ def _holds(lv, nlv, a, b, height, gap, spanning):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _seen_through(lv, nlv, i, j, upper, lower, gap):  # pragma: no cover - compiled
-  """Whether every one of the 8 neighbours of cell (i, j) inside the grid (at least three) holds both the
-  heights ``upper`` and ``lower`` (within ``gap``): a surface seen through everywhere around, as the floor
-  under a grating is. Beyond a solid nosing the cells above the riser hold no lower tread."""
+  """Whether at least 7 in 8 of the neighbours of cell (i, j) inside the grid (and at least three) hold both
+  the heights ``upper`` and ``lower`` (within ``gap``): a surface seen through all around, as a grating over
+  the floor is (one neighbour may have missed the bars). At a solid nosing the cells above the riser hold
+  no lower tread."""
   nx, ny = nlv.shape
-  seen = 0
+  inside = 0
+  both = 0
   for a in range(i - 1, i + 2):
     for b in range(j - 1, j + 2):
       if (a == i and b == j) or a < 0 or a >= nx or b < 0 or b >= ny:
         continue
-      if not (_holds(lv, nlv, a, b, upper, gap, False) and _holds(lv, nlv, a, b, lower, gap, False)):
-        return False
-      seen += 1
-  return seen >= 3
+      inside += 1
+      both += _holds(lv, nlv, a, b, upper, gap, False) and _holds(lv, nlv, a, b, lower, gap, False)
+  return both >= 3 and 8 * both >= 7 * inside
 
 
 @njit(cache=True, nogil=True)
@@ -365,13 +366,13 @@ def top_levels(lv, nlv, lv_all, nlv_all, x_min, y_min, res, gap):  # pragma: no 
 
   ``lv`` / ``nlv`` are every cell's levels (:func:`split_levels`) of the points 'level' uses (the supported
   ones when there are any), ``lv_all`` / ``nlv_all`` those of all its points, single returns included (a
-  grating's bar tops are often seen once). A cell reads the highest level of all its points, of at least
-  two points and more than ``gap`` above its 'level' reading (the level nearest the centre), that is a
-  surface spanning the cell: a level of ``lv`` at its height (within ``gap``) has points in all four
-  quadrants around the cell centre, or the 'level' reading is seen through it (every one of the 8
-  neighbours inside the grid, at least three, holds both heights within ``gap``). Else the cell reads what
-  'level' reads. The bar tops of a grating span the cell, or lie over the floor in every neighbour too,
-  and win over the floor seen through its gaps. A tread beyond a riser that crosses the cell never spans it
+  grating's bar tops are often seen once). A cell reads the highest level of all its points more than
+  ``gap`` above its 'level' reading (the level nearest the centre), that is a surface across the cell:
+  of at least two points with a level of ``lv`` at its height (within ``gap``) that has points in all
+  four quadrants around the cell centre, or a level the 'level' reading is seen through (7 in 8 of the
+  neighbours inside the grid, at least three, hold both heights within ``gap``). Else the cell reads what
+  'level' reads. The bar tops of a grating span the cell, or lie over the floor in nearly every neighbour
+  too, and win over the floor seen through its gaps. A tread beyond a riser that crosses the cell never spans it
   (a half-plane that misses the centre misses a whole quadrant) and is not seen through (the cells above the
   riser hold no lower tread): at a solid nosing the tread under the centre is read.
   """
@@ -393,7 +394,7 @@ def top_levels(lv, nlv, lv_all, nlv_all, x_min, y_min, res, gap):  # pragma: no 
         if top[0] <= reading + gap:
           break
         spans = _holds(lv, nlv, i, j, top[0], gap, True)
-        if top[3] >= 2 and (spans or _seen_through(lv_all, nlv_all, i, j, top[0], reading, gap)):
+        if (top[3] >= 2 and spans) or _seen_through(lv_all, nlv_all, i, j, top[0], reading, gap):
           out[i, j, 0] = top[0]
           out[i, j, 1] = top[1]
           out[i, j, 2] = top[2]

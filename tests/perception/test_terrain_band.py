@@ -105,21 +105,27 @@ BARS = (0.36, 0.052, 0.075, 3, 0b1010)  # one bar at the cell's +x edge: quadran
 NEIGHBOURS = [(a, b) for a in range(3) for b in range(3) if (a, b) != (1, 1)]
 
 
-def test_top_reads_a_grating_bar_over_the_floor_that_every_neighbour_holds_too():
+def test_top_reads_a_grating_bar_over_the_floor_that_the_neighbours_hold_too():
   supported = {c: [FLOOR] for c in [(1, 1)] + NEIGHBOURS}  # the bars seen once: single returns only
   every = {c: [FLOOR, BARS] for c in [(1, 1)] + NEIGHBOURS}
   assert top_height(supported, every) == pytest.approx(0.36)
   assert kernels.nearest_level(levels(every)[0][1, 1], 2, 0.075, 0.075) == 0  # 'level' reads the floor
-  # a single return is never the top
-  every[(1, 1)] = [FLOOR, BARS[:3] + (1, BARS[4])]
-  assert top_height(supported, every) == pytest.approx(-0.08)
-  # nor a level one neighbour lacks
-  every[(1, 1)] = [FLOOR, BARS]
+  # one neighbour may have missed the bars (7 of 8 hold both heights), two may not
   every[(0, 2)] = [FLOOR]
+  assert top_height(supported, every) == pytest.approx(0.36)
+  every[(2, 0)] = [FLOOR]
   assert top_height(supported, every) == pytest.approx(-0.08)
-  # unless it spans the cell (supported points in all four quadrants)
+  # unless the bars span the cell: a supported level at their height in all four quadrants
   supported[(1, 1)] = [FLOOR, (0.36, 0.075, 0.075, 4, ALL)]
   assert top_height(supported, every) == pytest.approx(0.36)
+  # of at least two points
+  every[(1, 1)] = [FLOOR, BARS[:3] + (1, ALL)]
+  assert top_height(supported, every) == pytest.approx(-0.08)
+  # at the grid's corner three neighbours are inside: all three must hold both heights
+  corner = {c: [FLOOR, BARS] for c in [(0, 0), (0, 1), (1, 0), (1, 1)]}
+  assert top_height({c: [FLOOR] for c in corner}, corner, 0, 0) == pytest.approx(0.36)
+  corner[(1, 1)] = [FLOOR]
+  assert top_height({c: [FLOOR] for c in corner}, corner, 0, 0) == pytest.approx(-0.08)
 
 
 def test_top_keeps_the_tread_under_the_centre_at_a_solid_nosing():
