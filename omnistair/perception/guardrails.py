@@ -58,10 +58,10 @@ class GuardrailCfg:
   support_grade: float = 1.0
   """m/m; the support check's allowance grows by this per metre from the origin (a 0.23 m riser on a
   0.25 m tread is a grade of 0.92)."""
-  measured_bound: float | None = 0.03
+  measured_bound: float | None = 0.05
   """m; the output may leave a measured cell whose returns lie at its centre by at most this (None:
-  unbounded): about the sensor's range noise (1.5-2 cm) plus margin, the tightest bound that regressed
-  no Table II metric in the sweep of docs/guardrails.md."""
+  unbounded): the sensor's range noise (1.5-2 cm) plus margin, the tightest bound that regresses no
+  Table II metric by more than 2 % with either cell statistic ('top', 'level') in docs/guardrails.md."""
   off_centre_bound: float | None = 0.25
   """m; the same for a measured cell whose returns' centroid lies more than ``centre_offset`` from its
   centre (``cell_offset``), whose height may come from a sliver of the next tread and which the network
