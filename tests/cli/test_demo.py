@@ -14,17 +14,8 @@ from rich.console import Console
 from omnistair.cli.demo import TABLE_LEGEND, summary_tables
 from omnistair.perception.recon_onnx import SHIPPED_MODEL
 from omnistair.viz import MACHINE_KEY, MODEL_KEY, MODEL_SHA256_KEY, file_sha256
+from small_course import SMALL_COURSE
 
-SMALL_COURSE = """name: two_steps
-features:
-  - type: stairs
-    origin: [1.0, 0.0]
-    yaw: 0.0
-    width: 1.2
-    treads: [0.3, 0.5]
-    risers: [0.15, 0.15]
-"""
-"""A flight of two steps: the demo walks its forward-up route (about 2.4 s simulated)."""
 
 
 def _demo(*args, timeout=600):

@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 from contract_checks import one_error_line, strict_json
+from small_course import SMALL_COURSE
 
 from omnistair.cli import map_flags
 from omnistair.cli.main import main
@@ -113,15 +114,6 @@ def test_guardrail_reports_are_summed_over_frames():
   assert g.totals == {"outliers": 7, "clamped": 8, "fallback": 3}
 
 
-SMALL_COURSE = """name: two_steps
-features:
-  - type: stairs
-    origin: [1.0, 0.0]
-    yaw: 0.0
-    width: 1.2
-    treads: [0.3, 0.5]
-    risers: [0.15, 0.15]
-"""
 
 
 @pytest.mark.slow
