@@ -22,7 +22,7 @@ def generate(out: str, frames: int = 20000, seed: int = 0, terrain_spec: str | N
     heldout_frames: frames of the held-out narrow-stairs families (default frames / 10; 0 skips).
     shard_frames: frames per shard file.
     workers: generator processes.
-    cell_statistic: rolling-map cell statistic, median | max | level (default: the runtime's default).
+    cell_statistic: rolling-map cell statistic, top | level | median | max (default: the runtime's, top).
     walk_in: warm up with a walk into each spawn pose (steady-state maps); --no-walk-in gives cold
       starts, the robot appearing on the terrain with an empty map.
     warmup: seconds simulated before the first recorded frame, with --walk-in the walk's length
