@@ -92,6 +92,9 @@ class RollingMapCfg(FrameInputCfg):
   """'top' (default), 'level', 'median' or 'max' of the supported points of a cell (see docs/perception.md)."""
   level_gap: float = 0.03
   """'level' and 'top': a jump above this between sorted heights starts a new level (m)."""
+  floating_step: float | None = 0.3
+  """'top': a surface the robot cannot reach by steps of at most this (m) with air beneath it (a table top,
+  a rail over the floor) reads the level beneath (``kernels.drop_floating``); None keeps it."""
   max_rise: float | None = 0.3
   """Terrain band: returns higher than ``max_rise + max_rise_slope * d`` above the soles (d: horizontal
   distance to the base, m) are structure overhead, not terrain, and are dropped at fusion (``dropped_overhead``);
@@ -107,6 +110,8 @@ class RollingMapCfg(FrameInputCfg):
       raise ValueError(f"cell_statistic must be one of {tuple(CELL_STATISTICS)}, got {self.cell_statistic!r}")
     if self.max_rise is not None and not (math.isfinite(self.max_rise) and self.max_rise >= 0.0):
       raise ValueError(f"max_rise must be a height >= 0 in m (or None: no terrain band), got {self.max_rise!r}")
+    if self.floating_step is not None and not (math.isfinite(self.floating_step) and self.floating_step > 0.0):
+      raise ValueError(f"floating_step must be a step > 0 in m (or None), got {self.floating_step!r}")
     for name in ("max_rise_slope", "base_height"):
       v = getattr(self, name)
       if not (math.isfinite(v) and v >= 0.0):
@@ -272,7 +277,8 @@ class RollingMap:
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,
-      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap)
+      g.x_min, g.y_min, c.max_points_per_cell, CELL_STATISTICS[c.cell_statistic], c.level_gap,
+      0.0 if c.floating_step is None else c.floating_step)
     info = {"status": "ok", "version": snap.version, "snapshot_t": snap.t, "n_points": int(snap.xyz.shape[0]),
             "confidence": conf.astype(np.float32), "cell_offset": offset}
     return LocalMap(height, invalid, float(t), info)

@@ -76,11 +76,12 @@ ALL = 15  # points in all four quadrants of the cell
 
 
 def levels(cells, nx=3, ny=3):
-  """lv [nx, ny, 4, 5], nlv [nx, ny] from {(i, j): [(height, x, y, count, quadrants), ...]} (lowest first)."""
+  """lv [nx, ny, 4, 6], nlv [nx, ny] from {(i, j): [(height, x, y, count, quadrants), ...]} (lowest first;
+  every level 1 cm thick)."""
   lv = np.zeros((nx, ny, 4, kernels.LEVEL_FIELDS))
   nlv = np.zeros((nx, ny), np.int64)
   for (i, j), rows in cells.items():
-    lv[i, j, :len(rows)] = rows
+    lv[i, j, :len(rows)] = [r + (0.01,) for r in rows]
     nlv[i, j] = len(rows)
   return lv, nlv
 
@@ -95,7 +96,7 @@ def test_split_levels_and_the_nearest_level():
   lv = np.empty((4, kernels.LEVEL_FIELDS))
   assert kernels.split_levels(h, px, py, 0.025, 0.025, 0.03, lv) == 2
   # quadrant bits (x >= 0.025) + 2 (y >= 0.025): both levels lie at y = 0.025, x 0 -> bit 2, x 0.03 -> bit 3
-  np.testing.assert_allclose(lv[:2], [[0.005, 0.0, 0.025, 2, 4], [0.305, 0.03, 0.025, 2, 8]])
+  np.testing.assert_allclose(lv[:2], [[0.005, 0.0, 0.025, 2, 4, 0.01], [0.305, 0.03, 0.025, 2, 8, 0.01]])  # span last
   assert list(h) == [0.0, 0.01, 0.3, 0.31] and list(px) == [0.0, 0.0, 0.03, 0.03]  # sorted together
   assert kernels.nearest_level(lv, 2, 0.025, 0.025) == 1  # 0.005 m from the centre against 0.025 m
 
@@ -159,3 +160,68 @@ def test_a_fused_grating_reads_its_bar_tops():
   assert top.coverage == 1.0
   assert np.abs(top.height - 0.18).max() < 0.005
   assert (np.abs(level.height - 0.18) > 0.1).mean() > 0.2  # the floor through the gaps in many cells
+
+
+def floating_grid(cells, n=5):
+  """read [n, n, 3], lv_all, nlv_all of an n x n grid of 0.05 m cells centred on the foot-frame origin: cells
+  {(i, j): (reading, [(height, count, quadrants, span), ...])}; every other cell holds the floor (0) only."""
+  lv = np.zeros((n, n, 4, kernels.LEVEL_FIELDS))
+  nlv = np.zeros((n, n), np.int64)
+  read = np.zeros((n, n, 3))
+  for i in range(n):
+    for j in range(n):
+      reading, rows = cells.get((i, j), (0.0, [(0.0, 8, ALL, 0.01)]))
+      read[i, j, 0] = reading
+      for k, (h, count, quads, span) in enumerate(rows):
+        lv[i, j, k] = (h, 0.0, 0.0, count, quads, span)
+      nlv[i, j] = len(rows)
+  return read, lv, nlv
+
+
+def drop(read, lv, nlv):
+  x0 = -2.5 * 0.05
+  return kernels.drop_floating(read, lv, nlv, x0, x0, 0.05, 0.3, 0.03, 0.05)
+
+
+def test_a_table_top_the_robot_cannot_step_onto_reads_the_floor_beneath():
+  table = (0.75, [(0.0, 4, ALL, 0.01), (0.75, 8, ALL, 0.01)])  # the floor seen under it, and its top
+  cells = {(4, j): table for j in range(5)}
+  read, lv, nlv = floating_grid(cells)
+  assert drop(read, lv, nlv) == 5 and np.all(read[4, :, 0] == 0.0)
+  # a leg under it (returns all the way up: a tall level) is no step up to it
+  cells[(3, 2)] = (0.37, [(0.37, 20, 0b0001, 0.7)])
+  read, lv, nlv = floating_grid(cells)
+  assert drop(read, lv, nlv) == 5
+  # with nothing seen beneath it, it stays: there is nothing to read instead
+  cells[(4, 0)] = (0.75, [(0.75, 8, ALL, 0.01)])
+  read, lv, nlv = floating_grid(cells)
+  assert drop(read, lv, nlv) == 4 and read[4, 0, 0] == 0.75
+
+
+def test_a_grated_flight_is_reached_tread_by_tread_even_where_a_cell_reads_the_floor_through_it():
+  # rows 3 and 4: treads at 0.18 and 0.36 over the floor seen through them; (3, 2) reads the floor but holds
+  # the bars (flat, 4 points in 2 quadrants); (4, 2) can only be reached through it
+  tread = lambda h: (h, [(0.0, 6, ALL, 0.01), (h, 6, ALL, 0.01)])
+  cells = {(3, j): tread(0.18) for j in range(5)} | {(4, j): tread(0.36) for j in range(5)}
+  cells.update({(3, j): (0.0, [(0.0, 6, ALL, 0.01)]) for j in (0, 1, 3, 4)})  # floor beside the flight
+  cells.update({(4, j): (0.0, [(0.0, 6, ALL, 0.01)]) for j in (0, 1, 3, 4)})
+  cells[(3, 2)] = (0.0, [(0.0, 6, ALL, 0.01), (0.18, 4, 0b0011, 0.01)])
+  read, lv, nlv = floating_grid(cells)
+  assert drop(read, lv, nlv) == 0 and read[4, 2, 0] == 0.36
+  # the same bars seen once in that cell (two points) do not make a surface: the tread above is cut off
+  cells[(3, 2)] = (0.0, [(0.0, 6, ALL, 0.01), (0.18, 2, 0b0011, 0.01)])
+  read, lv, nlv = floating_grid(cells)
+  assert drop(read, lv, nlv) == 1 and read[4, 2, 0] == 0.0
+
+
+def test_no_measured_cell_under_the_robot_changes_nothing():
+  read, lv, nlv = floating_grid({(4, 0): (0.75, [(0.0, 4, ALL, 0.01), (0.75, 8, ALL, 0.01)])})
+  nlv[1:4, 1:4] = 0
+  assert drop(read, lv, nlv) == 0 and read[4, 0, 0] == 0.75
+
+
+def test_floating_step_config_is_checked():
+  for bad in (0.0, -0.1, float("nan")):
+    with pytest.raises(ValueError, match="floating_step"):
+      RollingMapCfg(floating_step=bad)
+  assert RollingMapCfg(floating_step=None).floating_step is None
