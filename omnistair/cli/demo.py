@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_MAX_RISE, DEFAULT_MAX_RISE_SLOPE, MapFlags,
-                                     map_cfg_doc)
+from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_FLOATING_STEP, DEFAULT_MAX_RISE,
+                                     DEFAULT_MAX_RISE_SLOPE, MapFlags, map_cfg_doc)
 
 METRIC_UNITS = (("g_mse", "G-MSE", "cm²", 1e-4), ("e_mae", "E-MAE", "cm", 1e-2), ("f_mae", "F-MAE", "mm", 1e-3))
 """(metrics.json key, name, unit, SI size of the unit) of the summary's error columns."""
@@ -204,7 +204,7 @@ def demo_metrics(spec, seed: int, rec: dict, per_phase: dict, wall: float, machi
 def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: int = 0,
          with_baseline: bool = True, reconstruct: bool = True, recon_model: Path | None = None,
          cell_statistic: str = DEFAULT_CELL_STATISTIC, max_rise: str = DEFAULT_MAX_RISE,
-         max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE) -> int:
+         max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE, floating_step: str = DEFAULT_FLOATING_STEP) -> int:
   """Walk the G1 over a stair course with the Mid-360, odometry and the rolling map; write figures.
 
   Args:
@@ -222,6 +222,8 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
       distance to the base) are dropped as structure overhead (m; none: no band; metrics.json
       map_stats.dropped_overhead).
     max_rise_slope: terrain band: its rise per metre of horizontal distance from the base.
+    floating_step: 'top' statistic: a surface the robot cannot reach by steps of at most this (m) with air
+      beneath it (a table top, a rail) reads the level beneath (none: kept; docs/perception.md).
   """
   from rich.console import Console
 
@@ -233,7 +235,7 @@ def main(out: Path = Path("demo_out"), terrain_spec: Path | None = None, seed: i
 
   if recon_model is not None and not reconstruct:
     raise UsageError(f"--recon-model {recon_model} with --no-reconstruct: the model would not run")
-  map_flags = MapFlags.parse(cell_statistic, max_rise, max_rise_slope)
+  map_flags = MapFlags.parse(cell_statistic, max_rise, max_rise_slope, floating_step)
   console = Console()
   if not console.is_terminal:
     console = Console(width=150)  # keep the table whole in logs and pipes

@@ -9,8 +9,8 @@ from typing import Literal
 import numpy as np
 
 from omnistair.cli.flags import JsonFlag
-from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_MAX_RISE, DEFAULT_MAX_RISE_SLOPE, MapFlags,
-                                     map_cfg_doc)
+from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_FLOATING_STEP, DEFAULT_MAX_RISE,
+                                     DEFAULT_MAX_RISE_SLOPE, MapFlags, map_cfg_doc)
 from omnistair.cli.output import print_json
 from omnistair.errors import InputWarning, UsageError
 from omnistair.io.storage import BagError
@@ -72,7 +72,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
          sensor_xyz: tuple[float, float, float] | None = None, sensor_rpy: tuple[float, float, float] | None = None,
          cloud_time_offset: float = 0.0, nominal_base_height: float = 0.78,
          cell_statistic: str = DEFAULT_CELL_STATISTIC, max_rise: str = DEFAULT_MAX_RISE,
-         max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE, reconstruct: bool = True,
+         max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE, floating_step: str = DEFAULT_FLOATING_STEP,
+         reconstruct: bool = True,
          recon_model: Path | None = None, json_out: JsonFlag = False) -> int:
   """Replay a bag through the rolling map (and EGAU): timings, coverage, counts of what was dropped, saved maps.
 
@@ -98,6 +99,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     max_rise: terrain band: returns higher than max_rise + max_rise_slope * d above the soles (d: horizontal
       distance to the base) are dropped as structure overhead (m; none: no band; JSON map.dropped_overhead).
     max_rise_slope: terrain band: its rise per metre of horizontal distance from the base.
+    floating_step: 'top' statistic: a surface the robot cannot reach by steps of at most this (m) with air
+      beneath it (a table top, a rail) reads the level beneath (none: kept; docs/perception.md).
     reconstruct: run the shipped EGAU ONNX model on every map.
     recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
       holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
@@ -114,7 +117,8 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     raise UsageError(f"--nominal-base-height must be a positive height in m, got {nominal_base_height}")
   if not math.isfinite(cloud_time_offset):
     raise UsageError(f"--cloud-time-offset must be a finite number of seconds, got {cloud_time_offset}")
-  map_flags = MapFlags.parse(cell_statistic, max_rise, max_rise_slope)  # bad flags fail before the bag is read
+  # bad flags fail before the bag is read
+  map_flags = MapFlags.parse(cell_statistic, max_rise, max_rise_slope, floating_step)
   ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
   bag_stats: dict = {}
   events = read_bag(bag, cloud_topic, odom_topic, bag_stats)  # a missing or unreadable bag fails here

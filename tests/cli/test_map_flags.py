@@ -46,6 +46,8 @@ def test_flag_defaults_are_the_rolling_maps():
   assert map_flags.DEFAULT_CELL_STATISTIC == cfg.cell_statistic
   assert map_flags.parse_max_rise(map_flags.DEFAULT_MAX_RISE) == cfg.max_rise
   assert map_flags.DEFAULT_MAX_RISE_SLOPE == cfg.max_rise_slope
+  assert map_flags.MapFlags.parse("top", "0.3", 0.9).floating_step == cfg.floating_step
+  assert map_flags.MapFlags.floating_step == cfg.floating_step
   from omnistair.perception.rolling_map import CELL_STATISTICS
 
   assert set(map_flags.CELL_STATISTIC_CHOICES) == set(CELL_STATISTICS)
@@ -58,6 +60,9 @@ def test_parsed_flags_set_the_map_config():
   assert (cfg.cell_statistic, cfg.max_rise, cfg.max_rise_slope, cfg.base_height, cfg.merge_dz) == \
     ("median", None, 0.5, 0.7, 0.05)
   assert map_flags.MapFlags.parse("top", "0.25", 0.0).max_rise == 0.25
+  g = map_flags.MapFlags.parse("top", "0.3", 0.9, "none")
+  assert g.floating_step is None and g.apply(RollingMapCfg()).floating_step is None
+  assert map_flags.MapFlags.parse("top", "0.3", 0.9, "0.2").apply(RollingMapCfg()).floating_step == 0.2
 
 
 @pytest.mark.parametrize("flags, named", [
@@ -67,6 +72,8 @@ def test_parsed_flags_set_the_map_config():
   (("--max-rise", "inf"), "--max-rise"),
   (("--max-rise-slope", "-1"), "--max-rise-slope"),
   (("--max-rise-slope", "nan"), "--max-rise-slope"),
+  (("--floating-step", "0"), "--floating-step"),
+  (("--floating-step", "step"), "--floating-step"),
 ])
 @pytest.mark.parametrize("command", ["replay", "demo"])
 def test_a_bad_value_is_one_line_and_exit_2(tmp_path, capsys, command, flags, named):
@@ -85,16 +92,16 @@ def test_replay_json_echoes_the_statistic_and_band_and_counts_the_overhead(tmp_p
   rc, out, err = _replay(bag, capsys)
   assert rc == 0, err
   doc = strict_json(out)
-  assert doc["cell_statistic"] == "top"
+  assert doc["cell_statistic"] == "top" and doc["floating_step"] == 0.3
   assert doc["terrain_band"] == {"max_rise": 0.3, "max_rise_slope": 0.9, "base_height": 0.78}
   assert doc["clouds_fused"] == 8
   assert doc["map"]["dropped_overhead"] == 8 * 300  # every ceiling return, no floor return
   assert doc["guardrails"] == {}  # no reconstruction: nothing to sum
   rc, out, err = _replay(bag, capsys, "--cell-statistic", "max", "--max-rise", "none", "--max-rise-slope", "0.5",
-                         "--nominal-base-height", "0.7")
+                         "--nominal-base-height", "0.7", "--floating-step", "none")
   assert rc == 0, err
   doc = strict_json(out)
-  assert doc["cell_statistic"] == "max"
+  assert doc["cell_statistic"] == "max" and doc["floating_step"] is None
   assert doc["terrain_band"] == {"max_rise": None, "max_rise_slope": 0.5, "base_height": 0.7}
   assert doc["map"]["dropped_overhead"] == 0
   rc, out, err = _replay(bag, capsys, "--max-rise", "1.8", "--max-rise-slope", "0", "--nominal-base-height", "0.5")
