@@ -508,10 +508,11 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
               mode, level_gap, floating_step):  # pragma: no cover
   """2.5D rasterization of snapshot points into the foot-frame grid.
 
-  Cell statistic (``mode``): the median, the highest, the nearest level (:func:`level_statistic`) or the
-  highest level spanning the cell (:func:`top_levels`) of the cell's
-  *supported* points (slots merged from >= 2 returns); a cell with single returns only takes the same
-  statistic of those, so one stray return never sets a cell that has support. Beyond ``max_per_cell``
+  Cell statistic (``mode``): the median, the highest or the nearest level (:func:`level_statistic`) of the
+  cell's *supported* points (slots merged from >= 2 returns), or 'top', the highest level across the cell
+  (:func:`top_levels`, single returns included for the levels above that one), with floating surfaces
+  read through (:func:`drop_floating`, when ``floating_step`` > 0); a cell with single returns only takes
+  the same statistic of those, so one stray return never sets a cell that has support. Beyond ``max_per_cell``
   points a cell keeps the first ones (the running maximum for 'max'). Returns (height, invalid,
   confidence, offset): ``offset`` [nx, ny, 2] is the xy centroid of the points the statistic chose (for
   'level' and 'top' the chosen level), relative to the cell centre in cells (in [-0.5, 0.5]), 0 in invalid
