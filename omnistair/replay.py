@@ -166,19 +166,16 @@ def clean_pose(pos, quat) -> tuple[np.ndarray, np.ndarray] | None:
   return (p, q / n) if n > 1e-6 else None
 
 
-def deskew(points: np.ndarray, times: np.ndarray, poses: list | OdometryBuffer, p_bs: np.ndarray, r_bs: np.ndarray,
-           bins: int = 10) -> np.ndarray:
+def deskew(points: np.ndarray, times: np.ndarray, trajectory: tuple[np.ndarray, np.ndarray, np.ndarray],
+           p_bs: np.ndarray, r_bs: np.ndarray, bins: int = 10) -> np.ndarray:
   """Sensor-frame points [N, 3] measured at ``times`` [N] (s) in the odometry frame, each with the base pose
   interpolated (:func:`~omnistair.deploy.odometry.poses_at`) at its time bin (``bins`` equal bins over the
-  cloud's time span), float64 [N, 3]. ``poses``: an OdometryBuffer or a list of (t, pos [3], quat [4])."""
+  cloud's time span), float64 [N, 3]. ``trajectory``: the base's (t [M], pos [M, 3], quat [M, 4]), as
+  :meth:`OdometryBuffer.samples` gives it."""
   t0, t1 = float(times.min()), float(times.max())
   centers = t0 + (np.arange(bins) + 0.5) * (t1 - t0) / bins if t1 > t0 else np.full(1, t0)
   b = np.clip(((times - t0) / max(t1 - t0, 1e-12) * len(centers)).astype(np.int64), 0, len(centers) - 1)
-  if isinstance(poses, OdometryBuffer):
-    pos, quat = poses_at(*poses.samples(), centers)
-  else:
-    pos, quat = poses_at(np.array([p[0] for p in poses]), np.array([p[1] for p in poses]),
-                         np.array([p[2] for p in poses]), centers)
+  pos, quat = poses_at(*trajectory, centers)
   r_wb = quat_to_mat(quat)  # [K, 3, 3]
   rot = r_wb @ r_bs  # sensor axes in the odometry frame per bin
   origin = pos + r_wb @ p_bs  # [K, 3]
@@ -227,7 +224,7 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
     if cfg.cloud_frame == "odom":
       pts = cloud.points
     elif _deskews(cloud):
-      pts = deskew(cloud.points, cloud.t + cloud.point_dt, odometry, p_bs, r_bs, cfg.deskew_bins)
+      pts = deskew(cloud.points, cloud.t + cloud.point_dt, odometry.samples(), p_bs, r_bs, cfg.deskew_bins)
       stats.deskewed += 1
     else:
       pts = sensor_to_odom(cloud.points, s_pos, s_mat)

@@ -65,8 +65,9 @@ def decode(points: int = 20_000, repeats: int = 200, generic_repeats: int = 5, s
 
   p_bs, r_bs = np.array([0.0, 0.0, 0.47]), np.diag([1.0, -1.0, -1.0])  # a mount like the G1's (upside down)
   q = np.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])
-  poses = [(1.7e9 - 0.05 + 0.01 * k, np.array([0.01 * k, 0.0, 0.78]), q) for k in range(20)]
+  k = np.arange(20)
+  trajectory = (1.7e9 - 0.05 + 0.01 * k, np.column_stack([0.01 * k, 0.0 * k, np.full(20, 0.78)]), np.tile(q, (20, 1)))
   times = 1.7e9 + got.point_dt
-  result |= _summary(_times_ms(lambda: deskew(got.points, times, poses, p_bs, r_bs), repeats), "deskew")
+  result |= _summary(_times_ms(lambda: deskew(got.points, times, trajectory, p_bs, r_bs), repeats), "deskew")
   print_result(result, json_out, "bench decode (one cloud message -> points, one thread)", threads=1)
   return 0

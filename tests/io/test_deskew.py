@@ -53,23 +53,26 @@ def test_deskewed_points_put_the_step_edge_where_it_is():
 def test_poses_are_interpolated_between_samples_and_held_at_the_ends():
   q90 = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
   poses = [(0.0, np.zeros(3), np.array([1.0, 0, 0, 0])), (1.0, np.array([2.0, 0, 0]), q90)]
-  pos, quat = poses_at(*(np.array([p[i] for p in poses]) for i in range(3)), np.array([-1.0, 0.5, 2.0, 0.25]))
+  trajectory = tuple(np.array([p[i] for p in poses]) for i in range(3))
+  pos, quat = poses_at(*trajectory, np.array([-1.0, 0.5, 2.0, 0.25]))
   np.testing.assert_allclose(pos, [[0, 0, 0], [1, 0, 0], [2, 0, 0], [0.5, 0, 0]])
   np.testing.assert_allclose(quat[1], [np.cos(np.pi / 8), 0, 0, np.sin(np.pi / 8)], atol=1e-12)  # 45 degrees
   np.testing.assert_allclose(quat[3], [np.cos(np.pi / 16), 0, 0, np.sin(np.pi / 16)], atol=1e-12)  # slerp: 22.5
   np.testing.assert_allclose(quat[[0, 2]], [[1, 0, 0, 0], q90], atol=1e-12)
-  pts = deskew(np.array([[1.0, 0, 0], [1.0, 0, 0]]), np.array([0.0, 1.0]), poses, np.zeros(3), np.eye(3), bins=1)
+  pts = deskew(np.array([[1.0, 0, 0], [1.0, 0, 0]]), np.array([0.0, 1.0]), trajectory, np.zeros(3), np.eye(3), bins=1)
   np.testing.assert_allclose(pts, [[1.0 + 0.5 ** 0.5, 0.5 ** 0.5, 0]] * 2, atol=1e-12)  # one bin: the pose at 0.5 s
-  pts = deskew(np.array([[1.0, 0, 0], [1.0, 0, 0]]), np.array([0.0, 1.0]), poses, np.zeros(3), np.eye(3), bins=2)
+  pts = deskew(np.array([[1.0, 0, 0], [1.0, 0, 0]]), np.array([0.0, 1.0]), trajectory, np.zeros(3), np.eye(3), bins=2)
   np.testing.assert_allclose(pts[0], [0.5 + np.cos(np.pi / 8), np.sin(np.pi / 8), 0], atol=1e-12)  # bin at 0.25 s
 
 
 def test_points_in_time_order_and_shuffled_deskew_alike():
   rng = np.random.default_rng(2)
   q = np.array([np.cos(0.2), 0.1, 0.0, np.sin(0.2)])
-  poses = [(0.01 * k, np.array([0.02 * k, -0.01 * k, 0.78]), q / np.linalg.norm(q)) for k in range(20)]
+  k = np.arange(20)
+  q = q / np.linalg.norm(q)
+  trajectory = (0.01 * k, np.column_stack([0.02 * k, -0.01 * k, np.full(20, 0.78)]), np.tile(q, (20, 1)))
   p_bs, r_bs = extrinsic()
   pts, t = rng.normal(size=(5000, 3)), np.sort(rng.uniform(0.05, 0.15, 5000))
-  ordered = deskew(pts, t, poses, p_bs, r_bs)
+  ordered = deskew(pts, t, trajectory, p_bs, r_bs)
   perm = rng.permutation(5000)
-  np.testing.assert_allclose(deskew(pts[perm], t[perm], poses, p_bs, r_bs), ordered[perm], atol=1e-12)
+  np.testing.assert_allclose(deskew(pts[perm], t[perm], trajectory, p_bs, r_bs), ordered[perm], atol=1e-12)
