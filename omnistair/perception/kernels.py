@@ -397,8 +397,8 @@ def top_levels(lv, nlv, lv_all, nlv_all, x_min, y_min, res, gap):  # pragma: no 
         top = lv_all[i, j, k]
         if top[0] <= reading + gap:
           break
-        spans = _holds(lv, nlv, i, j, top[0], gap, True)
-        if (top[3] >= 2 and spans) or _seen_through(lv_all, nlv_all, i, j, top[0], reading, gap):
+        spans = top[3] >= 2 and _holds(lv, nlv, i, j, top[0], gap, True)
+        if spans or _seen_through(lv_all, nlv_all, i, j, top[0], reading, gap):
           out[i, j, 0] = top[0]
           out[i, j, 1] = top[1]
           out[i, j, 2] = top[2]
