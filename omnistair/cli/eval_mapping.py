@@ -147,7 +147,7 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
 
     runner = ReconRunner(num_threads=1)
   doc = {"terrain": spec.name, "seed": seed, "cell_statistic": map_cfg.cell_statistic,
-         "max_rise": getattr(map_cfg, "max_rise", None), "noiseless": noiseless,
+         "max_rise": map_cfg.max_rise, "noiseless": noiseless,
          "speed": speed, "lateral_speed": lateral_speed, "egau_model": runner.path.name if runner else None,
          "routes": {}, "per_direction": {}}
   lidar_cfg, odom_cfg = noiseless_sensing() if noiseless else (None, None)
