@@ -12,6 +12,7 @@ import numpy as np
 
 from omnistair.cli.flags import JsonFlag
 from omnistair.cli.output import print_json
+from omnistair.deploy.report import percentiles
 from omnistair.errors import UsageError
 from omnistair.machine import machine_info, machine_label
 
@@ -49,12 +50,6 @@ def record_frames(n_frames: int, seed: int = 0, segment_names: tuple[str, ...] |
   return out
 
 
-def _stats(ms: list[float], prefix: str) -> dict[str, float]:
-  a = np.asarray(ms, float)
-  return {f"{prefix}_median": float(np.median(a)), f"{prefix}_p99": float(np.percentile(a, 99)),
-          f"{prefix}_max": float(a.max())}
-
-
 def _time_map(make_map, frames: list[RecordedFrame], extract_with_base: bool) -> dict[str, float]:
   m = make_map()
   # warm-up: compile numba kernels outside the measurement
@@ -72,7 +67,8 @@ def _time_map(make_map, frames: list[RecordedFrame], extract_with_base: bool) ->
       t0 = time.perf_counter()
       m.extract(fr, tk, b) if extract_with_base else m.extract(fr, tk)
       ext_ms.append((time.perf_counter() - t0) * 1e3)
-  out = {**_stats(fuse_ms, "fusion_ms"), **_stats(ext_ms, "extract_ms")}
+  out = {**percentiles(fuse_ms, ("median", "p99", "max"), prefix="fusion_ms_"),
+         **percentiles(ext_ms, ("median", "p99", "max"), prefix="extract_ms_")}
   out["points_per_s"] = npts / (sum(fuse_ms) / 1e3)
   out["points_per_frame"] = npts / len(frames)
   out["memory_mb"] = m.memory_bytes() / 2**20

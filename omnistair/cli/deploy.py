@@ -83,7 +83,8 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
   terrain = _terrain(terrain_spec)
   from omnistair.deploy.commands import CommandSegment
   from omnistair import strict_json
-  from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim, write_timeline
+  from omnistair.deploy.report import write_sim_timeline
+  from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim
 
   cfg = ClosedLoopCfg(seconds=seconds, maps=maps, recon_model=None if recon_model is None else str(recon_model),
                       start_xy=(start_x, start_y), start_yaw=start_yaw, walk_at=walk_at,
@@ -93,7 +94,7 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
   res = s.summary(run)
   if out is not None:
     out.mkdir(parents=True, exist_ok=True)
-    write_timeline(run, out / "timeline.csv")
+    write_sim_timeline(out / "timeline.csv", run.ticks, run.base_pose)
     (out / "summary.json").write_text(strict_json.dumps(res, indent=2))
   if json_out:
     print_json(res)

@@ -222,33 +222,16 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   res["machine"] = machine_info(threads=1)
   if out is not None:
     from omnistair import strict_json
+    from omnistair.deploy.report import write_wire_timeline
 
     out.mkdir(parents=True, exist_ok=True)
-    write_timeline(loop.timeline(), out / "timeline.csv")
+    write_wire_timeline(out / "timeline.csv", loop.timeline())
     (out / "summary.json").write_text(strict_json.dumps(res, indent=2))
   if json_out:
     print_json(res)
   else:
     _print_run(res)
   return 130 if res.get("error") == "interrupted" else 0
-
-
-TIMELINE_COLUMNS = ("t", "mode", "cmd_vx", "cmd_vy", "cmd_wz", "state_age", "odom_age", "map_age", "tick_ms", "late_ms")
-
-
-def write_timeline(records: list[dict], path: Path) -> None:
-  """One CSV row per tick of ``deploy run``."""
-  import csv
-
-  def f(v, fmt):
-    return "" if v is None else format(v, fmt)
-
-  with open(path, "w", newline="") as fh:
-    w = csv.writer(fh)
-    w.writerow(TIMELINE_COLUMNS)
-    for r in records:
-      w.writerow([f(r["t"], ".4f"), r["mode"], *(f(v, ".3f") for v in r["cmd"]), f(r["state_age"], ".4f"),
-                  f(r["odom_age"], ".4f"), f(r["map_age"], ".3f"), f(r["tick_ms"], ".3f"), f(r["late_ms"], ".3f")])
 
 
 def _print_run(res: dict) -> None:

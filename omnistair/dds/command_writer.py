@@ -24,15 +24,12 @@ from omnistair.dds.background import BackgroundLoop
 from omnistair.dds.transport import write_raw
 from omnistair.dds.unitree_hg import LOWCMD, NUM_MOTORS, lowcmd_image
 from omnistair.deploy.messages import JointCommand
+from omnistair.deploy.report import percentiles
 
 
 def period_stats(periods_s: np.ndarray) -> dict:
-  """p50 / p99 / max (ms) of write periods (s)."""
-  if periods_s.size == 0:
-    return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None, "mean_ms": None}
-  ms = periods_s * 1e3
-  return {"n": int(ms.size), "p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
-          "max_ms": float(ms.max()), "mean_ms": float(ms.mean())}
+  """n, p50 / p99 / max / mean (ms) of write periods (s)."""
+  return percentiles(periods_s, ("n", "p50", "p99", "max", "mean"), scale=1e3, suffix="_ms")
 
 
 class CommandWriter(BackgroundLoop):

@@ -46,6 +46,7 @@ from omnistair.deploy.messages import Cloud, JointCommand, OdometrySample, Robot
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception
 from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.report import perception_json, percentiles, transitions_json
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
 from omnistair.errors import UserError
 
@@ -90,14 +91,6 @@ class OnboardCfg:
   supervisor: SupervisorCfg = field(default_factory=SupervisorCfg)
   switch_interval_s: float = 0.0005
   """Python's thread switch interval while running (the 500 Hz writer must get the GIL in time)."""
-
-
-def _stats(values) -> dict:
-  a = np.asarray(values, np.float64)
-  if a.size == 0:
-    return {"n": 0, "mean": None, "p50": None, "p99": None, "max": None}
-  return {"n": int(a.size), "mean": float(a.mean()), "p50": float(np.percentile(a, 50)),
-          "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
 def robot_joint_order(policy_joints: tuple[str, ...], source: str = "policy") -> tuple[tuple[str, ...], np.ndarray]:
@@ -440,19 +433,18 @@ class OnboardLoop:
       "control_dt": self.policy.spec.control_dt,
       "first_state_s": None if self.first_state_t is None else self.first_state_t - t0,
       "modes_reached": list(self.modes_reached), "final_mode": sup.mode,
-      "transitions": [{"t": tr.t - t0, "from": tr.src, "to": tr.dst, "cause": tr.cause} for tr in sup.transitions],
+      "transitions": transitions_json(sup.transitions, t0),
       "faults": dict(sup.faults), "state_loss_to_damping": self.state_loss,
-      "stage_ms": {"extraction": _stats([r["extract_ms"] for r in recs if r["map_age"] is not None or r["extract_ms"]]),
-                   "egau": _stats([r["egau_ms"] for r in recs if r["egau_ms"]]),
-                   "policy": _stats([r["policy_ms"] for r in walking]),
-                   "tick": _stats([r["tick_ms"] for r in recs])},
-      "deadline_misses": int(ctl.stats["deadline_misses"]), "late_ms": _stats([r["late_ms"] for r in recs]),
-      "cloud_to_tick_ms": _stats(self.cloud_latency_ms),
+      "stage_ms": {"extraction": percentiles([r["extract_ms"] for r in recs
+                                              if r["map_age"] is not None or r["extract_ms"]]),
+                   "egau": percentiles([r["egau_ms"] for r in recs if r["egau_ms"]]),
+                   "policy": percentiles([r["policy_ms"] for r in walking]),
+                   "tick": percentiles([r["tick_ms"] for r in recs])},
+      "deadline_misses": int(ctl.stats["deadline_misses"]), "late_ms": percentiles([r["late_ms"] for r in recs]),
+      "cloud_to_tick_ms": percentiles(self.cloud_latency_ms),
       "command_writer": None if self.writer is None else self.writer.stats(),
       "received": None if self.inbox is None else dict(self.inbox.stats),
-      "perception": {**self.perception.stats, **{k: v for k, v in self.perception.map.stats.items()
-                                                 if k in ("fused_frames", "points_fused", "extractions", "resets")},
-                     **{"fusion_" + k: v for k, v in getattr(self, "fusion_stats", {}).items()}},
+      "perception": perception_json(self.perception, getattr(self, "fusion_stats", None)),
       "odometry_buffer": dict(self.odometry.stats), "controller": dict(ctl.stats),
       "other_lowcmd_publishers": self.other_commanders, "error": getattr(self, "error", None),
     }

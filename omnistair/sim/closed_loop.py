@@ -39,6 +39,7 @@ from omnistair.deploy.messages import Cloud, OdometrySample
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception, PolicyMap
 from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.report import perception_json, percentiles, transitions_json
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
 from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_from_quat, yaw_to_quat
 from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner
@@ -91,14 +92,6 @@ class GroundTruthMaps:
     true = FootFrame.from_base(pos, quat, support_z=float(self.robot.sole_positions()[:, 2].min()))
     h = ground_truth_map(self.terrain, true)
     return PolicyMap(h, 0.0, None, None, (time.perf_counter() - t0) * 1e3)
-
-
-def _stats(ms: list[float]) -> dict:
-  if not ms:
-    return {"n": 0, "mean": None, "p50": None, "p99": None, "max": None}
-  a = np.asarray(ms)
-  return {"n": int(a.size), "mean": float(a.mean()), "p50": float(np.percentile(a, 50)),
-          "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
 @dataclass
@@ -244,37 +237,20 @@ class ClosedLoopSim:
       "ticks": len(ticks), "policy_ticks": len(walking), "simulated_s": len(ticks) * self.policy.spec.control_dt,
       "wall_s": run.wall_s, "falls": int(run.fell_at is not None), "fell_at": run.fell_at,
       "fall_cause": run.fall_cause,
-      "transitions": [{"t": tr.t, "from": tr.src, "to": tr.dst, "cause": tr.cause} for tr in sup.transitions],
+      "transitions": transitions_json(sup.transitions),
       "faults": dict(sup.faults), "final_mode": sup.mode,
-      "stage_ms": {"extraction": _stats([r.extract_ms for r in ticks if r.policy_map is not None]),
-                   "egau": _stats([r.recon_ms for r in ticks if r.policy_map is not None and self.cfg.maps == "egau"]),
-                   "policy": _stats([r.policy_ms for r in walking]),
-                   "tick": _stats([r.total_ms for r in ticks])},
+      "stage_ms": {"extraction": percentiles([r.extract_ms for r in ticks if r.policy_map is not None]),
+                   "egau": percentiles([r.recon_ms for r in ticks
+                                        if r.policy_map is not None and self.cfg.maps == "egau"]),
+                   "policy": percentiles([r.policy_ms for r in walking]),
+                   "tick": percentiles([r.total_ms for r in ticks])},
       "deadline_misses": int(sum(r.deadline_miss for r in ticks)),
       "distance_m": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0,
       "displacement_m": float(np.linalg.norm(xy[-1] - xy[0])) if len(xy) > 1 else 0.0,
       "controller": dict(self.controller.stats),
     }
     if isinstance(self.maps, OnboardPerception):
-      res["perception"] = {**self.maps.stats, **{k: v for k, v in self.maps.map.stats.items()
-                                                 if k in ("fused_frames", "points_fused", "extractions", "resets")}}
+      res["perception"] = perception_json(self.maps)
       res["recon_model"] = None if self.maps.recon is None else str(self.maps.recon.path)
     return res
 
-
-TIMELINE_COLUMNS = ("t", "mode", "x", "y", "z", "yaw", "cmd_vx", "cmd_vy", "cmd_wz", "map_age", "extract_ms", "egau_ms",
-                    "policy_ms", "tick_ms", "deadline_miss")
-
-
-def write_timeline(run: ClosedLoopRun, path: Path) -> None:
-  """One CSV row per tick: time, mode, true base pose, velocity command, map age, stage times (ms)."""
-  import csv
-
-  with open(path, "w", newline="") as f:
-    w = csv.writer(f)
-    w.writerow(TIMELINE_COLUMNS)
-    for r, p in zip(run.ticks, run.base_pose):
-      age = r.policy_map.age if r.policy_map is not None else None
-      w.writerow([f"{r.t:.3f}", r.mode, *(f"{v:.4f}" for v in p), *(f"{v:.3f}" for v in r.velocity_command),
-                  "" if age is None else f"{age:.3f}", f"{r.extract_ms:.3f}", f"{r.recon_ms:.3f}", f"{r.policy_ms:.3f}",
-                  f"{r.total_ms:.3f}", int(r.deadline_miss)])

@@ -46,6 +46,7 @@ from omnistair.dds.unitree_hg import (G1_JOINTS, LOWSTATE, TOPIC_LOWCMD, TOPIC_L
                                       decode_lowcmd, lowstate_image)
 from omnistair.deploy.messages import JointCommand
 from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.report import percentiles
 from omnistair.perception.frames import yaw_to_quat
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
 from omnistair.terrain.heights import height_at
@@ -432,7 +433,6 @@ class Bridge:
 
   def summary(self) -> dict:
     z = np.asarray(self.base_z)
-    gaps = np.asarray(self.lowcmd_gaps_ms)
     pos, _ = self.robot.base_pose()
     return {
       "terrain": self.terrain.name, "physics_dt": float(self.model.opt.timestep), "simulated_s": self.t,
@@ -442,8 +442,7 @@ class Bridge:
       "mode_machine": self.cfg.mode_machine, **self.stats,
       "lidar": getattr(self, "lidar_stats", None), "max_lag_ms": self.max_lag_ms,
       "first_command_s": self.first_cmd_t, "gantry_released_s": self.gantry_released_at,
-      "lowcmd_gap_ms": None if gaps.size == 0 else {"p50": float(np.percentile(gaps, 50)),
-                                                   "p99": float(np.percentile(gaps, 99)), "max": float(gaps.max())},
+      "lowcmd_gap_ms": None if not self.lowcmd_gaps_ms else percentiles(self.lowcmd_gaps_ms, ("p50", "p99", "max")),
       "base_height": {"nominal": self.nominal_base_z, "final": float(pos[2]),
                       "min": None if z.size == 0 else float(z.min()), "max": None if z.size == 0 else float(z.max())},
       "base_xy": [float(pos[0]), float(pos[1])], "fell_at": self.fell_at, "error": self.last_error,

@@ -30,10 +30,11 @@ from omnistair.deploy.messages import Cloud, OdometrySample, RobotState
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception
 from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.report import percentiles
 from omnistair.deploy.supervisor import DAMPING, HOLD, WALKING, SupervisorCfg
 from omnistair.perception.frames import quat_to_mat, rpy_to_quat
 from omnistair.perception.recon_onnx import ReconRunner
-from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim, _stats
+from omnistair.sim.closed_loop import ClosedLoopCfg, ClosedLoopSim
 from omnistair.sim.footsteps import FootstepCounter
 from omnistair.terrain.curriculum import CurriculumTerrainCfg, make_stairs
 from omnistair.terrain.spec import TerrainSpec
@@ -211,10 +212,11 @@ def bench_ticks(policy: str | Path, terrain: TerrainSpec, recon_model: str, seco
 
   return {
     "recon_model": recon_model, "simulated_s": n * dt, "ticks": len(ticks), "policy_ticks": len(walking),
-    "tick_ms": _stats([r.total_ms for r in walking]),
-    "stage_ms": {"extraction": _stats([r.extract_ms for r in walking]), "egau": _stats([r.recon_ms for r in walking]),
-                 "policy": _stats([r.policy_ms for r in walking])},
-    "fusion_ms": _stats(fuse_ms),
+    "tick_ms": percentiles([r.total_ms for r in walking]),
+    "stage_ms": {"extraction": percentiles([r.extract_ms for r in walking]),
+                 "egau": percentiles([r.recon_ms for r in walking]),
+                 "policy": percentiles([r.policy_ms for r in walking])},
+    "fusion_ms": percentiles(fuse_ms),
     "deadline_misses": int(sum(r.deadline_miss for r in walking)),
     "first_minute_p99": p99(0), "last_minute_p99": p99(int(mins[-1])) if len(mins) else None,
     "map_bytes_at_10s": mem0, "map_bytes_at_end": perception.map.memory_bytes(),
