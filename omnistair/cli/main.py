@@ -88,7 +88,8 @@ def run(name: str, rest: list[str], debug: bool = False) -> int:
   """Run command ``name`` with flags ``rest`` under the CLI contract; returns the exit code.
 
   A :class:`omnistair.errors.UserError` (or an OSError naming a file) anywhere in the command prints
-  ``omnistair <name>: error: <message>`` on stderr and gives 2; tyro's parse errors give 2; any
+  ``omnistair <name>: error: <message>`` on stderr and gives 2, and so does tyro's rejection of the
+  flags (omnistair.cli.parse_errors: "--seconds: 'abc' is not a float"); any
   other exception is an internal failure: its traceback, one line, and 1. ``debug`` prints the
   traceback of user errors too. An :class:`omnistair.errors.InputWarning` prints
   ``omnistair <name>: warning: <message>``.
@@ -96,6 +97,7 @@ def run(name: str, rest: list[str], debug: bool = False) -> int:
   import tyro
 
   from omnistair.cli.helptext import for_tyro, print_help
+  from omnistair.cli.parse_errors import one_line_parse_errors
   from omnistair.errors import InputWarning, UserError
 
   prog = f"omnistair {name}"
@@ -115,8 +117,9 @@ def run(name: str, rest: list[str], debug: bool = False) -> int:
       fn = getattr(importlib.import_module(module), func)
       if "-h" in rest or "--help" in rest:
         return print_help(fn, prog, rest)
-      result = tyro.cli(for_tyro(fn), args=rest, prog=prog)
-    except SystemExit as e:  # tyro: 2 on a parse error, 0 after --help
+      with one_line_parse_errors(fn, prog):  # tyro's box of a bad command line -> a UsageError
+        result = tyro.cli(for_tyro(fn), args=rest, prog=prog)
+    except SystemExit as e:  # 0 after --help, or a command's sys.exit
       if e.code is None or isinstance(e.code, int):
         return e.code or 0
       print(f"{prog}: error: {e.code}", file=sys.stderr)
