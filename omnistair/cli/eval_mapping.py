@@ -7,7 +7,7 @@ from typing import Literal
 
 import numpy as np
 
-from omnistair.cli.flags import JsonFlag
+from omnistair.cli.flags import JsonFlag, terrain_or_demo
 from omnistair.cli.output import print_json
 from omnistair.errors import InputFileError
 
@@ -220,14 +220,11 @@ def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: str | 
   """
   from omnistair.errors import UsageError
   from omnistair.perception.rolling_map import RollingMapCfg
-  from omnistair.sim.courses import demo_course
-  from omnistair.terrain.spec import load_terrain
-
   try:
     RollingMapCfg(cell_statistic=cell_statistic or RollingMapCfg.cell_statistic)
   except ValueError as e:
     raise UsageError(f"--cell-statistic: {e}") from e
-  spec = demo_course() if terrain_spec is None else load_terrain(terrain_spec)
+  spec = terrain_or_demo(terrain_spec)
   if not spec.stairs() and not spec.structures():
     raise InputFileError(f"{terrain_spec}: the terrain {spec.name!r} has no stairs feature or structure to walk")
   doc = evaluate_mapping(spec, seed, cell_statistic=cell_statistic, noiseless=noiseless, egau=egau)

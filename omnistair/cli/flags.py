@@ -1,6 +1,7 @@
 """Shared CLI flag types and checks."""
 
 import math
+from pathlib import Path
 from typing import Annotated
 
 import tyro
@@ -38,3 +39,11 @@ def check_stair_cases(heights: tuple[float, ...], tread: float, duration_s: floa
   if settle_s >= duration_s:
     raise UsageError(f"--settle-s ({settle_s}) must be shorter than --duration-s ({duration_s})")
 
+
+
+def terrain_or_demo(terrain_spec: Path | None):
+  """The TerrainSpec of a ``--terrain-spec`` flag: the YAML/JSON file's, or the built-in demo course for None."""
+  from omnistair.sim.courses import DEMO_COURSE
+  from omnistair.terrain.spec import load_terrain
+
+  return load_terrain(DEMO_COURSE if terrain_spec is None else terrain_spec)

@@ -15,13 +15,18 @@ from typing import Any, Iterator
 
 from omnistair.strict_json import dumps, json_safe
 
-__all__ = ["dumps", "json_safe", "print_json", "stdout_to_stderr"]
+__all__ = ["dumps", "json_safe", "print_json", "stdout_to_stderr", "two_decimals"]
 
 
 def print_json(doc: Any, indent: int | None = None) -> None:
   """Print ``doc`` as the one JSON document of a command's stdout."""
   sys.stdout.write(dumps(doc, indent) + "\n")
   sys.stdout.flush()
+
+
+def two_decimals(value: float | None) -> str:
+  """A number of a table with two decimals, ``-`` for a missing one (a latency never measured)."""
+  return "-" if value is None else f"{value:.2f}"
 
 
 def _flush_c_stdio() -> None:

@@ -302,3 +302,23 @@ def test_the_json_helper_is_the_only_json_printer():
     src = inspect.getsource(importlib.import_module(module))
     assert not re.search(r"print\((_?json)\.dumps", src), module
     assert "allow_nan" not in src, module
+
+
+def test_no_cli_module_imports_a_private_name_of_another():
+  """Helpers the commands share are public (cli.flags, cli.output), not one command module's ``_name``."""
+  import pathlib
+
+  pattern = re.compile(r"from omnistair\.cli\.[\w.]+ import ([^\n]+)")
+  for path in pathlib.Path(omnistair.__file__).parent.joinpath("cli").rglob("*.py"):
+    for names in pattern.findall(path.read_text()):
+      private = [n.split(" as ")[0].strip() for n in names.strip("()").split(",")]
+      assert not [n for n in private if n.startswith("_")], (path.name, names)
+
+
+def test_shared_helpers_of_the_commands():
+  from omnistair.cli.flags import terrain_or_demo
+  from omnistair.cli.output import two_decimals
+  from omnistair.sim.courses import demo_course
+
+  assert two_decimals(None) == "-" and two_decimals(1.234) == "1.23"
+  assert terrain_or_demo(None) == demo_course()
