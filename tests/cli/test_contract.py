@@ -322,3 +322,9 @@ def test_shared_helpers_of_the_commands():
 
   assert two_decimals(None) == "-" and two_decimals(1.234) == "1.23"
   assert terrain_or_demo(None) == demo_course()
+
+
+def test_the_command_list_says_replay_reads_ros1_and_ros2_bags(capsys):
+  assert main(["--help"]) == 0
+  line = next(x for x in capsys.readouterr().out.splitlines() if x.strip().startswith("replay "))
+  assert "ROS 1" in line and "ROS 2" in line and len(line) <= 80
