@@ -18,10 +18,12 @@ from omnistair.errors import InputFileError, UsageError
 MapMode = Literal["egau", "raw", "gt"]
 
 
-def _check_policy(policy: Path) -> None:
-  from omnistair.deploy.policy import PolicyRunner
+def load_policy(policy: Path):
+  """The policy file opened (:class:`omnistair.deploy.policy.PolicyModel`, passed on: the file is read once);
+  PolicyModelError / PolicyMetadataError naming the file when it cannot be run."""
+  from omnistair.deploy.policy import PolicyModel
 
-  PolicyRunner(policy)  # raises PolicyModelError / PolicyMetadataError naming the file
+  return PolicyModel(policy)
 
 
 def _terrain(terrain_spec: Path | None):
@@ -79,7 +81,7 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
   check_positive("--walk-at", walk_at, strict=False)
   if recon_model is not None and maps != "egau":
     raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
-  _check_policy(policy)
+  policy_model = load_policy(policy)
   terrain = _terrain(terrain_spec)
   from omnistair.deploy.commands import CommandSegment
   from omnistair import strict_json
@@ -89,7 +91,7 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
   cfg = ClosedLoopCfg(seconds=seconds, maps=maps, recon_model=None if recon_model is None else str(recon_model),
                       start_xy=(start_x, start_y), start_yaw=start_yaw, walk_at=walk_at,
                       command=(CommandSegment(1e9, vx, vy, wz),), seed=seed, realtime=realtime)
-  s = ClosedLoopSim(policy, terrain, cfg)
+  s = ClosedLoopSim(policy_model, terrain, cfg)
   run = s.run()
   res = s.summary(run)
   if out is not None:
@@ -124,10 +126,10 @@ def evaluate(policy: Path, maps: tuple[MapMode, ...] = ("gt", "raw", "egau"),
   if not maps:
     raise UsageError("--maps needs at least one of gt, raw, egau")
   check_stair_cases(heights, tread, duration_s, settle_s)
-  _check_policy(policy)
+  policy_model = load_policy(policy)
   from omnistair.sim.deploy_eval import EvalCfg, evaluate
 
-  res = evaluate(policy, EvalCfg(maps=tuple(maps), heights=tuple(heights), tread=tread, duration_s=duration_s,
+  res = evaluate(policy_model, EvalCfg(maps=tuple(maps), heights=tuple(heights), tread=tread, duration_s=duration_s,
                                  settle_s=settle_s, recon_model=None if recon_model is None else str(recon_model),
                                  seed=seed), out_dir=out_dir, progress=not json_out)
   if json_out:
@@ -160,7 +162,7 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
     seed: seed of the sensor noise and odometry drift.
   """
   check_positive("--minutes", minutes)
-  _check_policy(policy)
+  policy_model = load_policy(policy)
   terrain = _terrain(terrain_spec)
   from omnistair.machine import machine_info, machine_label
   from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_MODEL
@@ -176,7 +178,7 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
   for name, path in models.items():
     if not json_out:
       print(f"bench deploy: {name} EGAU ({path}), {minutes:g} simulated min ...", file=sys.stderr)
-    res["models"][name] = bench_ticks(policy, terrain, str(path), minutes * 60.0, seed)
+    res["models"][name] = bench_ticks(policy_model, terrain, str(path), minutes * 60.0, seed)
   if json_out:
     print_json(res)
   else:

@@ -111,14 +111,15 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
                   lidar=not no_lidar, gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed,
                   faults=faults,
                   status_path=None if status is None else str(status))
-  from omnistair.cli.deploy import _check_policy, _terrain
+  from omnistair.cli.deploy import load_policy
+  from omnistair.cli.flags import terrain_or_demo
 
-  _check_policy(policy)
-  terrain = _terrain(terrain_spec)
+  policy_model = load_policy(policy)
+  terrain = terrain_or_demo(terrain_spec)
   from omnistair.sim.dds_bridge import Bridge
 
   node = _node(dds)
-  b = Bridge(policy, terrain, dds, cfg, node=node)
+  b = Bridge(policy_model, terrain, dds, cfg, node=node)
   print(f"deploy bridge: G1 on DDS domain {domain_id} ({interface}), {cfg.lowstate_topic} every {physics_dt * 1e3:g} ms"
         + ("" if seconds is None else f", {seconds:g} s"), file=sys.stderr)
   res = b.run(_stop_on_sigterm())
@@ -202,10 +203,10 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
                       odom=_topic("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
   ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
-  from omnistair.cli.deploy import _check_policy
+  from omnistair.cli.deploy import load_policy
   from omnistair.dds.onboard import check_no_other_commander
 
-  _check_policy(policy)
+  policy_model = load_policy(policy)
   node = _node(dds)
   monitor = check_no_other_commander(node, topics.lowcmd, discovery_s)
   sup = SupervisorCfg(ramp_s=ramp_s)
@@ -213,8 +214,9 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     sup = dataclasses.replace(sup, state_timeout_s=state_timeout_ms * 1e-3)
   cfg = OnboardCfg(seconds=seconds, stand_at=stand_at, walk_at=walk_at, command=command, velocity=(vx, vy, wz),
                    max_cloud_points=max_cloud_points, discovery_s=discovery_s, supervisor=sup)
-  loop = OnboardLoop(policy, dds, topics, cfg, maps=maps, recon_model=None if recon_model is None else str(recon_model),
-                     extrinsic=ext.as_tuple(), node=node, monitor=monitor)
+  loop = OnboardLoop(policy_model, dds, topics, cfg, maps=maps,
+                     recon_model=None if recon_model is None else str(recon_model), extrinsic=ext.as_tuple(), node=node,
+                     monitor=monitor)
   print(f"deploy run: controller on DDS domain {domain_id} ({interface}); waiting for {topics.lowstate}; "
         + ("stand at --stand-at" if stand_at is not None else "remote: start = stand, A = walk, B = damping"),
         file=sys.stderr)
@@ -235,7 +237,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
 
 
 def _print_run(res: dict) -> None:
-  from omnistair.cli.deploy import _fmt
+  from omnistair.cli.output import two_decimals as _fmt
 
   st = res["stage_ms"]
   print(f"machine: {machine_label(res['machine'])}")

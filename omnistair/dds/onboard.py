@@ -45,7 +45,7 @@ from omnistair.deploy.controller import Controller, TickRecord
 from omnistair.deploy.messages import Cloud, JointCommand, OdometrySample, RobotState
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception
-from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import perception_json, percentiles, transitions_json
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
 from omnistair.errors import UserError
@@ -235,7 +235,7 @@ def check_no_other_commander(node: Node, topic: str = TOPIC_LOWCMD, discovery_s:
 class OnboardLoop:
   """The controller, its DDS inbox and its 500 Hz writer: :meth:`run` until ``cfg.seconds``."""
 
-  def __init__(self, policy: str | Path, dds: DdsCfg, topics: WireTopics = WireTopics(),
+  def __init__(self, policy: str | Path | PolicyModel, dds: DdsCfg, topics: WireTopics = WireTopics(),
                cfg: OnboardCfg = OnboardCfg(), maps: str = "egau", recon_model: str | None = None,
                extrinsic: tuple[np.ndarray, np.ndarray] | None = None, threads: int = 1, node: Node | None = None,
                monitor=None):
@@ -246,9 +246,9 @@ class OnboardLoop:
     if topics.cloud_type not in CLOUD_TYPES:
       raise ValueError(f"cloud type must be one of {CLOUD_TYPES}, got {topics.cloud_type!r}")
     self.cfg, self.topics, self.dds, self.maps_mode = cfg, topics, dds, maps
-    probe = PolicyRunner(policy, num_threads=threads)
-    self.robot_joints, self.motor_index = robot_joint_order(probe.spec.joint_names, str(policy))
-    self.policy = PolicyRunner(policy, robot_joint_names=self.robot_joints, num_threads=threads)
+    policy_model = open_policy(policy, threads)
+    self.robot_joints, self.motor_index = robot_joint_order(policy_model.spec.joint_names, str(policy_model.path))
+    self.policy = PolicyRunner(policy_model, robot_joint_names=self.robot_joints)
     self.node = node if node is not None else Node(dds)
     self._monitor = monitor if monitor is not None else self.node.reader(topics.lowcmd, LowCmd_, depth=1, wait=False)
     self.odometry = OdometryBuffer()

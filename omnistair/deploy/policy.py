@@ -1,5 +1,8 @@
 """The policy runner: a policy ONNX file configured entirely from its metadata, run with onnxruntime.
 
+The file is opened once (:class:`PolicyModel`: session, metadata, their checks, the warm-up); a
+:class:`PolicyRunner` runs it in one robot joint order, with its own observation history.
+
 Per policy step: observations (:class:`~omnistair.deploy.observations.ObservationAssembler`) fed to the
 ONNX inputs named in ``deploy.policy_inputs`` (batch 1), the action clipped to ``deploy.action_clip``
 (when set), joint targets ``default + scale * action`` (Sec. III-A: theta_des = theta_def + a_t),
@@ -17,6 +20,7 @@ import numpy as np
 from omnistair.deploy.metadata import PolicyMetadataError, parse
 from omnistair.deploy.observations import ObservationAssembler, ObservationInputs, check_terms
 from omnistair.errors import InputFileError
+from omnistair.perception.onnx_session import onnx_session
 
 
 class PolicyModelError(InputFileError):
@@ -57,41 +61,25 @@ class PolicyOutput:
   observations: dict[str, np.ndarray]  # group -> float32 array (no batch axis)
 
 
-def _session(path: Path, num_threads: int, providers):
-  import onnxruntime as ort
+class PolicyModel:
+  """A policy ONNX file opened once: its onnxruntime session and its metadata (:attr:`spec`), checked
+  against each other and warmed up. Runners (:class:`PolicyRunner`) of any robot joint order share it."""
 
-  so = ort.SessionOptions()
-  so.intra_op_num_threads = int(num_threads)
-  so.inter_op_num_threads = 1
-  so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-  so.log_severity_level = 3
-  try:
-    return ort.InferenceSession(str(path), so, providers=providers or ["CPUExecutionProvider"])
-  except Exception as e:  # onnxruntime raises its own InvalidProtobuf / Fail types
-    raise PolicyModelError(f"{path}: corrupt or unreadable ONNX file ({type(e).__name__}: {str(e)[:200]})") from e
-
-
-class PolicyRunner:
-  """Runs a policy ONNX file on robot readings; everything about the policy comes from its metadata."""
-
-  def __init__(self, path: str | Path, robot_joint_names: tuple[str, ...] | None = None, num_threads: int = 1,
-               providers: list[str] | None = None):
+  def __init__(self, path: str | Path, num_threads: int = 1, providers: list[str] | None = None):
     self.path = Path(path)
     if not self.path.exists():
       raise PolicyModelError(f"{self.path}: no such policy file")
     if not self.path.is_file():
       raise PolicyModelError(f"{self.path}: a folder, not a policy ONNX file")
-    self.session = _session(self.path, num_threads, providers)
+    self.session = onnx_session(self.path, num_threads, providers or ["CPUExecutionProvider"], PolicyModelError)
     src = str(self.path)
     self.spec = parse(dict(self.session.get_modelmeta().custom_metadata_map), src)
     check_terms(self.spec, src)
-    self.joints = JointMap(self.spec.joint_names, robot_joint_names, src)
-    self._check_io(src)
-    self.assembler = ObservationAssembler(self.spec, tuple(dict.fromkeys(g for _, gs in self.spec.inputs for g in gs)))
-    self.last_action = np.zeros(self.spec.num_joints, np.float32)
+    self.output = self._check_io(src)
+    """The name of the ONNX output (the actions)."""
     self.warmup()
 
-  def _check_io(self, src: str) -> None:
+  def _check_io(self, src: str) -> str:
     ins = {i.name: i for i in self.session.get_inputs()}
     want = [name for name, _ in self.spec.inputs]
     if sorted(ins) != sorted(want):
@@ -109,7 +97,39 @@ class PolicyRunner:
     if len(outs) != 1 or (isinstance(outs[0].shape[-1], int) and outs[0].shape[-1] != self.spec.num_joints):
       raise PolicyModelError(f"{src}: want one output of {self.spec.num_joints} actions, got "
                              f"{[(o.name, o.shape) for o in outs]}")
-    self._output = outs[0].name
+    return outs[0].name
+
+  def warmup(self) -> None:
+    """One inference on zeros (onnxruntime's first run allocates and is slow)."""
+    feeds = {name: np.zeros((1, *self.spec.groups[gs[0]].out_shape[:-1],
+                             sum(self.spec.groups[g].out_shape[-1] for g in gs)), np.float32)
+             for name, gs in self.spec.inputs}
+    self.session.run([self.output], feeds)
+
+  def run(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
+    """The raw action [J] (policy order, float32) of ONNX feeds."""
+    return np.asarray(self.session.run([self.output], feeds)[0], np.float32).reshape(-1)
+
+
+def open_policy(policy: str | Path | PolicyModel, num_threads: int = 1,
+                providers: list[str] | None = None) -> PolicyModel:
+  """The :class:`PolicyModel` of a policy file, or the one given (opened before: its threads and providers stand)."""
+  return policy if isinstance(policy, PolicyModel) else PolicyModel(policy, num_threads, providers)
+
+
+class PolicyRunner:
+  """Runs a policy on robot readings; everything about the policy comes from its metadata. ``policy``: the
+  file, or its :class:`PolicyModel` (see :func:`open_policy`)."""
+
+  def __init__(self, policy: str | Path | PolicyModel, robot_joint_names: tuple[str, ...] | None = None,
+               num_threads: int = 1, providers: list[str] | None = None):
+    self.model = open_policy(policy, num_threads, providers)
+    self.path = self.model.path
+    self.session = self.model.session
+    self.spec = self.model.spec
+    self.joints = JointMap(self.spec.joint_names, robot_joint_names, str(self.path))
+    self.assembler = ObservationAssembler(self.spec, tuple(dict.fromkeys(g for _, gs in self.spec.inputs for g in gs)))
+    self.last_action = np.zeros(self.spec.num_joints, np.float32)
 
   @property
   def default_pose(self) -> np.ndarray:
@@ -124,14 +144,6 @@ class PolicyRunner:
   def damping(self) -> np.ndarray:
     return self.joints.to_robot(self.spec.damping)
 
-  def warmup(self) -> None:
-    """One inference on zeros (onnxruntime's first run allocates and is slow), then :meth:`reset`."""
-    feeds = {name: np.zeros((1, *self.spec.groups[gs[0]].out_shape[:-1],
-                             sum(self.spec.groups[g].out_shape[-1] for g in gs)), np.float32)
-             for name, gs in self.spec.inputs}
-    self.session.run([self._output], feeds)
-    self.reset()
-
   def reset(self) -> None:
     """Before the first step of an episode: zero last action, histories refilled by the next frame."""
     self.assembler.reset()
@@ -144,12 +156,18 @@ class PolicyRunner:
                              np.asarray(base_quat, np.float64), np.asarray(gyro, np.float64),
                              np.asarray(command, np.float64), self.last_action, height_map)
 
+  def clip(self, action: np.ndarray) -> np.ndarray:
+    """A raw action (policy order) clipped to ``deploy.action_clip`` when the policy sets one, float32."""
+    a = np.asarray(action, np.float32)
+    c = self.spec.action_clip
+    return a if c is None else np.clip(a, -c, c)
+
+  def _targets_of_clipped(self, a: np.ndarray) -> np.ndarray:
+    return self.joints.to_robot(self.spec.default_joint_pos + self.spec.action_scale * a.astype(np.float64))
+
   def targets(self, action: np.ndarray) -> np.ndarray:
     """Joint targets (robot order) of a raw action (policy order): default + scale * clip(action)."""
-    a = np.asarray(action, np.float32)
-    if self.spec.action_clip is not None:
-      a = np.clip(a, -self.spec.action_clip, self.spec.action_clip)
-    return self.joints.to_robot(self.spec.default_joint_pos + self.spec.action_scale * a.astype(np.float64))
+    return self._targets_of_clipped(self.clip(action))
 
   def feeds(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """ONNX feeds (batch 1) of the observation groups."""
@@ -159,8 +177,6 @@ class PolicyRunner:
   def step(self, x: ObservationInputs) -> PolicyOutput:
     """One policy step: observations, inference, targets; the action becomes the next last action."""
     obs = self.assembler.compute(x)
-    a = np.asarray(self.session.run([self._output], self.feeds(obs))[0], np.float32).reshape(-1)
-    if self.spec.action_clip is not None:
-      a = np.clip(a, -self.spec.action_clip, self.spec.action_clip)
+    a = self.clip(self.model.run(self.feeds(obs)))
     self.last_action = a
-    return PolicyOutput(a, self.targets(a), obs)
+    return PolicyOutput(a, self._targets_of_clipped(a), obs)

@@ -29,6 +29,7 @@ from omnistair.errors import InputFileError
 from omnistair.grid import GRID
 from omnistair.perception.guardrails import Guarded, GuardrailCfg, guarded_reconstruction
 from omnistair.perception.local_map import CELL_ARRAY_SHAPES, CELL_ARRAYS, LocalMap, network_cell_inputs
+from omnistair.perception.onnx_session import default_providers, onnx_session
 from omnistair.perception.rolling_map import RollingMapCfg
 
 ONNX_FORMAT = "omnistair-recon-onnx/1"
@@ -55,20 +56,11 @@ class Reconstruction:
   edge_prob: np.ndarray  # float32, same shape
 
 
-def default_providers() -> list[str]:
-  import onnxruntime as ort
-
-  avail = ort.get_available_providers()
-  return [p for p in ("CUDAExecutionProvider", "CPUExecutionProvider") if p in avail]
-
-
 class ReconRunner:
   """Runs a reconstruction ONNX file on 28 x 20 maps."""
 
   def __init__(self, path: str | Path | None = None, num_threads: int = 0, providers: list[str] | None = None,
                profile_prefix: str | None = None, guardrails: GuardrailCfg = GuardrailCfg()):
-    import onnxruntime as ort
-
     self.guardrails = guardrails
     """The guardrails :meth:`reconstruct` applies unless its call gives others."""
     self.path = Path(path) if path is not None else SHIPPED_MODEL
@@ -76,18 +68,9 @@ class ReconRunner:
       hint = " (the shipped model; train and export one with `omnistair recon train` / `recon export`)" \
         if path is None else ""
       raise ReconModelError(f"reconstruction model not found: {self.path}{hint}")
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = int(num_threads)
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.log_severity_level = 3
-    if profile_prefix is not None:  # onnxruntime's per-node profile (perception.recon_profile)
-      so.enable_profiling = True
-      so.profile_file_prefix = profile_prefix
-    try:
-      self.session = ort.InferenceSession(str(self.path), so, providers=providers or default_providers())
-    except Exception as e:  # onnxruntime raises its own InvalidProtobuf / Fail types
-      raise ReconModelError(f"{self.path}: corrupt or unreadable ONNX file ({type(e).__name__}: {str(e)[:200]})") from e
+    # profile_prefix: onnxruntime's per-node profile (perception.recon_profile)
+    self.session = onnx_session(self.path, num_threads, providers or default_providers(), ReconModelError,
+                                profile_prefix)
     meta = self.session.get_modelmeta().custom_metadata_map
     if meta.get("omnistair.format") != ONNX_FORMAT:
       raise ReconModelError(f"{self.path}: not an omnistair reconstruction model "

@@ -38,7 +38,7 @@ from omnistair.deploy.controller import Controller, TickRecord, tilt_angle
 from omnistair.deploy.messages import Cloud, OdometrySample
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception, PolicyMap
-from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import perception_json, percentiles, transitions_json
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
 from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_from_quat, yaw_to_quat
@@ -107,9 +107,10 @@ class ClosedLoopRun:
 
 
 class ClosedLoopSim:
-  """One robot, one terrain, one policy: the controller in the loop with the physics and sensors."""
+  """One robot, one terrain, one policy (its file, or its model opened once for many runs): the controller in
+  the loop with the physics and sensors."""
 
-  def __init__(self, policy: str | Path, terrain: TerrainSpec, cfg: ClosedLoopCfg = ClosedLoopCfg()):
+  def __init__(self, policy: str | Path | PolicyModel, terrain: TerrainSpec, cfg: ClosedLoopCfg = ClosedLoopCfg()):
     from omnistair.sim.lidar import Mid360
     from omnistair.sim.odometry import DriftingOdometry
 
@@ -117,10 +118,10 @@ class ClosedLoopSim:
       raise ValueError(f"maps must be one of {MAP_MODES}, got {cfg.maps!r}")
     self.cfg = cfg
     self.terrain = terrain
-    probe = PolicyRunner(policy, num_threads=cfg.threads)
-    self.model = build_physics_model(probe.spec, terrain)
+    policy_model = open_policy(policy, cfg.threads)
+    self.model = build_physics_model(policy_model.spec, terrain)
     self.robot = PhysicsG1(self.model)
-    self.policy = PolicyRunner(policy, robot_joint_names=self.robot.joint_names, num_threads=cfg.threads)
+    self.policy = PolicyRunner(policy_model, robot_joint_names=self.robot.joint_names)
     spec = self.policy.spec
     self.decimation = int(round(spec.control_dt / self.model.opt.timestep))
     off_dt = abs(self.decimation * self.model.opt.timestep - spec.control_dt) > 1e-9

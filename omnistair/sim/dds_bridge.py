@@ -45,7 +45,7 @@ from omnistair.dds.transport import DdsCfg, Node, take_raw, write_raw
 from omnistair.dds.unitree_hg import (G1_JOINTS, LOWSTATE, TOPIC_LOWCMD, TOPIC_LOWSTATE, LowCmd_, LowState_,
                                       decode_lowcmd, lowstate_image)
 from omnistair.deploy.messages import JointCommand
-from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import percentiles
 from omnistair.perception.frames import yaw_to_quat
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
@@ -194,15 +194,15 @@ class _LidarThread:
 class Bridge:
   """The simulated G1 and its sensors on DDS (see the module docstring)."""
 
-  def __init__(self, policy: str | Path, terrain: TerrainSpec, dds: DdsCfg, cfg: BridgeCfg = BridgeCfg(),
+  def __init__(self, policy: str | Path | PolicyModel, terrain: TerrainSpec, dds: DdsCfg, cfg: BridgeCfg = BridgeCfg(),
                node: Node | None = None):
     from omnistair.sim.odometry import DriftingOdometry
 
     if cfg.cloud_type not in ("pointcloud2", "livox"):
       raise ValueError(f"cloud type must be 'pointcloud2' or 'livox', got {cfg.cloud_type!r}")
     self.cfg, self.dds, self.terrain = cfg, dds, terrain
-    spec = PolicyRunner(policy).spec
-    self.model = build_physics_model(spec, terrain)
+    policy_model = open_policy(policy)
+    self.model = build_physics_model(policy_model.spec, terrain)
     self.model.opt.timestep = float(cfg.physics_dt)
     self.robot = PhysicsG1(self.model)
     names = self.robot.joint_names
@@ -211,7 +211,7 @@ class Bridge:
       raise ValueError(f"model joints {unknown} are not G1 motors")
     self.motor_of_joint = np.array([G1_JOINTS.index(n) for n in names], np.intp)  # [J] motor of MJCF joint j
     self.joint_of_motor = {int(m): j for j, m in enumerate(self.motor_of_joint)}
-    pol = PolicyRunner(policy, robot_joint_names=names)
+    pol = PolicyRunner(policy_model, robot_joint_names=names)
     self.default_pose = pol.default_pose
     self._place(pol.default_pose)
     m = self.model

@@ -29,7 +29,7 @@ from omnistair.deploy.controller import Controller
 from omnistair.deploy.messages import Cloud, OdometrySample, RobotState
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception
-from omnistair.deploy.policy import PolicyRunner
+from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import percentiles
 from omnistair.deploy.supervisor import DAMPING, HOLD, WALKING, SupervisorCfg
 from omnistair.perception.frames import quat_to_mat, rpy_to_quat
@@ -64,7 +64,8 @@ def flight(riser: float, tread: float, descending: bool) -> TerrainSpec:
   return TerrainSpec((f,), name=f"{'descent' if descending else 'ascent'}_{riser:.3f}")
 
 
-def run_case(policy: str | Path, maps: str, riser: float, direction: str, descending: bool, cfg: EvalCfg) -> dict:
+def run_case(policy: str | Path | PolicyModel, maps: str, riser: float, direction: str, descending: bool,
+             cfg: EvalCfg) -> dict:
   """One closed-loop case: counts of footsteps, hazards, the fall and the walking speed."""
   vx, vy, yaw = DIRECTIONS[direction]
   terrain = flight(riser, cfg.tread, descending)
@@ -90,11 +91,14 @@ def run_case(policy: str | Path, maps: str, riser: float, direction: str, descen
           "faults": res["faults"], "stage_ms": res["stage_ms"]}
 
 
-def evaluate(policy: str | Path, cfg: EvalCfg = EvalCfg(), out_dir: Path | None = None, progress: bool = False) -> dict:
-  """Every (map source, direction, ascent/descent, riser) case; the JSON of ``omnistair deploy eval``."""
+def evaluate(policy: str | Path | PolicyModel, cfg: EvalCfg = EvalCfg(), out_dir: Path | None = None,
+             progress: bool = False) -> dict:
+  """Every (map source, direction, ascent/descent, riser) case, the policy opened once; the JSON of
+  ``omnistair deploy eval``."""
   import sys
 
-  res: dict = {"policy": str(policy), "maps": list(cfg.maps), "heights": list(cfg.heights), "tread": cfg.tread,
+  policy = open_policy(policy)
+  res: dict = {"policy": str(policy.path), "maps": list(cfg.maps), "heights": list(cfg.heights), "tread": cfg.tread,
                "duration_s": cfg.duration_s, "settle_s": cfg.settle_s, "seed": cfg.seed,
                "recon_model": cfg.recon_model, "safe_stepping": {}, "summary": {}, "velocity_tracking": {}}
   t0 = time.perf_counter()
@@ -143,7 +147,7 @@ BENCH_LOOP = (CommandSegment(4.0, 0.6), CommandSegment(2.0), CommandSegment(4.0,
 """The bench's walk: forward up the first flight, stand, backward down to the start, stand; repeated."""
 
 
-def bench_ticks(policy: str | Path, terrain: TerrainSpec, recon_model: str, seconds: float, seed: int = 0,
+def bench_ticks(policy: str | Path | PolicyModel, terrain: TerrainSpec, recon_model: str, seconds: float, seed: int = 0,
                 start_xy: tuple[float, float] = (0.2, 0.0)) -> dict:
   """Controller tick times over ``seconds`` simulated, the G1 posed kinematically on :data:`BENCH_LOOP`."""
   from omnistair.sim.lidar import Mid360
