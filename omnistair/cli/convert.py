@@ -13,8 +13,7 @@ from omnistair.cli.flags import JsonFlag
 from omnistair.cli.output import print_json
 from omnistair.errors import InputFileError, UsageError
 
-CLOUD_TOPIC = "/livox/lidar"
-ODOM_TOPIC = "/dlio/odom_node/odom"
+from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
 
 
 def convert(clouds: tuple[Path, ...], out: Path, poses: Path | None = None, stamps: Path | None = None,

@@ -18,6 +18,7 @@ from typing import Literal
 from omnistair.cli.flags import JsonFlag, check_positive
 from omnistair.cli.output import print_json
 from omnistair.errors import UsageError
+from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
 from omnistair.machine import machine_info, machine_label
 
 CloudType = Literal["pointcloud2", "livox"]
@@ -64,7 +65,7 @@ def _topic(flag: str, name: str) -> str:
 
 def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None = None, physics_dt: float = 0.002,
            domain_id: int = 0, interface: str = "lo", cloud_type: CloudType = "pointcloud2",
-           cloud_topic: str = "/livox/lidar", odom_topic: str = "/dlio/odom_node/odom", odom_hz: float = 100.0,
+           cloud_topic: str = CLOUD_TOPIC, odom_topic: str = ODOM_TOPIC, odom_hz: float = 100.0,
            no_lidar: bool = False, gantry_s: float = 3.0, start_x: float = 0.0, start_y: float = 0.0,
            start_yaw: float = 0.0, seed: int = 0,
            fault: tuple[str, ...] = (), status: Path | None = None, json_out: JsonFlag = False) -> int:
@@ -106,10 +107,12 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
   except ValueError as e:
     raise UsageError(f"--fault: {e}") from e
   dds = _dds(domain_id, interface)
-  cfg = BridgeCfg(seconds=seconds, physics_dt=physics_dt, odom_hz=odom_hz, cloud_type=cloud_type,
-                  cloud_topic=_topic("--cloud-topic", cloud_topic), odom_topic=_topic("--odom-topic", odom_topic),
-                  lidar=not no_lidar, gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed,
-                  faults=faults,
+  from omnistair.dds.wire_topics import WireTopics
+
+  topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
+                      odom=_topic("--odom-topic", odom_topic))
+  cfg = BridgeCfg(seconds=seconds, physics_dt=physics_dt, odom_hz=odom_hz, topics=topics, lidar=not no_lidar,
+                  gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed, faults=faults,
                   status_path=None if status is None else str(status))
   from omnistair.cli.deploy import load_policy
   from omnistair.cli.flags import terrain_or_demo
@@ -120,7 +123,7 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
 
   node = _node(dds)
   b = Bridge(policy_model, terrain, dds, cfg, node=node)
-  print(f"deploy bridge: G1 on DDS domain {domain_id} ({interface}), {cfg.lowstate_topic} every {physics_dt * 1e3:g} ms"
+  print(f"deploy bridge: G1 on DDS domain {domain_id} ({interface}), {topics.lowstate} every {physics_dt * 1e3:g} ms"
         + ("" if seconds is None else f", {seconds:g} s"), file=sys.stderr)
   res = b.run(_stop_on_sigterm())
   res["machine"] = machine_info()
@@ -141,7 +144,7 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
 
 def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interface: str = "lo",
         maps: Literal["egau", "raw"] = "egau", recon_model: Path | None = None, cloud_type: CloudType = "pointcloud2",
-        cloud_topic: str = "/livox/lidar", odom_topic: str = "/dlio/odom_node/odom", cloud_best_effort: bool = False,
+        cloud_topic: str = CLOUD_TOPIC, odom_topic: str = ODOM_TOPIC, cloud_best_effort: bool = False,
         stand_at: float | None = None,
         walk_at: float | None = None, command: Literal["script", "remote"] = "script", vx: float = 0.0,
         vy: float = 0.0, wz: float = 0.0, extrinsic: Path | None = None,
@@ -196,7 +199,8 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     if not math.isfinite(v):
       raise UsageError(f"{flag} must be finite, got {v}")
   dds = _dds(domain_id, interface)
-  from omnistair.dds.onboard import OnboardCfg, OnboardLoop, WireTopics
+  from omnistair.dds.onboard import OnboardCfg, OnboardLoop
+  from omnistair.dds.wire_topics import WireTopics
   from omnistair.deploy.supervisor import SupervisorCfg
   from omnistair.io.extrinsic import resolve_extrinsic
 

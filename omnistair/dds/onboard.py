@@ -35,11 +35,11 @@ import numpy as np
 
 from omnistair.dds.command_writer import CommandWriter
 from omnistair.dds.remote import RemoteKeys, decode_remote
-from omnistair.dds.ros2_msgs import (DEFAULT_CLOUD_TOPIC, DEFAULT_ODOM_TOPIC, CloudTooLarge, CustomMsg_, Odometry_,
-                                     PointCloud2_, decode_custommsg, decode_odometry, decode_pointcloud2)
+from omnistair.dds.ros2_msgs import CloudTooLarge, Odometry_, decode_custommsg, decode_odometry, decode_pointcloud2
 from omnistair.dds.background import BackgroundLoop
 from omnistair.dds.transport import DdsCfg, Node, matched_writers, take_raw
-from omnistair.dds.unitree_hg import G1_JOINTS, TOPIC_LOWCMD, TOPIC_LOWSTATE, LowCmd_, LowState_, decode_lowstate
+from omnistair.dds.unitree_hg import G1_JOINTS, LowCmd_, LowState_, decode_lowstate
+from omnistair.dds.wire_topics import WireTopics
 from omnistair.deploy.commands import CommandSegment, LatestCommand, ScriptedCommand
 from omnistair.deploy.controller import Controller, TickRecord
 from omnistair.deploy.messages import Cloud, JointCommand, OdometrySample, RobotState
@@ -49,25 +49,10 @@ from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import perception_json, percentiles, transitions_json
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
 from omnistair.errors import UserError
-
-CLOUD_TYPES = ("pointcloud2", "livox")
-
+from omnistair.io.topics import LOWCMD_TOPIC
 
 class AnotherCommander(UserError):
   """Another process publishes ``rt/lowcmd``: two commanders would fight over the motors."""
-
-
-@dataclass(frozen=True)
-class WireTopics:
-  lowstate: str = TOPIC_LOWSTATE
-  lowcmd: str = TOPIC_LOWCMD
-  cloud: str = DEFAULT_CLOUD_TOPIC
-  cloud_type: str = "pointcloud2"
-  """'pointcloud2' (sensor_msgs/PointCloud2) or 'livox' (livox_ros_driver2/CustomMsg)."""
-  odom: str = DEFAULT_ODOM_TOPIC
-  cloud_reliable: bool = True
-  """Read the clouds reliably (lost fragments resent; matches the ROS 2 default QoS of livox_ros_driver2);
-  False for a driver publishing best effort (sensor-data QoS)."""
 
 
 @dataclass(frozen=True)
@@ -117,8 +102,7 @@ class Inbox(BackgroundLoop):
     self.cloud_type = topics.cloud_type
     self.r_state = node.reader(topics.lowstate, LowState_, depth=8)
     self.r_odom = node.reader(topics.odom, Odometry_, depth=64)
-    self.r_cloud = node.reader(topics.cloud, PointCloud2_ if topics.cloud_type == "pointcloud2" else CustomMsg_,
-                               depth=2, reliable=topics.cloud_reliable)
+    self.r_cloud = node.reader(topics.cloud, topics.cloud_idl, depth=2, reliable=topics.cloud_reliable)
     self._lock = threading.Lock()
     self.state: tuple[float, object] | None = None  # (receive time, LowStateFrame)
     self.odometry: collections.deque = collections.deque(maxlen=256)
@@ -216,7 +200,7 @@ class Inbox(BackgroundLoop):
       return self.cloud_sources.get(round(stamp, 6))
 
 
-def check_no_other_commander(node: Node, topic: str = TOPIC_LOWCMD, discovery_s: float = 1.0, reader=None):
+def check_no_other_commander(node: Node, topic: str = LOWCMD_TOPIC, discovery_s: float = 1.0, reader=None):
   """Listen ``discovery_s`` on ``topic``; :class:`AnotherCommander` when another writer is there. Returns the
   reader (kept by the loop to watch for one appearing later)."""
   r = reader if reader is not None else node.reader(topic, LowCmd_, depth=1, wait=False)
@@ -243,8 +227,6 @@ class OnboardLoop:
 
     if maps not in ("egau", "raw"):
       raise ValueError(f"maps must be 'egau' or 'raw' on the robot, got {maps!r}")
-    if topics.cloud_type not in CLOUD_TYPES:
-      raise ValueError(f"cloud type must be one of {CLOUD_TYPES}, got {topics.cloud_type!r}")
     self.cfg, self.topics, self.dds, self.maps_mode = cfg, topics, dds, maps
     policy_model = open_policy(policy, threads)
     self.robot_joints, self.motor_index = robot_joint_order(policy_model.spec.joint_names, str(policy_model.path))
@@ -426,9 +408,7 @@ class OnboardLoop:
     t0 = self.t0 or 0.0
     return {
       "policy": str(self.policy.path), "maps": self.maps_mode,
-      "dds": {"domain_id": self.dds.domain_id, "interface": self.dds.interface, "lowstate": self.topics.lowstate,
-              "lowcmd": self.topics.lowcmd, "cloud": self.topics.cloud, "cloud_type": self.topics.cloud_type,
-              "odom": self.topics.odom},
+      "dds": {"domain_id": self.dds.domain_id, "interface": self.dds.interface, **self.topics.summary()},
       "seconds": self.cfg.seconds, "ticks": len(recs), "policy_ticks": len(walking),
       "control_dt": self.policy.spec.control_dt,
       "first_state_s": None if self.first_state_t is None else self.first_state_t - t0,

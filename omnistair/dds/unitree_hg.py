@@ -2,7 +2,7 @@
 
 The types are omnistair's own cyclonedds dataclasses with Unitree's type names
 (``unitree_hg::msg::dds_::LowCmd_`` ...) and members, so a real G1 (and Unitree's SDKs) talk to
-them on ``rt/lowcmd`` / ``rt/lowstate``. Unitree's PyPI ``unitree-sdk2`` is not used.
+them on ``rt/lowcmd`` / ``rt/lowstate`` (:mod:`omnistair.io.topics`). Unitree's PyPI ``unitree-sdk2`` is not used.
 
 * ``LowCmd_``: ``mode_pr`` (0: ankle pitch/roll in series, "PR" mode), ``mode_machine`` (must be
   copied from ``LowState_``: the robot silently ignores commands with another value), 35
@@ -32,8 +32,6 @@ from omnistair.dds.crc import struct_crc
 from omnistair.dds.layout import ENCAPSULATION_CDR_LE, Layout, Transcoder, body
 
 NUM_MOTORS = 35
-TOPIC_LOWCMD = "rt/lowcmd"
-TOPIC_LOWSTATE = "rt/lowstate"
 MODE_PR = 0
 """mode_pr of every command: ankle pitch/roll joints in series (the MJCF's ankle_pitch / ankle_roll)."""
 MOTOR_ON, MOTOR_OFF = 1, 0

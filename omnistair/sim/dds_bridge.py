@@ -39,11 +39,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from omnistair.dds.ros2_msgs import (DEFAULT_CLOUD_TOPIC, DEFAULT_ODOM_TOPIC, CustomMsg_, Odometry_, PointCloud2_,
-                                     encode_odometry, encode_pointcloud2)
+from omnistair.dds.ros2_msgs import Odometry_, encode_odometry, encode_pointcloud2
 from omnistair.dds.transport import DdsCfg, Node, take_raw, write_raw
-from omnistair.dds.unitree_hg import (G1_JOINTS, LOWSTATE, TOPIC_LOWCMD, TOPIC_LOWSTATE, LowCmd_, LowState_,
-                                      decode_lowcmd, lowstate_image)
+from omnistair.dds.unitree_hg import G1_JOINTS, LOWSTATE, LowCmd_, LowState_, decode_lowcmd, lowstate_image
+from omnistair.dds.wire_topics import WireTopics
 from omnistair.deploy.messages import JointCommand
 from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import percentiles
@@ -74,11 +73,8 @@ class BridgeCfg:
   """Simulated (= wall) seconds; None: until interrupted."""
   physics_dt: float = 0.002
   odom_hz: float = 100.0
-  cloud_type: str = "pointcloud2"
-  lowstate_topic: str = TOPIC_LOWSTATE
-  lowcmd_topic: str = TOPIC_LOWCMD
-  cloud_topic: str = DEFAULT_CLOUD_TOPIC
-  odom_topic: str = DEFAULT_ODOM_TOPIC
+  topics: WireTopics = field(default_factory=WireTopics)
+  """The topics written (and rt/lowcmd read); ``cloud_type`` the clouds' message type."""
   cloud_frame_id: str = "mid360"
   mode_machine: int = G1_MODE_MACHINE
   lidar: bool = True
@@ -198,8 +194,6 @@ class Bridge:
                node: Node | None = None):
     from omnistair.sim.odometry import DriftingOdometry
 
-    if cfg.cloud_type not in ("pointcloud2", "livox"):
-      raise ValueError(f"cloud type must be 'pointcloud2' or 'livox', got {cfg.cloud_type!r}")
     self.cfg, self.dds, self.terrain = cfg, dds, terrain
     policy_model = open_policy(policy)
     self.model = build_physics_model(policy_model.spec, terrain)
@@ -221,10 +215,10 @@ class Bridge:
     self._acc = slice(int(m.sensor_adr[m.sensor("imu_lin_acc").id]), int(m.sensor_adr[m.sensor("imu_lin_acc").id]) + 3)
     self.odometry = DriftingOdometry(rng=np.random.default_rng([cfg.seed, 1]))
     self.node = node if node is not None else Node(dds)
-    self.w_state = self.node.writer(cfg.lowstate_topic, LowState_)
-    self.r_cmd = self.node.reader(cfg.lowcmd_topic, LowCmd_, depth=16, wait=False)
-    self.w_odom = self.node.writer(cfg.odom_topic, Odometry_)
-    self.w_cloud = self.node.writer(cfg.cloud_topic, PointCloud2_ if cfg.cloud_type == "pointcloud2" else CustomMsg_)
+    self.w_state = self.node.writer(cfg.topics.lowstate, LowState_)
+    self.r_cmd = self.node.reader(cfg.topics.lowcmd, LowCmd_, depth=16, wait=False)
+    self.w_odom = self.node.writer(cfg.topics.odom, Odometry_)
+    self.w_cloud = self.node.writer(cfg.topics.cloud, cfg.topics.cloud_idl)
     self._cloud_lock = threading.Lock()
     self.stats = {"steps": 0, "lowstate_published": 0, "lowstate_corrupted": 0, "lowcmd_received": 0,
                   "lowcmd_bad_crc": 0, "lowcmd_wrong_mode_machine": 0, "lowcmd_malformed": 0, "lowcmd_applied": 0,
@@ -256,7 +250,7 @@ class Bridge:
 
   # ------------------------------------------------------------------ publishing
   def publish_cloud(self, stamp: float, pts: np.ndarray) -> None:
-    if self.cfg.cloud_type == "pointcloud2":
+    if self.cfg.topics.cloud_type == "pointcloud2":
       data = encode_pointcloud2(stamp, pts, self.cfg.cloud_frame_id)
     else:
       from omnistair.io.livox import encode_cdr
@@ -436,9 +430,7 @@ class Bridge:
     pos, _ = self.robot.base_pose()
     return {
       "terrain": self.terrain.name, "physics_dt": float(self.model.opt.timestep), "simulated_s": self.t,
-      "dds": {"domain_id": self.dds.domain_id, "interface": self.dds.interface, "lowstate": self.cfg.lowstate_topic,
-              "lowcmd": self.cfg.lowcmd_topic, "cloud": self.cfg.cloud_topic, "cloud_type": self.cfg.cloud_type,
-              "odom": self.cfg.odom_topic},
+      "dds": {"domain_id": self.dds.domain_id, "interface": self.dds.interface, **self.cfg.topics.summary()},
       "mode_machine": self.cfg.mode_machine, **self.stats,
       "lidar": getattr(self, "lidar_stats", None), "max_lag_ms": self.max_lag_ms,
       "first_command_s": self.first_cmd_t, "gantry_released_s": self.gantry_released_at,

@@ -12,7 +12,8 @@ BLOCKED = ("torch", "mjlab", "mujoco", "warp", "rosbags")
 
 @pytest.mark.parametrize("module", ["omnistair.dds.crc", "omnistair.dds.layout", "omnistair.dds.unitree_hg",
                                     "omnistair.dds.ros2_msgs", "omnistair.dds.remote", "omnistair.dds.transport",
-                                    "omnistair.dds.command_writer", "omnistair.dds.onboard"])
+                                    "omnistair.dds.command_writer", "omnistair.dds.onboard",
+                                    "omnistair.dds.wire_topics"])
 def test_dds_modules_import_without_torch_mjlab_mujoco(module):
   code = (
     "import sys\n"

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from omnistair.dds.transport import DdsCfg, Node, matched_readers, write_raw
-from omnistair.dds.unitree_hg import LOWCMD, TOPIC_LOWCMD, LowCmd_, encode_lowcmd
+from omnistair.dds.unitree_hg import LOWCMD, LowCmd_, encode_lowcmd
+from omnistair.io.topics import LOWCMD_TOPIC
 
 CLI = [sys.executable, "-m", "omnistair.cli.main"]
 
@@ -218,7 +219,7 @@ def test_stopped_odometry_zeroes_the_velocity_command(tmp_path, stiff_policy, fl
 def test_bridge_drops_and_counts_bad_lowcmd(tmp_path, stiff_policy, flat_terrain, other_domain_id):
   """Commands with a flipped CRC byte or another mode_machine are dropped and counted; valid ones applied."""
   node = Node(DdsCfg(other_domain_id))
-  w = node.writer(TOPIC_LOWCMD, LowCmd_)
+  w = node.writer(LOWCMD_TOPIC, LowCmd_)
   bridge = Proc(tmp_path, "bridge", "deploy", "bridge", "--policy", stiff_policy, "--terrain-spec", flat_terrain,
                 "--domain-id", str(other_domain_id), "--no-lidar", "--seconds", "3", "--json")
   try:
@@ -246,7 +247,7 @@ def test_bridge_drops_and_counts_bad_lowcmd(tmp_path, stiff_policy, flat_terrain
 
 def test_run_refuses_a_second_lowcmd_publisher(tmp_path, stiff_policy, other_domain_id):
   node = Node(DdsCfg(other_domain_id + 1))
-  w = node.writer(TOPIC_LOWCMD, LowCmd_)  # another commander
+  w = node.writer(LOWCMD_TOPIC, LowCmd_)  # another commander
   r = subprocess.run([*CLI, "deploy", "run", "--policy", stiff_policy, "--domain-id", str(other_domain_id + 1),
                       "--discovery-s", "2", "--seconds", "5"], capture_output=True, text=True, timeout=120)
   del w

@@ -8,11 +8,12 @@ import pytest
 
 from omnistair.dds import ros2_msgs as rm
 from omnistair.dds.command_writer import CommandWriter, period_stats
-from omnistair.dds.onboard import AnotherCommander, Inbox, WireTopics, check_no_other_commander, robot_joint_order
+from omnistair.dds.onboard import AnotherCommander, Inbox, check_no_other_commander, robot_joint_order
 from omnistair.dds.remote import encode_remote
 from omnistair.dds.transport import DdsCfg, DdsError, Node, config_xml, matched_writers, take_raw, write_raw
 from omnistair.dds.unitree_hg import (G1_JOINTS, LowCmd_, LowState_, MotorCmd_, decode_lowcmd,
                                       encode_lowstate)
+from omnistair.dds.wire_topics import WireTopics
 from omnistair.deploy.messages import JointCommand
 
 
@@ -163,3 +164,14 @@ def test_period_stats():
   s = period_stats(np.array([0.002] * 99 + [0.012]))
   assert s["p50_ms"] == pytest.approx(2.0) and s["max_ms"] == pytest.approx(12.0) and s["n"] == 100
   assert period_stats(np.zeros(0))["p99_ms"] is None
+
+
+def test_wire_topics_default_to_the_ros2_names_on_dds():
+  t = WireTopics()
+  assert (t.lowstate, t.lowcmd, t.cloud, t.odom) == ("rt/lowstate", "rt/lowcmd", "rt/livox/lidar",
+                                                     "rt/dlio/odom_node/odom")
+  assert t.cloud_idl is rm.PointCloud2_ and WireTopics(cloud_type="livox").cloud_idl is rm.CustomMsg_
+  assert t.summary() == {"lowstate": "rt/lowstate", "lowcmd": "rt/lowcmd", "cloud": "rt/livox/lidar",
+                         "cloud_type": "pointcloud2", "odom": "rt/dlio/odom_node/odom"}
+  with pytest.raises(ValueError, match="cloud type must be one of"):
+    WireTopics(cloud_type="xyz")
