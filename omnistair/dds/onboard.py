@@ -38,11 +38,12 @@ from omnistair.dds.remote import RemoteKeys, decode_remote
 from omnistair.dds.ros2_msgs import CloudTooLarge, Odometry_, decode_custommsg, decode_odometry, decode_pointcloud2
 from omnistair.dds.background import BackgroundLoop
 from omnistair.dds.transport import DdsCfg, Node, matched_writers, take_raw
-from omnistair.dds.unitree_hg import G1_JOINTS, LowCmd_, LowState_, decode_lowstate
+from omnistair.dds.unitree_hg import LowCmd_, LowState_, decode_lowstate
 from omnistair.dds.wire_topics import WireTopics
 from omnistair.deploy.commands import CommandSegment, LatestCommand, ScriptedCommand
 from omnistair.deploy.controller import Controller, TickRecord
 from omnistair.deploy.messages import Cloud, JointCommand, OdometrySample, RobotState
+from omnistair.deploy.motors import motor_map
 from omnistair.deploy.odometry import OdometryBuffer
 from omnistair.deploy.perception import OnboardPerception
 from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
@@ -76,15 +77,6 @@ class OnboardCfg:
   supervisor: SupervisorCfg = field(default_factory=SupervisorCfg)
   switch_interval_s: float = 0.0005
   """Python's thread switch interval while running (the 500 Hz writer must get the GIL in time)."""
-
-
-def robot_joint_order(policy_joints: tuple[str, ...], source: str = "policy") -> tuple[tuple[str, ...], np.ndarray]:
-  """The robot's joints (the policy's, in motor order) and their motor indices."""
-  unknown = [n for n in policy_joints if n not in G1_JOINTS]
-  if unknown:
-    raise UserError(f"{source}: joints {unknown} are not G1 motors (known: {list(G1_JOINTS)})")
-  names = tuple(n for n in G1_JOINTS if n in policy_joints)
-  return names, np.array([G1_JOINTS.index(n) for n in names], np.intp)
 
 
 class Inbox(BackgroundLoop):
@@ -229,7 +221,9 @@ class OnboardLoop:
       raise ValueError(f"maps must be 'egau' or 'raw' on the robot, got {maps!r}")
     self.cfg, self.topics, self.dds, self.maps_mode = cfg, topics, dds, maps
     policy_model = open_policy(policy, threads)
-    self.robot_joints, self.motor_index = robot_joint_order(policy_model.spec.joint_names, str(policy_model.path))
+    # the robot's joints: the policy's in motor order
+    self.robot_joints, self.motor_index = motor_map(policy_model.spec.joint_names, str(policy_model.path),
+                                                    in_motor_order=True)
     self.policy = PolicyRunner(policy_model, robot_joint_names=self.robot_joints)
     self.node = node if node is not None else Node(dds)
     self._monitor = monitor if monitor is not None else self.node.reader(topics.lowcmd, LowCmd_, depth=1, wait=False)

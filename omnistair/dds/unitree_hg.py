@@ -12,9 +12,9 @@ them on ``rt/lowcmd`` / ``rt/lowstate`` (:mod:`omnistair.io.topics`). Unitree's 
   35 ``motor_state`` {mode, q, dq, ddq, tau_est, temperature[2], vol, sensor[2], motorstate,
   reserve[4]}, ``wireless_remote[40]`` (the handheld remote's keys and sticks), ``reserve[4]``, ``crc``.
 
-The first 29 motors are the G1's joints in :data:`G1_JOINTS` order (Unitree's motor index); the others
-are unused on a 29-DOF G1. Both messages carry ``crc``: :func:`omnistair.dds.crc.struct_crc` of the
-message as a C struct (``LowCmd_``: 1004 bytes, ``LowState_``: 2092), all but the last word. The
+The first 29 motors are the G1's joints in :data:`omnistair.deploy.motors.G1_JOINTS` order (Unitree's motor
+index); the others are unused on a 29-DOF G1. Both messages carry ``crc``: :func:`omnistair.dds.crc.struct_crc`
+of the message as a C struct (``LowCmd_``: 1004 bytes, ``LowState_``: 2092), all but the last word. The
 codecs here build and read the serialized samples with numpy (:mod:`omnistair.dds.layout`): tens of
 microseconds where cyclonedds' own serializer takes a millisecond.
 """
@@ -35,16 +35,6 @@ NUM_MOTORS = 35
 MODE_PR = 0
 """mode_pr of every command: ankle pitch/roll joints in series (the MJCF's ankle_pitch / ankle_roll)."""
 MOTOR_ON, MOTOR_OFF = 1, 0
-
-G1_JOINTS = (
-  "left_hip_pitch_joint", "left_hip_roll_joint", "left_hip_yaw_joint", "left_knee_joint", "left_ankle_pitch_joint",
-  "left_ankle_roll_joint", "right_hip_pitch_joint", "right_hip_roll_joint", "right_hip_yaw_joint", "right_knee_joint",
-  "right_ankle_pitch_joint", "right_ankle_roll_joint", "waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint",
-  "left_shoulder_pitch_joint", "left_shoulder_roll_joint", "left_shoulder_yaw_joint", "left_elbow_joint",
-  "left_wrist_roll_joint", "left_wrist_pitch_joint", "left_wrist_yaw_joint", "right_shoulder_pitch_joint",
-  "right_shoulder_roll_joint", "right_shoulder_yaw_joint", "right_elbow_joint", "right_wrist_roll_joint",
-  "right_wrist_pitch_joint", "right_wrist_yaw_joint")
-"""The 29-DOF G1's joints by motor index (motor_cmd[i] / motor_state[i]), named as in the G1 MJCF."""
 
 
 def _zeros(n: int, v=0):

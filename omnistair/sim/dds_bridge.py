@@ -41,9 +41,10 @@ import numpy as np
 
 from omnistair.dds.ros2_msgs import Odometry_, encode_odometry, encode_pointcloud2
 from omnistair.dds.transport import DdsCfg, Node, take_raw, write_raw
-from omnistair.dds.unitree_hg import G1_JOINTS, LOWSTATE, LowCmd_, LowState_, decode_lowcmd, lowstate_image
+from omnistair.dds.unitree_hg import LOWSTATE, LowCmd_, LowState_, decode_lowcmd, lowstate_image
 from omnistair.dds.wire_topics import WireTopics
 from omnistair.deploy.messages import JointCommand
+from omnistair.deploy.motors import G1_JOINTS, motor_map
 from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import percentiles
 from omnistair.perception.frames import yaw_to_quat
@@ -200,11 +201,7 @@ class Bridge:
     self.model.opt.timestep = float(cfg.physics_dt)
     self.robot = PhysicsG1(self.model)
     names = self.robot.joint_names
-    unknown = [n for n in names if n not in G1_JOINTS]
-    if unknown:
-      raise ValueError(f"model joints {unknown} are not G1 motors")
-    self.motor_of_joint = np.array([G1_JOINTS.index(n) for n in names], np.intp)  # [J] motor of MJCF joint j
-    self.joint_of_motor = {int(m): j for j, m in enumerate(self.motor_of_joint)}
+    _, self.motor_of_joint = motor_map(names, "the physics model")  # [J] motor of MJCF joint j
     pol = PolicyRunner(policy_model, robot_joint_names=names)
     self.default_pose = pol.default_pose
     self._place(pol.default_pose)

@@ -8,13 +8,13 @@ import pytest
 
 from omnistair.dds import ros2_msgs as rm
 from omnistair.dds.command_writer import CommandWriter, period_stats
-from omnistair.dds.onboard import AnotherCommander, Inbox, check_no_other_commander, robot_joint_order
+from omnistair.dds.onboard import AnotherCommander, Inbox, check_no_other_commander
 from omnistair.dds.remote import encode_remote
 from omnistair.dds.transport import DdsCfg, DdsError, Node, config_xml, matched_writers, take_raw, write_raw
-from omnistair.dds.unitree_hg import (G1_JOINTS, LowCmd_, LowState_, MotorCmd_, decode_lowcmd,
-                                      encode_lowstate)
+from omnistair.dds.unitree_hg import LowCmd_, LowState_, MotorCmd_, decode_lowcmd, encode_lowstate
 from omnistair.dds.wire_topics import WireTopics
 from omnistair.deploy.messages import JointCommand
+from omnistair.deploy.motors import G1_JOINTS
 
 
 @pytest.fixture(scope="module")
@@ -74,13 +74,6 @@ def test_second_lowcmd_publisher_is_refused(nodes):
   with pytest.raises(AnotherCommander, match="1 other publisher"):
     check_no_other_commander(b, "rt/lowcmd_refusal", discovery_s=0.2, reader=mon)
   del w
-
-
-def test_robot_joint_order_is_motor_order():
-  names, idx = robot_joint_order(tuple(reversed(G1_JOINTS[:12])))
-  assert names == G1_JOINTS[:12] and idx.tolist() == list(range(12))
-  with pytest.raises(Exception, match="not G1 motors"):
-    robot_joint_order(("left_hip_pitch_joint", "tail_joint"))
 
 
 def test_inbox_decodes_drops_and_counts(nodes):

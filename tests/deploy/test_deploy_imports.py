@@ -8,4 +8,5 @@ def test_deploy_runtime_imports_without_heavy_packages():
     ("torch", "mujoco", "mjlab", "mujoco_lidar", "warp", "omnistair.sim", "omnistair.tasks", "omnistair.recon",
      "omnistair.terrain"),
     tuple(f"omnistair.deploy.{m}" for m in ("metadata", "observations", "policy", "kinematics", "supervisor",
-                                            "commands", "odometry", "perception", "controller", "messages")))
+                                            "commands", "odometry", "perception", "controller", "messages", "motors",
+                                            "report")))
