@@ -48,15 +48,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from omnistair.grid import GRID, GridSpec
-from omnistair.perception import kernels
+from omnistair.perception.cell_statistics import STAT_LEVEL, STAT_MAX, STAT_MEDIAN, STAT_TOP
+from omnistair.perception.fusion import EMPTY_KEY, expire_rows, fuse_points
 from omnistair.perception.frames import G1_NOMINAL_BASE_HEIGHT, FootFrame
 from omnistair.perception.inputs import (FRAME_COUNTERS, FrameInputCfg, check_frame, finite_vector, frame_pose_ok,
                                          teleported, window_cells)
 from omnistair.perception.local_map import LocalMap
+from omnistair.perception.rasterize import rasterize
+from omnistair.perception.snapshot import gather_snapshot
 
 
-CELL_STATISTICS = {"top": kernels.STAT_TOP, "level": kernels.STAT_LEVEL, "median": kernels.STAT_MEDIAN,
-                   "max": kernels.STAT_MAX}
+CELL_STATISTICS = {"top": STAT_TOP, "level": STAT_LEVEL, "median": STAT_MEDIAN, "max": STAT_MAX}
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ class RollingMapCfg(FrameInputCfg):
   """'level' and 'top': a jump above this between sorted heights starts a new level (m)."""
   floating_step: float | None = 0.3
   """'top': a surface the robot cannot reach by steps of at most this (m) with air beneath it (a table top,
-  a rail over the floor) reads the level beneath (``kernels.drop_floating``); None keeps it."""
+  a rail over the floor) reads the level beneath (``floating_surfaces.drop_floating``); None keeps it."""
   max_rise: float | None = 0.3
   """Terrain band: returns higher than ``max_rise + max_rise_slope * d`` above the soles (d: horizontal
   distance to the base, m) are structure overhead, not terrain, and are dropped at fusion (``dropped_overhead``);
@@ -149,8 +151,8 @@ class RollingMap:
     self.grid = grid
     self._w = w = window_cells(cfg.window_size, cfg.column_resolution)
     k = cfg.slots_per_column
-    self._col_gx = np.full((w, w), kernels.EMPTY_KEY, np.int64)
-    self._col_gy = np.full((w, w), kernels.EMPTY_KEY, np.int64)
+    self._col_gx = np.full((w, w), EMPTY_KEY, np.int64)
+    self._col_gy = np.full((w, w), EMPTY_KEY, np.int64)
     self._slot_xyz = np.zeros((w, w, k, 3), np.float32)
     self._slot_t = np.full((w, w, k), -np.inf)
     self._slot_n = np.zeros((w, w, k), np.int16)
@@ -192,8 +194,8 @@ class RollingMap:
       self._clear()
 
   def _clear(self) -> None:
-    self._col_gx.fill(kernels.EMPTY_KEY)
-    self._col_gy.fill(kernels.EMPTY_KEY)
+    self._col_gx.fill(EMPTY_KEY)
+    self._col_gy.fill(EMPTY_KEY)
     self._slot_t.fill(-np.inf)
     self._slot_n.fill(0)
     self._snapshot = None
@@ -224,7 +226,7 @@ class RollingMap:
     cgx, cgy = int(math.floor(base[0] / res)), int(math.floor(base[1] / res))
     t_exp = t - self.max_age
     max_rise = math.inf if c.max_rise is None else c.max_rise
-    n_bad, n_range, n_over, n_out = kernels.fuse_points(
+    n_bad, n_range, n_over, n_out = fuse_points(
       pts, origin, c.min_range ** 2, c.max_range ** 2, t, cgx, cgy, self._col_gx,
       self._col_gy, self._slot_xyz, self._slot_t, self._slot_n, res, c.merge_dz, c.max_merge_count, t_exp,
       base[0], base[1], base[2] - c.base_height, max_rise, c.max_rise_slope ** 2)
@@ -236,7 +238,7 @@ class RollingMap:
     st["points_fused"] += accepted
     st["fused_frames"] += 1
     rows = min(c.expire_rows_per_fusion, self._w)
-    kernels.expire_rows(self._expire_row, rows, self._slot_t, t_exp)
+    expire_rows(self._expire_row, rows, self._slot_t, t_exp)
     self._expire_row = (self._expire_row + rows) % self._w
     self._publish(cgx, cgy, base, t, t_exp)
     out["accepted"] = accepted
@@ -246,7 +248,7 @@ class RollingMap:
 
   def _publish(self, cgx, cgy, base, t, t_exp) -> None:
     c = self.cfg
-    xyz, t_obs, cnt, prot = kernels.gather_snapshot(
+    xyz, t_obs, cnt, prot = gather_snapshot(
       cgx, cgy, base[0], base[1], base[2], t, self._col_gx, self._col_gy, self._slot_xyz,
       self._slot_t, self._slot_n, c.column_resolution, c.snapshot_radius, t_exp,
       c.protect_radius, c.protect_depth)
@@ -273,7 +275,7 @@ class RollingMap:
     if base is None:
       base = np.array([frame.x, frame.y, snap.base_pos[2]])
     c, g = self.cfg, self.grid
-    height, invalid, conf, offset = kernels.rasterize(
+    height, invalid, conf, offset = rasterize(
       snap.xyz, snap.t_obs, snap.count, snap.protected, frame.x, frame.y, frame.z,
       math.cos(frame.yaw), math.sin(frame.yaw), float(t), c.tau, c.min_confidence,
       base[0], base[1], base[2], c.protect_radius, c.protect_depth, g.nx, g.ny, g.resolution,

@@ -1,4 +1,4 @@
-"""kernels.fuse_points against a straightforward reference (plain Python, one return at a time in arrival order): on
+"""fusion.fuse_points against a straightforward reference (plain Python, one return at a time in arrival order): on
 random clouds with every kind of drop, merges, slot replacement and recycled columns, small ones (inserted in arrival
 order) and large ones (inserted column by column), the slots and the counters are bit for bit the same."""
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from omnistair.perception import kernels
+from omnistair.perception import fusion
 
 W, K, RES = 40, 4, 0.025  # a 1 m window of 40 x 40 columns with 4 slots each
 MERGE_DZ, MAX_N, MIN_R2, MAX_R2 = 0.04, 8, 0.1 ** 2, 3.0 ** 2
@@ -59,7 +59,7 @@ def fuse_reference(pts, origin, t, cgx, cgy, state, t_expired, bx, by, soles_z, 
 
 
 def _empty_state():
-  return (np.full((W, W), kernels.EMPTY_KEY, np.int64), np.full((W, W), kernels.EMPTY_KEY, np.int64),
+  return (np.full((W, W), fusion.EMPTY_KEY, np.int64), np.full((W, W), fusion.EMPTY_KEY, np.int64),
           np.zeros((W, W, K, 3), np.float32), np.full((W, W, K), -np.inf), np.zeros((W, W, K), np.int16))
 
 
@@ -87,7 +87,7 @@ def test_fused_slots_are_the_reference_ones(dtype):
   ours, ref = _empty_state(), _empty_state()
   centre = np.array([0.31, -0.42])
   t = 0.0
-  small, large = 3000, kernels.SORTED_INSERT_MIN_POINTS + 1000
+  small, large = 3000, fusion.SORTED_INSERT_MIN_POINTS + 1000
   for frame, n in enumerate([small, large, small, large, small, large, small, small]):
     t += 0.1
     if frame == 5:
@@ -97,7 +97,7 @@ def test_fused_slots_are_the_reference_ones(dtype):
     cgx, cgy = math.floor(centre[0] / RES), math.floor(centre[1] / RES)
     t_exp = t - 0.35  # slots older than 3.5 frames are expired: replaced, never merged into
     args = (origin[0], origin[1], 0.8 - 0.78, 0.3, 0.9 ** 2)
-    got = kernels.fuse_points(pts, origin, MIN_R2, MAX_R2, t, cgx, cgy, *ours, RES, MERGE_DZ, MAX_N, t_exp, *args)
+    got = fusion.fuse_points(pts, origin, MIN_R2, MAX_R2, t, cgx, cgy, *ours, RES, MERGE_DZ, MAX_N, t_exp, *args)
     want = fuse_reference(pts, origin, t, cgx, cgy, ref, t_exp, *args)
     assert got == want
     assert want[0] == 40 and want[1] >= 40 and want[2] > 0 and want[3] > 0  # every drop is exercised
@@ -110,11 +110,11 @@ def test_fused_slots_are_the_reference_ones(dtype):
 def test_a_cloud_with_no_kept_return_changes_nothing():
   ours = _empty_state()
   pts = np.array([[np.nan, 0, 0], [0, 0, 100.0]])
-  got = kernels.fuse_points(pts, np.zeros(3), MIN_R2, MAX_R2, 1.0, 0, 0, *ours, RES, MERGE_DZ, MAX_N, 0.0,
+  got = fusion.fuse_points(pts, np.zeros(3), MIN_R2, MAX_R2, 1.0, 0, 0, *ours, RES, MERGE_DZ, MAX_N, 0.0,
                             0.0, 0.0, 0.0, math.inf, 0.81)
   assert got == (1, 1, 0, 0)
   for a, b in zip(ours, _empty_state()):
     np.testing.assert_array_equal(a, b)
   empty = np.zeros((0, 3))
-  assert kernels.fuse_points(empty, np.zeros(3), MIN_R2, MAX_R2, 1.0, 0, 0, *ours, RES, MERGE_DZ, MAX_N, 0.0,
+  assert fusion.fuse_points(empty, np.zeros(3), MIN_R2, MAX_R2, 1.0, 0, 0, *ours, RES, MERGE_DZ, MAX_N, 0.0,
                              0.0, 0.0, 0.0, math.inf, 0.81) == (0, 0, 0, 0)

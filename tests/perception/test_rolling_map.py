@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from omnistair.grid import GRID
-from omnistair.perception import kernels
+from omnistair.perception import snapshot
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 
@@ -244,7 +244,7 @@ def test_cell_offset_is_the_centroid_of_the_chosen_returns_off_the_cell_centre()
 
 
 def test_level_statistic_picks_the_tread_under_the_cell_centre():
-  from omnistair.perception.kernels import level_statistic
+  from omnistair.perception.cell_statistics import level_statistic
 
   # One cell centred at (0.025, 0.025): lower tread x < 0.015 (z = 0), upper tread beyond (z = 0.15),
   # riser face points at x = 0.015. The centre is on the upper tread; the median of the heights
@@ -307,4 +307,4 @@ def test_unknown_cell_statistic_is_a_clear_error():
   (0.0, 0.0, 0.78 - 1.31, False),  # below the zone
 ])
 def test_the_protection_zone_is_the_closed_cylinder_under_the_base(dx, dy, z, inside):
-  assert kernels.in_protection_zone(dx, dy, z, 0.78, 0.75 ** 2, 1.3) == inside
+  assert snapshot.in_protection_zone(dx, dy, z, 0.78, 0.75 ** 2, 1.3) == inside

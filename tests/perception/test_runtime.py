@@ -4,7 +4,9 @@ import threading
 
 import numpy as np
 
-from omnistair.perception import kernels
+from omnistair.perception.fusion import expire_rows, fuse_points
+from omnistair.perception.rasterize import rasterize
+from omnistair.perception.snapshot import gather_snapshot
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.rolling_map import RollingMap
 from omnistair.perception.runtime import AsyncFusion
@@ -87,6 +89,5 @@ def test_a_million_point_cloud_does_not_stall_extraction():
   assert m.stats["decimated_points"] == 800_000 and m.snapshot.t == 0.2
   # and a fusion running leaves the interpreter to the extraction: its compiled kernels release the GIL
   # (how long an extraction takes meanwhile is a benchmark's figure, not a test's)
-  for kernel in (kernels.fuse_points, kernels.expire_rows, kernels.gather_snapshot,
-                 kernels.rasterize):
+  for kernel in (fuse_points, expire_rows, gather_snapshot, rasterize):
     assert kernel.targetoptions["nogil"], kernel

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from omnistair.perception import kernels
+from omnistair.perception import cell_statistics, floating_surfaces, fusion
 from omnistair.perception.frames import FootFrame
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 
@@ -25,11 +25,11 @@ def plane(z, n=20000, half=1.2, seed=0):
   (0.0, 0.0, -5.0, False),  # far below: kept (a stairwell below is terrain)
 ])
 def test_the_band_is_a_cone_over_the_soles(dx, dy, rise, above):
-  assert kernels.above_terrain_band(dx, dy, rise, 0.3, 0.9 ** 2) == above
+  assert fusion.above_terrain_band(dx, dy, rise, 0.3, 0.9 ** 2) == above
 
 
 def test_no_band_keeps_every_height():
-  assert not kernels.above_terrain_band(0.0, 0.0, 1e6, np.inf, 0.81)
+  assert not fusion.above_terrain_band(0.0, 0.0, 1e6, np.inf, 0.81)
 
 
 def fuse_hall(cfg):
@@ -78,7 +78,7 @@ ALL = 15  # points in all four quadrants of the cell
 def levels(cells, nx=3, ny=3):
   """lv [nx, ny, 4, 6], nlv [nx, ny] from {(i, j): [(height, x, y, count, quadrants), ...]} (lowest first;
   every level 1 cm thick)."""
-  lv = np.zeros((nx, ny, 4, kernels.LEVEL_FIELDS))
+  lv = np.zeros((nx, ny, 4, cell_statistics.LEVEL_FIELDS))
   nlv = np.zeros((nx, ny), np.int64)
   for (i, j), rows in cells.items():
     lv[i, j, :len(rows)] = [r + (0.01,) for r in rows]
@@ -88,17 +88,17 @@ def levels(cells, nx=3, ny=3):
 
 def top_height(supported, every, i=1, j=1):
   """The 'top' reading of cell (i, j) of a 3 x 3 grid of 0.05 m cells from (0, 0) (centre (1, 1) at 0.075)."""
-  return kernels.top_levels(*levels(supported), *levels(every), 0.0, 0.0, 0.05, 0.03)[i, j, 0]
+  return cell_statistics.top_levels(*levels(supported), *levels(every), 0.0, 0.0, 0.05, 0.03)[i, j, 0]
 
 
 def test_split_levels_and_the_nearest_level():
   h, px, py = np.array([0.31, 0.0, 0.3, 0.01]), np.array([0.03, 0.0, 0.03, 0.0]), np.full(4, 0.025)
-  lv = np.empty((4, kernels.LEVEL_FIELDS))
-  assert kernels.split_levels(h, px, py, 0.025, 0.025, 0.03, lv) == 2
+  lv = np.empty((4, cell_statistics.LEVEL_FIELDS))
+  assert cell_statistics.split_levels(h, px, py, 0.025, 0.025, 0.03, lv) == 2
   # quadrant bits (x >= 0.025) + 2 (y >= 0.025): both levels lie at y = 0.025, x 0 -> bit 2, x 0.03 -> bit 3
   np.testing.assert_allclose(lv[:2], [[0.005, 0.0, 0.025, 2, 4, 0.01], [0.305, 0.03, 0.025, 2, 8, 0.01]])  # span last
   assert list(h) == [0.0, 0.01, 0.3, 0.31] and list(px) == [0.0, 0.0, 0.03, 0.03]  # sorted together
-  assert kernels.nearest_level(lv, 2, 0.025, 0.025) == 1  # 0.005 m from the centre against 0.025 m
+  assert cell_statistics.nearest_level(lv, 2, 0.025, 0.025) == 1  # 0.005 m from the centre against 0.025 m
 
 
 FLOOR = (-0.08, 0.075, 0.075, 6, ALL)  # the floor seen through a grating's gaps, over the whole cell
@@ -110,7 +110,7 @@ def test_top_reads_a_grating_bar_over_the_floor_that_the_neighbours_hold_too():
   supported = {c: [FLOOR] for c in [(1, 1)] + NEIGHBOURS}  # the bars seen once: single returns only
   every = {c: [FLOOR, BARS] for c in [(1, 1)] + NEIGHBOURS}
   assert top_height(supported, every) == pytest.approx(0.36)
-  assert kernels.nearest_level(levels(every)[0][1, 1], 2, 0.075, 0.075) == 0  # 'level' reads the floor
+  assert cell_statistics.nearest_level(levels(every)[0][1, 1], 2, 0.075, 0.075) == 0  # 'level' reads the floor
   # one neighbour may have missed the bars (7 of 8 hold both heights), two may not
   every[(0, 2)] = [FLOOR]
   assert top_height(supported, every) == pytest.approx(0.36)
@@ -165,7 +165,7 @@ def test_a_fused_grating_reads_its_bar_tops():
 def floating_grid(cells, n=5):
   """read [n, n, 3], lv_all, nlv_all of an n x n grid of 0.05 m cells centred on the foot-frame origin: cells
   {(i, j): (reading, [(height, count, quadrants, span), ...])}; every other cell holds the floor (0) only."""
-  lv = np.zeros((n, n, 4, kernels.LEVEL_FIELDS))
+  lv = np.zeros((n, n, 4, cell_statistics.LEVEL_FIELDS))
   nlv = np.zeros((n, n), np.int64)
   read = np.zeros((n, n, 3))
   for i in range(n):
@@ -180,7 +180,7 @@ def floating_grid(cells, n=5):
 
 def drop(read, lv, nlv):
   x0 = -2.5 * 0.05
-  return kernels.drop_floating(read, lv, nlv, x0, x0, 0.05, 0.3, 0.03, 0.05)
+  return floating_surfaces.drop_floating(read, lv, nlv, x0, x0, 0.05, 0.3, 0.03, 0.05)
 
 
 def test_a_table_top_the_robot_cannot_step_onto_reads_the_floor_beneath():
