@@ -29,41 +29,16 @@ import dataclasses
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
 from omnistair.deploy.odometry import OdometryBuffer, poses_at
 from omnistair.errors import InputWarning
+from omnistair.io.extrinsic import g1_mid360
 from omnistair.perception.frames import G1_NOMINAL_BASE_HEIGHT, FootFrame, quat_to_mat
 from omnistair.perception.inputs import finite_vector
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg, sensor_to_odom
-
-
-def _g1_default_model():
-  from omnistair.sim.robot import KinematicG1
-  from omnistair.sim.scene import build_scene
-  from omnistair.terrain.spec import TerrainSpec
-
-  robot = KinematicG1(build_scene(TerrainSpec()))
-  robot.set_state(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
-  return robot
-
-
-def g1_mid360_extrinsic() -> tuple[np.ndarray, np.ndarray]:
-  """(xyz [3], rotation [3, 3]) of the Mid-360 in the pelvis frame, G1 in its default pose."""
-  pos, mat = _g1_default_model().sensor_pose()
-  return pos, mat
-
-
-def g1_body_in_pelvis(body: str) -> tuple[np.ndarray, np.ndarray]:
-  """(xyz [3], rotation [3, 3]) of a G1 body (e.g. ``torso_link``) in the pelvis frame, default pose."""
-  robot = _g1_default_model()
-  try:
-    b = robot.model.body(body)
-  except KeyError as e:
-    raise KeyError(f"the G1 model has no body {body!r}") from e
-  return robot.data.xpos[b.id].copy(), robot.data.xmat[b.id].reshape(3, 3).copy()
 
 
 class GuardrailTally:
@@ -195,18 +170,43 @@ def _span(r: list, t: float) -> None:
 
 
 def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.ndarray, np.ndarray] | None = None,
-           reconstruct: Callable | None = None, rolling_map: RollingMap | None = None):
-  """Run the pipeline over events; yields a :class:`ReplayFrame` per extraction, returns stats at the end.
+           reconstruct: Callable | None = None, rolling_map: RollingMap | None = None) -> ReplayRun:
+  """The pipeline over ``events``, ready to run: iterate the :class:`ReplayRun` for a :class:`ReplayFrame` per
+  extraction, then read its ``stats``.
 
-  ``reconstruct(local_map) -> height`` is applied to every raw :class:`LocalMap` when given (its
-  ``info`` carries the cell inputs a network may take).
+  ``extrinsic``: the sensor's (xyz [3], rotation [3, 3]) in the base frame (default: omnistair's G1 Mid-360,
+  :func:`omnistair.io.extrinsic.g1_mid360`). ``reconstruct(local_map) -> height`` is applied to every raw
+  :class:`LocalMap` when given (its ``info`` carries the cell inputs a network may take). ``rolling_map``
+  replaces the map built from ``cfg``.
   """
-  m = rolling_map or RollingMap(dataclasses.replace(cfg.map, base_height=cfg.nominal_base_height))
+  return ReplayRun(events, cfg, extrinsic, reconstruct, rolling_map)
+
+
+class ReplayRun:
+  """One run of :func:`replay`: iterating it streams the frames (events are read as they come, nothing is
+  kept), once; :attr:`stats` counts what happened, complete when the iteration has ended."""
+
+  def __init__(self, events: Iterable, cfg: ReplayCfg, extrinsic: tuple[np.ndarray, np.ndarray] | None,
+               reconstruct: Callable | None, rolling_map: RollingMap | None):
+    if cfg.cloud_frame not in ("sensor", "odom"):
+      raise ValueError(f"cloud_frame must be 'sensor' or 'odom', got {cfg.cloud_frame!r}")
+    self.cfg, self.reconstruct = cfg, reconstruct
+    self.extrinsic = extrinsic if extrinsic is not None else g1_mid360().as_tuple()
+    self.map = rolling_map or RollingMap(dataclasses.replace(cfg.map, base_height=cfg.nominal_base_height))
+    self.stats = ReplayStats(map=self.map.stats)
+    self._events: Iterable | None = events
+
+  def __iter__(self) -> Iterator[ReplayFrame]:
+    if self._events is None:
+      raise RuntimeError("a ReplayRun runs once; call replay() again for another run")
+    events, self._events = self._events, None
+    return _run(events, self.cfg, self.map, self.stats, *self.extrinsic, self.reconstruct)
+
+
+def _run(events: Iterable, cfg: ReplayCfg, m: RollingMap, stats: ReplayStats, p_bs: np.ndarray, r_bs: np.ndarray,
+         reconstruct: Callable | None) -> Iterator[ReplayFrame]:
+  """The replay loop (see the module docstring): yields the frames, counts into ``stats``."""
   m.warmup()
-  if cfg.cloud_frame not in ("sensor", "odom"):
-    raise ValueError(f"cloud_frame must be 'sensor' or 'odom', got {cfg.cloud_frame!r}")
-  p_bs, r_bs = extrinsic if extrinsic is not None else g1_mid360_extrinsic()
-  stats = ReplayStats(map=m.stats)
   odometry = OdometryBuffer(cfg.odometry_capacity, max_hold_s=cfg.max_pose_hold, max_gap_s=cfg.max_odometry_gap)
   pending: list = []  # clouds waiting for an odometry stamp at or after them
   next_extract = -np.inf
@@ -299,4 +299,3 @@ def replay(events: Iterable, cfg: ReplayCfg = ReplayCfg(), extrinsic: tuple[np.n
   for cloud in pending:  # clouds after the last odometry message
     fuse(cloud)
   stats.map = dict(m.stats)
-  return stats

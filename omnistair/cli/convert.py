@@ -101,9 +101,8 @@ def convert(clouds: tuple[Path, ...], out: Path, poses: Path | None = None, stam
   msgtype = "sensor_msgs/msg/PointCloud2" if cloud_type == "pointcloud2" else livox.MSGTYPE
   events = [(float(t), 1, k) for k, t in enumerate(t_odom)] + [(float(t), 0, k) for k, t in enumerate(ts)]
   total = 0
-  out_tmp = out
   try:
-    with BagWriter(out_tmp, {cloud_topic: msgtype, odom_topic: "nav_msgs/msg/Odometry"}, storage=storage) as bag:
+    with BagWriter(out, {cloud_topic: msgtype, odom_topic: "nav_msgs/msg/Odometry"}, storage=storage) as bag:
       cache: tuple[int, np.ndarray] | None = None
       for t, kind, k in sorted(events):
         if kind == 1:
@@ -119,7 +118,7 @@ def convert(clouds: tuple[Path, ...], out: Path, poses: Path | None = None, stam
   except BaseException:
     import shutil
 
-    shutil.rmtree(out_tmp, ignore_errors=True)  # no half-written bag is left behind
+    shutil.rmtree(out, ignore_errors=True)  # no half-written bag is left behind
     raise
   doc = {"out": str(out), "storage": storage, "cloud_type": msgtype, "clouds": int(n), "odometry": int(len(t_odom)),
          "points": int(total), "files": len(files), "cloud_stamps": [float(ts[0]), float(ts[-1])],

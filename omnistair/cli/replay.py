@@ -13,7 +13,7 @@ from omnistair.cli.map_flags import (DEFAULT_CELL_STATISTIC, DEFAULT_FLOATING_ST
                                      DEFAULT_MAX_RISE_SLOPE, MapFlags, map_cfg_doc)
 from omnistair.cli.output import print_json
 from omnistair.errors import InputWarning, UsageError
-from omnistair.io.storage import BagError
+from omnistair.io.storage_base import BagError
 
 CLOUD_TOPIC = "/livox/lidar"
 ODOM_TOPIC = "/dlio/odom_node/odom"
@@ -140,14 +140,9 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     guardrails.add(rec.info.get("guardrails"))
     return rec.height
 
-  gen = replay(events, cfg, extrinsic=ext.as_tuple(), reconstruct=None if runner is None else reconstruct_map)
-  frames = []
-  while True:
-    try:
-      frames.append(next(gen))
-    except StopIteration as stop:
-      stats = stop.value
-      break
+  run = replay(events, cfg, extrinsic=ext.as_tuple(), reconstruct=None if runner is None else reconstruct_map)
+  frames = list(run)
+  stats = run.stats
   if stats.clouds == 0 and stats.odometry == 0 and (bag_stats.get("storage_errors") or bag_stats.get("bad_messages")):
     why = bag_stats.get("storage_error") or bag_stats.get("bad_message")
     raise BagError(f"{bag}: nothing readable on {cloud_topic} or {odom_topic} ({bag_stats.get('storage_errors', 0)} "

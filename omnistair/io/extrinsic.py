@@ -3,19 +3,25 @@
 A cloud in the sensor frame is put in the odometry frame with ``odom_T_base(t) @ base_T_sensor``; the
 odometry's child frame is the base (the G1's pelvis). The YAML file (all keys but ``xyz`` optional)::
 
-  parent: torso_link        # 'pelvis' (the odometry's child frame; default) or a G1 body such as
-                            # 'torso_link' (then composed with the G1's pelvis-to-torso_link in its
-                            # default pose, waist joints at zero)
+  parent: torso_link        # 'pelvis' (the odometry's child frame; default) or a G1 body of the
+                            # waist and torso (:data:`G1_BODIES_IN_PELVIS`: then composed with its
+                            # pose in the pelvis, waist joints at zero)
   xyz: [0.0002835, 0.00003, 0.428434]   # sensor origin in the parent frame (m)
   rpy: [3.1415926, 0.0511, 0.0]         # URDF roll, pitch, yaw (rad); or quat_wxyz: [w, x, y, z]
   frame_id: [livox_frame, mid360_link]  # the clouds' header.frame_id this is for (a warning otherwise)
 
 which is a URDF joint's ``<origin xyz=... rpy=...>`` with its ``<parent link=...>``. See
 docs/recordings.md for the G1's two ``mid360_joint`` variants and how to read yours off the robot.
+
+The default (:func:`g1_mid360`) is omnistair's G1 mount, kept here as numbers (:data:`G1_MID360_JOINT` on
+``torso_link``, and the G1's ``torso_link`` in the pelvis): the robot needs no model file, nor MuJoCo, to
+place its lidar. tests/io/test_extrinsic.py checks them against the simulated scene
+(:class:`omnistair.sim.scene.Mid360Mount` on mjlab's G1).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +32,30 @@ from omnistair.perception.frames import quat_to_mat, rpy_to_quat
 
 G1_MID360_FRAME_IDS = ("mid360", "livox_frame", "mid360_link")
 """Frame ids a G1 Mid-360 cloud carries: ``omnistair record``'s, the Livox driver's default, Unitree's URDF link."""
+G1_MID360_SOURCE = "G1 Mid-360 (omnistair's mid360_joint)"
+
+
+@dataclass(frozen=True)
+class UrdfOrigin:
+  """A URDF joint's ``<origin xyz=... rpy=...>`` on its ``<parent link=...>``."""
+
+  parent: str
+  xyz: tuple[float, float, float]  # m, in the parent frame
+  rpy: tuple[float, float, float]  # rad, URDF roll, pitch, yaw
+
+
+G1_MID360_JOINT = UrdfOrigin("torso_link", (0.0002835, 0.00003, 0.428434), (math.pi, 0.0511, 0.0))
+"""omnistair's G1 Mid-360 mount: Unitree's G1 URDF ``mid360_joint``, the sensor upside down in the head, pitched
+2.9 degrees (the other variant, upright, is in docs/recordings.md)."""
+G1_BODIES_IN_PELVIS: dict[str, tuple[float, float, float]] = {
+  "pelvis": (0.0, 0.0, 0.0),
+  "waist_yaw_link": (0.0, 0.0, 0.0),
+  "waist_roll_link": (-0.0039635, 0.0, 0.044),
+  "torso_link": (-0.0039635, 0.0, 0.044),
+}
+"""Origin (m) of each G1 body of the waist and torso in the pelvis frame, waist joints at zero (their axes then
+line up with the pelvis's: no rotation); from mjlab's ``g1.xml``, the chain pelvis -> waist_yaw_link ->
+waist_roll_link -> torso_link."""
 
 
 @dataclass(frozen=True)
@@ -35,18 +65,18 @@ class SensorExtrinsic:
   xyz: np.ndarray  # [3] m
   rot: np.ndarray  # [3, 3], sensor axes in the base frame
   frame_ids: tuple[str, ...] = ()
-  source: str = "G1 Mid-360 (omnistair's mid360_joint)"
+  source: str = G1_MID360_SOURCE
 
   def as_tuple(self) -> tuple[np.ndarray, np.ndarray]:
     return self.xyz, self.rot
 
 
 def g1_mid360() -> SensorExtrinsic:
-  """omnistair's G1 Mid-360 mount (:class:`omnistair.sim.scene.Mid360Mount` on torso_link, in the pelvis)."""
-  from omnistair.replay import g1_mid360_extrinsic
-
-  xyz, rot = g1_mid360_extrinsic()
-  return SensorExtrinsic(xyz, rot, G1_MID360_FRAME_IDS)
+  """omnistair's G1 Mid-360 mount in the pelvis frame (:data:`G1_MID360_JOINT` on torso_link, waist joints at
+  zero), for the frame ids :data:`G1_MID360_FRAME_IDS`."""
+  m = G1_MID360_JOINT
+  return make_extrinsic(m.xyz, m.rpy, parent=m.parent, frame_ids=G1_MID360_FRAME_IDS,
+                        source=G1_MID360_SOURCE)
 
 
 def _vector(v, n: int, key: str, where: str) -> np.ndarray:
@@ -70,14 +100,10 @@ def make_extrinsic(xyz, rpy=None, quat_wxyz=None, parent: str = "pelvis", frame_
   else:
     q = rpy_to_quat(*_vector([0.0, 0.0, 0.0] if rpy is None else rpy, 3, "rpy", where))
   rot = quat_to_mat(q)
-  if parent != "pelvis":
-    from omnistair.replay import g1_body_in_pelvis
-
-    try:
-      bp, br = g1_body_in_pelvis(parent)
-    except KeyError as e:
-      raise InputFileError(f"{where}: parent {parent!r} is neither 'pelvis' nor a body of the G1 model") from e
-    p, rot = bp + br @ p, br @ rot
+  if parent not in G1_BODIES_IN_PELVIS:
+    raise InputFileError(f"{where}: parent {parent!r} is neither 'pelvis' nor a body of the G1's waist and torso "
+                         f"({', '.join(b for b in G1_BODIES_IN_PELVIS if b != 'pelvis')})")
+  p = np.asarray(G1_BODIES_IN_PELVIS[parent]) + p  # the body's axes are the pelvis's: no rotation to compose
   ids = (frame_ids,) if isinstance(frame_ids, str) else tuple(str(f) for f in frame_ids)
   return SensorExtrinsic(p, rot, ids, source or f"{where} (on {parent})")
 

@@ -20,11 +20,12 @@ Layouts (both read here; ``header`` is ``std_msgs/Header``, ROS 1's with ``seq``
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from omnistair.io.cdr import NS_PER_S, CdrReader, CdrWriter, byte_view, seconds_to_stamp, stamp_to_seconds
 
 MSGTYPE = "livox_ros_driver2/msg/CustomMsg"
 POINT_MSGTYPE = "livox_ros_driver2/msg/CustomPoint"
@@ -70,11 +71,6 @@ def register(store) -> None:
   store.register(types)
 
 
-def _bytes_view(raw) -> memoryview:
-  view = memoryview(raw)
-  return view if view.format == "B" and view.ndim == 1 else view.cast("B")
-
-
 def _points(buf, start: int, n: int, stride: int, order: str) -> tuple[np.ndarray, ...]:
   """(xyz float32 [N, 3], offset_time, reflectivity, tag, line) of n point records at start."""
   need = start + (n - 1) * stride + 19 if n else start
@@ -91,44 +87,53 @@ def _points(buf, start: int, n: int, stride: int, order: str) -> tuple[np.ndarra
 
 def decode_cdr(raw: bytes | memoryview) -> LivoxCloud:
   """A CDR-serialized (ROS 2) CustomMsg; ValueError names what is wrong with bytes that are not one."""
-  buf = _bytes_view(raw)
+  buf = byte_view(raw)
   if len(buf) < 4 + 12:
     raise ValueError(f"CustomMsg of {len(buf)} bytes is too short")
   if buf[1] not in (0, 1):
     raise ValueError(f"CDR encapsulation {bytes(buf[:2]).hex()} is not plain CDR")
-  order = "<" if buf[1] == 1 else ">"
-  body = buf[4:]
-  sec, nsec, flen = struct.unpack_from(order + "iII", body, 0)
-  if flen == 0 or 12 + flen > len(body):
-    raise ValueError(f"CustomMsg frame_id length {flen} does not fit its {len(body)} bytes")
-  frame_id = bytes(body[12:12 + flen - 1]).decode()
-  p = (12 + flen + 7) & ~7
-  if p + 20 > len(body):
+  r = CdrReader.of_sample(buf, big_endian=True)
+  t, flen = r.stamp(), r.u32()
+  if flen == 0 or r.pos + flen > r.end:
+    raise ValueError(f"CustomMsg frame_id length {flen} does not fit its {r.end - r.origin} bytes")
+  frame_id = bytes(r.take(flen)[:-1]).decode()
+  r.align(8)
+  if r.pos + 20 > r.end:
     raise ValueError(f"CustomMsg of {len(buf)} bytes ends before its points")
-  timebase, point_num, lidar_id = struct.unpack_from(order + "QIB", body, p)
-  n = struct.unpack_from(order + "I", body, p + 16)[0]
-  if n != point_num:
-    raise ValueError(f"CustomMsg point_num {point_num} differs from its {n} points")
-  xyz, off, refl, tag, line = _points(body, p + 20, n, CDR_POINT_STRIDE, order)
-  return LivoxCloud(sec + 1e-9 * nsec, frame_id, int(timebase), xyz, off, refl, tag, line, int(lidar_id))
+  return _after_frame_id(r, t, frame_id, CDR_POINT_STRIDE)
 
 
 def decode_ros1(raw: bytes | memoryview) -> LivoxCloud:
   """A ROS 1-serialized CustomMsg (``livox_ros_driver2/CustomMsg`` of a ROS 1 bag)."""
-  buf = _bytes_view(raw)
+  buf = byte_view(raw)
   if len(buf) < 16:
     raise ValueError(f"CustomMsg of {len(buf)} bytes is too short")
-  _seq, sec, nsec, flen = struct.unpack_from("<IIII", buf, 0)
-  p = 16 + flen
-  if p + 20 > len(buf):
+  r = CdrReader(buf, aligned=False)
+  _seq, sec, nsec, flen = r.u32(), r.u32(), r.u32(), r.u32()
+  if r.pos + flen + 20 > r.end:
     raise ValueError(f"CustomMsg of {len(buf)} bytes ends before its points (frame_id length {flen})")
-  frame_id = bytes(buf[16:p]).decode()
-  timebase, point_num, lidar_id = struct.unpack_from("<QIB", buf, p)
-  n = struct.unpack_from("<I", buf, p + 16)[0]
+  frame_id = bytes(r.take(flen)).decode()
+  return _after_frame_id(r, stamp_to_seconds(sec, nsec), frame_id, ROS1_POINT_STRIDE)
+
+
+def _after_frame_id(r: CdrReader, t: float, frame_id: str, stride: int) -> LivoxCloud:
+  """The cloud of the fields after the header (timebase first), read by ``r``."""
+  timebase, point_num, lidar_id = r.u64(), r.u32(), r.u8()
+  r.take(3)  # rsvd
+  n = r.u32()
   if n != point_num:
     raise ValueError(f"CustomMsg point_num {point_num} differs from its {n} points")
-  xyz, off, refl, tag, line = _points(buf, p + 20, n, ROS1_POINT_STRIDE, "<")
-  return LivoxCloud(sec + 1e-9 * nsec, frame_id, int(timebase), xyz, off, refl, tag, line, int(lidar_id))
+  xyz, off, refl, tag, line = _points(r.buf, r.pos, n, stride, r.order)
+  return LivoxCloud(t, frame_id, int(timebase), xyz, off, refl, tag, line, int(lidar_id))
+
+
+def point_count_cdr(raw) -> int:
+  """The point count of a CDR CustomMsg, read before its points (a little-endian sample)."""
+  r = CdrReader.of_sample(raw)
+  r.stamp()
+  r.string("replace")
+  r.u64()  # timebase
+  return r.u32()
 
 
 def encode_cdr(t: float, frame_id: str, points: np.ndarray, offset_time: np.ndarray | None = None,
@@ -137,16 +142,19 @@ def encode_cdr(t: float, frame_id: str, points: np.ndarray, offset_time: np.ndar
   benches and :mod:`omnistair.cli.convert`); tag and line are 0."""
   pts = np.asarray(points, np.float32).reshape(-1, 3)
   n = pts.shape[0]
-  sec = int(np.floor(t))
-  nsec = int(round((t - sec) * 1e9)) % 1_000_000_000
-  name = frame_id.encode() + b"\x00"
-  head = struct.pack("<4siII", b"\x00\x01\x00\x00", sec, nsec, len(name)) + name
-  head += b"\x00" * ((-(len(head) - 4)) % 8)
-  base = sec * 1_000_000_000 + nsec if timebase is None else int(timebase)
-  head += struct.pack("<QIB3xI", base, n, lidar_id, n)
+  sec, nsec = seconds_to_stamp(t)
+  w = CdrWriter()
+  w.stamp(t)
+  w.string(frame_id)
+  w.u64(sec * NS_PER_S + nsec if timebase is None else int(timebase))
+  w.u32(n)  # point_num
+  w.u8(lidar_id)
+  w.put(b"\x00" * 3)  # rsvd
+  w.u32(n)  # the points' sequence length
   rec = np.zeros(n, np.dtype({"names": ["t", "x", "y", "z", "r"], "formats": ["<u4", "<f4", "<f4", "<f4", "u1"],
                               "offsets": [0, 4, 8, 12, 16], "itemsize": CDR_POINT_STRIDE}))
   rec["t"] = 0 if offset_time is None else offset_time
   rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
   rec["r"] = 0 if reflectivity is None else reflectivity
-  return head + rec.tobytes()[:max(0, CDR_POINT_STRIDE * n - 1)]
+  w.put(rec.tobytes()[:max(0, CDR_POINT_STRIDE * n - 1)])  # the last point has no pad byte
+  return w.sample(pad_to=1)

@@ -1,10 +1,11 @@
 """ROS bags in and out (rosbags, pure Python): clouds and poses of a bag as :class:`BagEvent`, and a writer.
 
 Reading (:func:`read_bag`) takes ROS 2 bags (sqlite3 or mcap) and ROS 1 bags alike, through the
-damage-tolerant storage readers of :mod:`omnistair.io.storage`. Cloud topics may be
-``sensor_msgs/msg/PointCloud2`` or ``livox_ros_driver2/msg/CustomMsg`` (decoded with numpy, per-point
-times kept, :mod:`omnistair.io.livox`); pose topics ``nav_msgs/msg/Odometry``,
-``geometry_msgs/msg/PoseStamped`` or ``geometry_msgs/msg/PoseWithCovarianceStamped``. The requested
+damage-tolerant storage readers of :mod:`omnistair.io.bag`. Cloud topics may be
+``sensor_msgs/msg/PointCloud2`` (x, y, z viewed with numpy, :mod:`omnistair.io.messages`) or
+``livox_ros_driver2/msg/CustomMsg`` (decoded with numpy, per-point times kept, :mod:`omnistair.io.livox`);
+pose topics ``nav_msgs/msg/Odometry``, ``geometry_msgs/msg/PoseStamped`` or
+``geometry_msgs/msg/PoseWithCovarianceStamped``. The requested
 topics and their types are checked against the bag before anything is read. A message that does not
 deserialize is counted (``bad_messages``, the last reason in ``bad_message``) and skipped.
 
@@ -21,13 +22,14 @@ from typing import Iterator
 import numpy as np
 
 from omnistair.io import livox
-from omnistair.io.storage import _DECODE_ERRORS, Bag, BagError, TopicInfo, open_storage
+from omnistair.io.bag import Bag, open_storage
+from omnistair.io.cdr import seconds_to_stamp, stamp_to_seconds
+from omnistair.io.messages import pointcloud2_to_xyz
+from omnistair.io.storage_base import DECODE_ERRORS, BagError, TopicInfo
 
 __all__ = ["BagError", "BagEvent", "BagWriter", "CLOUD_TYPES", "POSE_TYPES", "open_bag", "read_bag"]
 
 _STORES: dict[str, object] = {}
-
-_PF_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 CLOUD_TYPES = (POINTCLOUD2, livox.MSGTYPE)
@@ -51,46 +53,17 @@ def typestore(encoding: str = "cdr"):
 def _serde_errors() -> tuple[type[BaseException], ...]:
   from rosbags.serde import SerdeError
 
-  return (SerdeError, TypeError, AssertionError, *_DECODE_ERRORS)
+  return (SerdeError, TypeError, AssertionError, *DECODE_ERRORS)
 
 
 def stamp_to_s(stamp) -> float:
-  return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+  """Float seconds of a ``builtin_interfaces/Time`` object."""
+  return stamp_to_seconds(stamp.sec, stamp.nanosec)
 
 
 def _stamp(t: float):
-  ts = typestore().types
-  sec = int(np.floor(t))
-  return ts["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
-
-
-def pointcloud2_to_xyz(msg) -> np.ndarray:
-  """x, y, z of a PointCloud2 as float32 [N, 3] (vectorized view of the packed buffer).
-
-  Raises ValueError naming the problem when x, y or z is missing or the buffer is short.
-  """
-  fields = {f.name: f for f in msg.fields}
-  missing = [k for k in ("x", "y", "z") if k not in fields]
-  if missing:
-    raise ValueError(f"PointCloud2 has no field(s) {missing}; fields are {sorted(fields)}")
-  n = int(msg.width) * int(msg.height)
-  data = np.asarray(msg.data, dtype=np.uint8)
-  if data.size < n * msg.point_step:
-    raise ValueError(f"PointCloud2 buffer holds {data.size} bytes, {n} points of {msg.point_step} need more")
-  order = ">" if msg.is_bigendian else "<"
-  names, formats, offsets = [], [], []
-  for k in ("x", "y", "z"):
-    f = fields[k]
-    if f.datatype not in _PF_DTYPES:
-      raise ValueError(f"PointCloud2 field {k!r} has unknown datatype {f.datatype}")
-    if f.offset + np.dtype(_PF_DTYPES[f.datatype]).itemsize > msg.point_step:
-      raise ValueError(f"PointCloud2 field {k!r} at offset {f.offset} lies outside its {msg.point_step}-byte point")
-    names.append(k)
-    formats.append(order + _PF_DTYPES[f.datatype])
-    offsets.append(f.offset)
-  dt = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": msg.point_step})
-  rec = data[: n * msg.point_step].view(dt)
-  return np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float32)
+  sec, nanosec = seconds_to_stamp(t)
+  return typestore().types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
 
 
 def xyz_to_pointcloud2(points: np.ndarray, t: float, frame_id: str):
@@ -102,12 +75,6 @@ def xyz_to_pointcloud2(points: np.ndarray, t: float, frame_id: str):
   return ts["sensor_msgs/msg/PointCloud2"](header=header, height=1, width=pts.shape[0], fields=fields,
                                           is_bigendian=False, point_step=12, row_step=12 * pts.shape[0],
                                           data=pts.view(np.uint8).reshape(-1), is_dense=True)
-
-
-def odometry_to_pose(msg) -> tuple[float, np.ndarray, np.ndarray]:
-  """(t, position [3], quaternion [4] wxyz) of a nav_msgs/Odometry."""
-  p, q = msg.pose.pose.position, msg.pose.pose.orientation
-  return stamp_to_s(msg.header.stamp), np.array([p.x, p.y, p.z]), np.array([q.w, q.x, q.y, q.z])
 
 
 def _pose_of(msg, msgtype: str) -> tuple[float, np.ndarray, np.ndarray]:
@@ -162,7 +129,7 @@ def decode_pose(raw: bytes, msgtype: str, encoding: str = "cdr") -> BagEvent:
 
 
 def open_bag(path: str | Path, stats: dict | None = None) -> Bag:
-  """The bag at ``path`` opened (:func:`omnistair.io.storage.open_storage`)."""
+  """The bag at ``path`` opened (:func:`omnistair.io.bag.open_storage`)."""
   return open_storage(path, stats)
 
 
@@ -197,7 +164,7 @@ def read_bag(path: str | Path, cloud_topic: str, odom_topic: str, stats: dict | 
 
   The bag is opened and its topics checked at the call (see :func:`check_topics`), before the first event
   is asked for. ``stats`` receives ``bad_messages`` (and ``bad_message``, the last reason), the storage
-  counters of :mod:`omnistair.io.storage` and ``topics`` (each requested topic's type).
+  counters of :mod:`omnistair.io.bag` and ``topics`` (each requested topic's type).
   """
   stats = {} if stats is None else stats
   stats.setdefault("bad_messages", 0)

@@ -19,9 +19,9 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 @lru_cache(maxsize=1)
 def extrinsic() -> tuple[np.ndarray, np.ndarray]:
-  from omnistair.replay import g1_mid360_extrinsic
+  from omnistair.io.extrinsic import g1_mid360
 
-  return g1_mid360_extrinsic()
+  return g1_mid360().as_tuple()
 
 
 def floor_points_sensor(n: int = 3000, seed: int = 0, half: float = 1.4) -> np.ndarray:

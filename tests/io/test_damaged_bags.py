@@ -11,7 +11,7 @@ import pytest
 from synthetic_bags import CLOUD, ODOM, storage_file, write_bag
 
 from omnistair.cli.main import main
-from omnistair.io.storage import open_storage
+from omnistair.io.bag import open_storage
 from contract_checks import strict_json
 
 

@@ -27,14 +27,8 @@ def _events(rng):
 
 
 def _errors(cfg):
-  frames, stats = [], None
-  gen = replay(_events(np.random.default_rng(0)), cfg, extrinsic=extrinsic())
-  while True:
-    try:
-      frames.append(next(gen))
-    except StopIteration as stop:
-      stats = stop.value
-      break
+  run = replay(_events(np.random.default_rng(0)), cfg, extrinsic=extrinsic())
+  frames, stats = list(run), run.stats
   f = frames[-1]
   xs = f.frame.x + (-0.7 + 0.05 * (np.arange(28) + 0.5))  # world x of the cell centres (yaw 0)
   truth = np.where(xs >= EDGE_X, RISE, 0.0)[:, None] * np.ones((1, 20))

@@ -7,19 +7,52 @@ import pytest
 from synthetic_bags import BASE, CLOUD, IDENTITY, ODOM
 
 from omnistair.cli.main import main
-from omnistair.io.extrinsic import load_extrinsic, make_extrinsic
+from omnistair.io.extrinsic import G1_BODIES_IN_PELVIS, G1_MID360_JOINT, g1_mid360, load_extrinsic, make_extrinsic
 from omnistair.io.ros2 import BagWriter, pose_to_odometry, xyz_to_pointcloud2
-from omnistair.replay import g1_mid360_extrinsic
 from omnistair.sim.scene import Mid360Mount
 
 UPRIGHT = {"parent": "torso_link", "xyz": [0.0002835, 0.00003, 0.41618], "rpy": [0.0, 0.04014, 0.0]}
 """The other mid360_joint of Unitree's G1 URDFs (see docs/recordings.md)."""
 
 
+def _simulated_g1():
+  """The simulated scene's G1 (mjlab's model with the mid360 site), pelvis at the origin, default pose."""
+  from omnistair.sim.robot import KinematicG1
+  from omnistair.sim.scene import build_scene
+  from omnistair.terrain.spec import TerrainSpec
+
+  robot = KinematicG1(build_scene(TerrainSpec()))
+  robot.set_state(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+  return robot
+
+
+def test_the_default_mount_constant_is_the_simulated_scene_s():
+  m = Mid360Mount()
+  assert (G1_MID360_JOINT.parent, G1_MID360_JOINT.xyz, G1_MID360_JOINT.rpy) == (m.body, m.xyz, m.rpy)
+  robot = _simulated_g1()
+  p, r = robot.sensor_pose()
+  ext = g1_mid360()
+  np.testing.assert_allclose(ext.xyz, p, atol=1e-9)
+  np.testing.assert_allclose(ext.rot, r, atol=1e-9)
+  for body, xyz in G1_BODIES_IN_PELVIS.items():  # the waist and torso, joints at zero: shifted, not turned
+    b = robot.model.body(body).id
+    np.testing.assert_allclose(robot.data.xpos[b], xyz, atol=1e-12)
+    np.testing.assert_allclose(robot.data.xmat[b].reshape(3, 3), np.eye(3), atol=1e-12)
+
+
+def test_the_default_mount_by_hand():
+  # torso_link sits at (-0.0039635, 0, 0.044) in the pelvis; the joint adds (0.0002835, 0.00003, 0.428434)
+  ext = g1_mid360()
+  np.testing.assert_allclose(ext.xyz, [-0.00368, 0.00003, 0.472434], atol=1e-12)
+  c, s = np.cos(0.0511), np.sin(0.0511)  # roll pi, then pitch 0.0511: Ry(0.0511) @ Rx(pi)
+  np.testing.assert_allclose(ext.rot, [[c, 0.0, -s], [0.0, -1.0, 0.0], [-s, 0.0, -c]], atol=1e-12)
+  assert ext.frame_ids == ("mid360", "livox_frame", "mid360_link")
+
+
 def test_the_urdf_origin_on_torso_link_gives_omnistair_s_default():
   m = Mid360Mount()
   ext = make_extrinsic(m.xyz, m.rpy, parent="torso_link")
-  p, r = g1_mid360_extrinsic()
+  p, r = g1_mid360().as_tuple()
   np.testing.assert_allclose(ext.xyz, p, atol=1e-9)
   np.testing.assert_allclose(ext.rot, r, atol=1e-9)
 
@@ -79,7 +112,7 @@ def _rpy(r):
 
 
 def test_clouds_in_another_frame_are_warned_about_once(tmp_path, capsys):
-  p, r = g1_mid360_extrinsic()
+  p, r = g1_mid360().as_tuple()
   bag = _bag_seen_from(tmp_path / "velo", p, r, frame="velodyne")
   assert main(["replay", "--bag", str(bag), "--no-reconstruct", "--json"]) == 0
   err = capsys.readouterr().err

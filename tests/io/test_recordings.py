@@ -90,13 +90,10 @@ def test_clouds_ahead_of_the_odometry_never_pile_up():
       del ev  # what is still alive now, the replay holds
       most[0] = max(most[0], sum(r() is not None for r in alive))
 
-  gen = replay(events(), cfg)
-  while True:
-    try:
-      next(gen)
-    except StopIteration as stop:
-      stats = stop.value
-      break
+  run = replay(events(), cfg)
+  for _ in run:
+    pass
+  stats = run.stats
   assert most[0] <= cfg.max_pending_clouds + 1  # the queue and the replay loop's last event
   assert stats.clouds == 200 and stats.clouds_without_pose == 200 and stats.clouds_queue_full == 195
 

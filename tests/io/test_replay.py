@@ -2,8 +2,9 @@
 
 import numpy as np
 
+from omnistair.io.extrinsic import g1_mid360
 from omnistair.io.ros2 import BagWriter, pose_to_odometry, read_bag, xyz_to_pointcloud2
-from omnistair.replay import ReplayCfg, g1_mid360_extrinsic, replay
+from omnistair.replay import ReplayCfg, replay
 from omnistair.sim.courses import demo_course, demo_route
 from omnistair.sim.motion import Route
 from omnistair.sim.pipeline import MappingSim, PipelineCfg
@@ -28,7 +29,7 @@ def test_replayed_bag_matches_the_live_pipeline(tmp_path):
     return np.where(lm.invalid, 0.0, lm.height) + 1.0
 
   frames = list(replay(read_bag(tmp_path / "bag", "/cloud", "/odom", stats), ReplayCfg(),
-                       extrinsic=g1_mid360_extrinsic(), reconstruct=reconstruct))
+                       extrinsic=g1_mid360().as_tuple(), reconstruct=reconstruct))
   assert stats["bad_messages"] == 0
   assert len(seen) == len(frames) and all(np.array_equal(f.recon, f.height + 1.0) for f in frames)
   assert all(lm.info["cell_offset"].shape == (28, 20, 2) for lm in seen if lm.info.get("status") == "ok")

@@ -15,12 +15,9 @@ def _stats(nominal_base_height):
   ev.insert(5, BagEvent("cloud", 0.08, points=ceiling, frame_id="odom"))
   cfg = ReplayCfg(cloud_frame="odom", nominal_base_height=nominal_base_height,
                   map=RollingMapCfg(max_rise=1.8, max_rise_slope=0.0))
-  gen = replay(ev, cfg, extrinsic=(np.zeros(3), np.eye(3)))
-  while True:
-    try:
-      next(gen)
-    except StopIteration as stop:
-      return stop.value
+  run = replay(ev, cfg, extrinsic=(np.zeros(3), np.eye(3)))
+  list(run)
+  return run.stats
 
 
 def test_the_band_stands_on_the_soles_the_nominal_base_height_gives():

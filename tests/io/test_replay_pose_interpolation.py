@@ -38,12 +38,9 @@ def _cloud(t, pts=((1.0, 0.0, 0.0),)):
 
 def _run(events, cfg=ReplayCfg()):
   m = RecordingMap()
-  gen = replay(events, cfg, extrinsic=(np.zeros(3), np.eye(3)), rolling_map=m)  # sensor at the base origin
-  while True:
-    try:
-      next(gen)
-    except StopIteration as stop:
-      return m, stop.value
+  run = replay(events, cfg, extrinsic=(np.zeros(3), np.eye(3)), rolling_map=m)  # sensor at the base origin
+  list(run)
+  return m, run.stats
 
 
 def test_a_cloud_halfway_between_two_poses_is_placed_at_the_interpolated_pose():

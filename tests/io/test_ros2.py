@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from omnistair.io.ros2 import (BagWriter, odometry_to_pose, pointcloud2_to_xyz, pose_to_odometry, read_bag,
-                               typestore, xyz_to_pointcloud2)
+from omnistair.io.messages import pointcloud2_to_xyz
+from omnistair.io.ros2 import BagWriter, decode_pose, pose_to_odometry, read_bag, typestore, xyz_to_pointcloud2
 
 
 def test_pointcloud2_round_trip_and_livox_like_layout():
@@ -37,8 +37,17 @@ def test_pointcloud2_round_trip_and_livox_like_layout():
 
 
 def test_odometry_round_trip():
-  t, p, q = odometry_to_pose(pose_to_odometry(2.25, np.array([1.0, 2.0, 0.8]), np.array([0.9, 0.1, 0.2, 0.3])))
-  assert t == 2.25 and np.allclose(p, [1, 2, 0.8]) and np.allclose(q, [0.9, 0.1, 0.2, 0.3])
+  msg = pose_to_odometry(2.25, np.array([1.0, 2.0, 0.8]), np.array([0.9, 0.1, 0.2, 0.3]))
+  ev = decode_pose(typestore().serialize_cdr(msg, "nav_msgs/msg/Odometry"), "nav_msgs/msg/Odometry")
+  assert ev.kind == "odom" and ev.t == 2.25 and ev.frame_id == "odom"
+  assert np.allclose(ev.pos, [1, 2, 0.8]) and np.allclose(ev.quat, [0.9, 0.1, 0.2, 0.3])
+
+
+def test_a_stamp_a_hair_below_a_whole_second_carries_into_sec():
+  msg = pose_to_odometry(1.9999999999, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+  assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (2, 0)  # not (1, 0): the carry is kept
+  cloud = xyz_to_pointcloud2(np.zeros((1, 3), np.float32), 2.9999999996, "mid360")
+  assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == (3, 0)
 
 
 def test_bag_errors_are_clear(tmp_path):
