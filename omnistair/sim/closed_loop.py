@@ -41,7 +41,7 @@ from omnistair.deploy.perception import OnboardPerception, PolicyMap
 from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import perception_json, percentiles, transitions_json
 from omnistair.deploy.supervisor import WALKING, SupervisorCfg
-from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_from_quat, yaw_to_quat
+from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_from_quat
 from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
 from omnistair.terrain.ground_truth import ground_truth_map
@@ -141,18 +141,7 @@ class ClosedLoopSim:
       self.maps = OnboardPerception(buffer, recon, asynchronous=cfg.realtime)
     self.command = ScriptedCommand(cfg.command, start=cfg.walk_at, ranges=spec.command.get("ranges"))
     self.controller = Controller(self.policy, self.maps, self.command, cfg.supervisor, odometry=buffer)
-    self._place()
-
-  def _place(self) -> None:
-    """The robot at the start pose, default joints, soles 5 mm above the terrain under them, at rest."""
-    c = self.cfg
-    quat = yaw_to_quat(c.start_yaw)
-    q = self.policy.default_pose
-    self.robot.reset(np.array([c.start_xy[0], c.start_xy[1], 1.0]), quat, q)
-    soles = self.robot.sole_positions()
-    ground = float(height_at(self.terrain, soles[:, 0], soles[:, 1]).max())
-    z = 1.0 + ground + 0.005 - float(soles[:, 2].min())
-    self.robot.reset(np.array([c.start_xy[0], c.start_xy[1], z]), quat, q)
+    self.robot.place(terrain, cfg.start_xy, cfg.start_yaw, self.policy.default_pose)
 
   def _odometry(self, t: float) -> None:
     pos, quat = self.robot.base_pose()

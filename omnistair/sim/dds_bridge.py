@@ -47,9 +47,7 @@ from omnistair.deploy.messages import JointCommand
 from omnistair.deploy.motors import G1_JOINTS, motor_map
 from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import percentiles
-from omnistair.perception.frames import yaw_to_quat
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
-from omnistair.terrain.heights import height_at
 from omnistair.terrain.spec import TerrainSpec
 
 FAULTS = ("stop-odometry", "corrupt-lowstate", "huge-cloud", "nan-cloud")
@@ -204,7 +202,7 @@ class Bridge:
     _, self.motor_of_joint = motor_map(names, "the physics model")  # [J] motor of MJCF joint j
     pol = PolicyRunner(policy_model, robot_joint_names=names)
     self.default_pose = pol.default_pose
-    self._place(pol.default_pose)
+    self.robot.place(terrain, cfg.start_xy, cfg.start_yaw, self.default_pose)  # as deploy sim
     m = self.model
     imu = m.site("imu_in_pelvis").id
     if not np.allclose(m.site_quat[imu], [1, 0, 0, 0]) or m.site_bodyid[imu] != m.body("pelvis").id:
@@ -234,16 +232,6 @@ class Bridge:
                          self.robot.data.qpos[self.robot._free_q + 3:self.robot._free_q + 7].copy())
     self._pelvis = self.model.body("pelvis").id
     self.fell_at: float | None = None
-
-  def _place(self, q: np.ndarray) -> None:
-    """Start pose, default joints, soles 5 mm above the terrain under them, at rest (as deploy sim)."""
-    c = self.cfg
-    quat = yaw_to_quat(c.start_yaw)
-    self.robot.reset(np.array([c.start_xy[0], c.start_xy[1], 1.0]), quat, q)
-    soles = self.robot.sole_positions()
-    ground = float(height_at(self.terrain, soles[:, 0], soles[:, 1]).max())
-    z = 1.0 + ground + 0.005 - float(soles[:, 2].min())
-    self.robot.reset(np.array([c.start_xy[0], c.start_xy[1], z]), quat, q)
 
   # ------------------------------------------------------------------ publishing
   def publish_cloud(self, stamp: float, pts: np.ndarray) -> None:

@@ -20,7 +20,9 @@ import numpy as np
 
 from omnistair.deploy.messages import JointCommand, RobotState
 from omnistair.deploy.metadata import PolicySpec
+from omnistair.perception.frames import yaw_to_quat
 from omnistair.sim.scene import build_spec
+from omnistair.terrain.heights import height_at
 from omnistair.terrain.spec import TerrainSpec
 
 SOLE_SITES = ("left_foot", "right_foot")
@@ -184,6 +186,17 @@ class PhysicsG1:
       d.ctrl[self._act] = joint_pos
     self.t = 0.0
     mujoco.mj_forward(self.model, d)
+
+  def place(self, terrain: TerrainSpec, xy: tuple[float, float], yaw: float, joint_pos: np.ndarray,
+            clearance: float = 0.005) -> None:
+    """:meth:`reset` at a start pose on ``terrain``: heading ``yaw``, joints ``joint_pos`` (robot order), the
+    lowest sole ``clearance`` above the highest terrain under the soles, at rest."""
+    quat = yaw_to_quat(yaw)
+    self.reset(np.array([xy[0], xy[1], 1.0]), quat, joint_pos)
+    soles = self.sole_positions()
+    ground = float(height_at(terrain, soles[:, 0], soles[:, 1]).max())
+    z = 1.0 + ground + clearance - float(soles[:, 2].min())
+    self.reset(np.array([xy[0], xy[1], z]), quat, joint_pos)
 
   def apply(self, cmd: JointCommand) -> None:
     """Set the PD law MuJoCo computes at every physics step: gains and target of each joint (robot order)."""

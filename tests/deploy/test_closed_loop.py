@@ -1,6 +1,7 @@
 """Closed-loop sim2sim: the physics model the controller drives, a deterministic lockstep run, the CLI."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -54,6 +55,20 @@ def test_terrain_always_collides(policy_file):
   robot.reset(np.array([0.0, 0.0, 0.80]), np.array([1.0, 0, 0, 0]), PolicyRunner(policy_file).default_pose)
   robot.step(20)
   assert robot.data.ncon > 0 and robot.base_pose()[0][2] > 0.6
+
+
+def test_placement_puts_the_lowest_sole_5_mm_above_the_terrain_under_the_soles(policy_file):
+  spec = PolicyRunner(policy_file).spec
+  q = PolicyRunner(policy_file).default_pose
+  robot = PhysicsG1(build_physics_model(spec, FLAT))
+  robot.place(FLAT, (1.0, -2.0), math.pi / 2, q)
+  pos, quat = robot.base_pose()
+  assert robot.sole_positions()[:, 2].min() == pytest.approx(0.005, abs=1e-9)  # flat ground at z = 0
+  assert pos[:2].tolist() == [1.0, -2.0] and quat == pytest.approx([math.sqrt(0.5), 0, 0, math.sqrt(0.5)])
+  np.testing.assert_array_equal(robot.state().joint_pos, q)
+  step = flight(0.1, 0.3, True)  # the descent starts on its top landing, 6 risers up
+  robot.place(step, (0.0, 0.0), 0.0, q)
+  assert robot.sole_positions()[:, 2].min() == pytest.approx(0.6 + 0.005, abs=1e-9)
 
 
 def test_pd_law_from_the_latest_command(policy_file):
