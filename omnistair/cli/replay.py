@@ -15,9 +15,8 @@ from omnistair.cli.output import print_json
 from omnistair.errors import InputWarning, UsageError
 from omnistair.io.storage_base import BagError
 
-CLOUD_TOPIC = "/livox/lidar"
-ODOM_TOPIC = "/dlio/odom_node/odom"
-GT_TOPIC = "/omnistair/ground_truth/odom"
+from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
+from omnistair.io.topics import GROUND_TRUTH_ODOM_TOPIC as GT_TOPIC
 
 
 def record(out: Path, seconds: float = 10.0, seed: int = 0) -> int:
