@@ -144,17 +144,6 @@ class Layout:
   def empty(self) -> np.ndarray:
     return np.zeros(self.size, np.uint8)
 
-  def unpack(self, buf: np.ndarray) -> dict[str, np.ndarray]:
-    """Every leaf of a body."""
-    return {p: self.get(buf, p) for p in self.leaves}
-
-  def pack(self, values: dict, out: np.ndarray | None = None) -> np.ndarray:
-    """A zeroed body with the given leaves written (others 0)."""
-    out = self.empty() if out is None else out
-    for p, v in values.items():
-      self.set(out, p, v)
-    return out
-
 
 def body(raw) -> np.ndarray:
   """The body of a serialized sample (bytes after the encapsulation header) as a uint8 array; a

@@ -84,11 +84,9 @@ class Inbox(BackgroundLoop):
 
   thread_name = "dds-inbox"
 
-  def __init__(self, node: Node, topics: WireTopics, motor_index: np.ndarray, writer: CommandWriter | None,
-               max_cloud_points: int):
+  def __init__(self, node: Node, topics: WireTopics, writer: CommandWriter | None, max_cloud_points: int):
     super().__init__()
     self.node = node
-    self.motor_index = motor_index
     self.writer = writer
     self.max_cloud_points = int(max_cloud_points)
     self.cloud_type = topics.cloud_type
@@ -340,7 +338,7 @@ class OnboardLoop:
                                 self.cfg.writer_hz)
     self.writer.encode(JointCommand.damping(len(self.robot_joints), 1.0), 0)  # first encodings are slow
     self.writer.start()
-    self.inbox = Inbox(self.node, self.topics, self.motor_index, self.writer, self.cfg.max_cloud_points).start()
+    self.inbox = Inbox(self.node, self.topics, self.writer, self.cfg.max_cloud_points).start()
     dt = self.policy.spec.control_dt
     ctl = self.controller
     self.t0 = time.time()

@@ -41,7 +41,7 @@ def decode_remote(raw: bytes) -> Remote:
 
 def encode_remote(keys: tuple[str, ...] = (), lx: float = 0.0, rx: float = 0.0, ry: float = 0.0,
                   ly: float = 0.0) -> bytes:
-  """40 ``wireless_remote`` bytes with the named keys held (the bridge, tests)."""
+  """40 ``wireless_remote`` bytes with the named keys held (the tests' remote; the bridge sends none)."""
   field = sum(1 << KEYS.index(k) for k in keys)
   return b"\x00\x00" + struct.pack("<H5f", field, lx, rx, ry, 0.0, ly) + b"\x00" * 16
 

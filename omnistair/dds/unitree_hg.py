@@ -121,9 +121,6 @@ class _Codec:
     self.to_c = Transcoder(self.cdr, self.c)
     self.to_cdr = Transcoder(self.c, self.cdr)
 
-  def crc_of_c(self, image: np.ndarray) -> int:
-    return struct_crc(image)
-
   def serialize_c(self, image: np.ndarray) -> bytes:
     """The DDS sample (header + CDR body) of a C image, padded to 4 bytes as cyclonedds writes it."""
     b = self.to_cdr(image).tobytes()
@@ -158,7 +155,7 @@ class LowCmdFrame:
   crc_ok: bool
 
 
-def _motors(values, n_default: int = 0, dtype=np.float32) -> np.ndarray:
+def _motors(values, dtype=np.float32) -> np.ndarray:
   out = np.zeros(NUM_MOTORS, dtype)
   v = np.asarray(values, dtype).reshape(-1)
   if v.size > NUM_MOTORS:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -123,7 +123,6 @@ class PolicySpec:
   physics: dict
   kinematics: dict
   command: dict
-  extra: dict = field(default_factory=dict)
 
   @property
   def num_joints(self) -> int:

@@ -39,12 +39,6 @@ def _slerp_rows(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
   return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
-  """Spherical interpolation of unit quaternions (w, x, y, z) at u in [0, 1], the short way."""
-  q0, q1 = (np.asarray(q, np.float64).reshape(1, 4) for q in (q0, q1))
-  return _slerp_rows(q0, q1, np.full((1, 1), float(u)))[0]
-
-
 class OdometryBuffer:
   """The last ``capacity`` odometry samples of the base, queried at any time."""
 

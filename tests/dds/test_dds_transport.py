@@ -81,7 +81,7 @@ def test_inbox_decodes_drops_and_counts(nodes):
   topics = WireTopics(lowstate="rt/ib_state", cloud="rt/ib_cloud", odom="rt/ib_odom")
   sent = []
   writer = CommandWriter(None, np.arange(29), send=sent.append)
-  inbox = Inbox(b, topics, np.arange(29), writer, max_cloud_points=1000)
+  inbox = Inbox(b, topics, writer, max_cloud_points=1000)
   ws, wo, wc = (a.writer(topics.lowstate, LowState_), a.writer(topics.odom, rm.Odometry_),
                 a.writer(topics.cloud, rm.PointCloud2_))
   for r in (inbox.r_state, inbox.r_odom, inbox.r_cloud):

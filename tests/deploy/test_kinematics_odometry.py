@@ -9,7 +9,7 @@ import pytest
 from g1_policy import g1_joint_names, g1_model, g1_values
 from omnistair.deploy.commands import CommandSegment, LatestCommand, ScriptedCommand
 from omnistair.deploy.kinematics import SiteKinematics
-from omnistair.deploy.odometry import OdometryBuffer, slerp
+from omnistair.deploy.odometry import OdometryBuffer, poses_at
 from omnistair.perception.frames import rpy_to_quat
 
 
@@ -61,7 +61,8 @@ def test_odometry_drops_bad_samples_and_keeps_capacity():
 def test_slerp_takes_the_short_way():
   q0 = rpy_to_quat(0, 0, 0.1)
   q1 = -rpy_to_quat(0, 0, 0.3)  # the same rotation as +q1
-  np.testing.assert_allclose(slerp(q0, q1, 0.5), rpy_to_quat(0, 0, 0.2), atol=1e-12)
+  _, quat = poses_at(np.array([0.0, 1.0]), np.zeros((2, 3)), np.stack([q0, q1]), np.array([0.5]))
+  np.testing.assert_allclose(quat[0], rpy_to_quat(0, 0, 0.2), atol=1e-12)
 
 
 def test_scripted_command_plays_segments_and_clamps():
