@@ -36,6 +36,10 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
   'level' and 'top' the chosen level), relative to the cell centre in cells (in [-0.5, 0.5]), 0 in invalid
   cells: a cell whose height comes from a sliver of an upper tread at its side reads far off centre, a fully
   seen tread cell near 0.
+
+  Three passes: the points into their cells; the cell statistic of every cell, into ``read`` (height, x, y),
+  with 'top' after every cell's levels are known (:func:`top_levels` reads the neighbours', and
+  :func:`drop_floating` floods the grid); then the outputs from ``read``, one loop for every statistic.
   """
   conf_cell = np.zeros((nx, ny))
   sup = np.empty((nx, ny, 3, max_per_cell))  # (height, x, y) of each kept point
@@ -80,16 +84,14 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
       singles[i, j, 1, k] = lx
       singles[i, j, 2, k] = ly
       nsing[i, j] += 1
-  height = np.zeros((nx, ny), np.float32)
-  invalid = np.ones((nx, ny), np.bool_)
-  offset = np.zeros((nx, ny, 2), np.float32)
-  lv = np.empty((nx, ny, max_per_cell, LEVEL_FIELDS))  # every cell's levels ('level', 'top'), or its value
-  nlv = np.zeros((nx, ny), np.int64)
   top = mode == STAT_TOP
+  read = np.zeros((nx, ny, 3))  # (height, x, y) each cell reads
+  nlv = np.zeros((nx, ny), np.int64)  # the cell's levels ('level', 'top'); 1 for a measured cell ('median', 'max')
+  lv = np.empty((nx if top else 1, ny if top else 1, max_per_cell, LEVEL_FIELDS))  # 'top': every cell's levels
   lv_all = np.empty((nx, ny, 2 * max_per_cell if top else 1, LEVEL_FIELDS))  # 'top': of every point
   nlv_all = np.zeros((nx, ny), np.int64)
   pts = np.empty((3, 2 * max_per_cell))  # one cell's (height, x, y) for 'top'
-  for i in range(nx):
+  for i in range(nx):  # the cell statistic of each cell
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
       cy = y_min + (j + 0.5) * res
@@ -101,36 +103,39 @@ def rasterize(xyz, tobs, cnt, prot, fx, fy, fz, cos_yaw, sin_yaw, t, tau, min_co
         n = nsing[i, j]
       else:
         continue
-      if mode == STAT_LEVEL or top:
-        nlv[i, j] = split_levels(v[0, :n], v[1, :n], v[2, :n], cx, cy, level_gap, lv[i, j])
-      else:
-        lv[i, j, 0, 0] = v[0, :n].max() if mode == STAT_MAX else np.median(v[0, :n])
-        lv[i, j, 0, 1] = v[1, :n].mean()
-        lv[i, j, 0, 2] = v[2, :n].mean()
-        nlv[i, j] = 1
       if top:
+        nlv[i, j] = split_levels(v[0, :n], v[1, :n], v[2, :n], cx, cy, level_gap, lv[i, j])
         ns, n1 = nsup[i, j], nsing[i, j]
         pts[:, :ns] = sup[i, j, :, :ns]
         pts[:, ns:ns + n1] = singles[i, j, :, :n1]
         m = ns + n1
         nlv_all[i, j] = split_levels(pts[0, :m], pts[1, :m], pts[2, :m], cx, cy, level_gap, lv_all[i, j])
-  if top:
+      elif mode == STAT_LEVEL:
+        nlv[i, j] = split_levels(v[0, :n], v[1, :n], v[2, :n], cx, cy, level_gap, lv[0, 0])
+        k = nearest_level(lv[0, 0], nlv[i, j], cx, cy)
+        read[i, j, 0] = lv[0, 0, k, 0]
+        read[i, j, 1] = lv[0, 0, k, 1]
+        read[i, j, 2] = lv[0, 0, k, 2]
+      else:
+        read[i, j, 0] = v[0, :n].max() if mode == STAT_MAX else np.median(v[0, :n])
+        read[i, j, 1] = v[1, :n].mean()
+        read[i, j, 2] = v[2, :n].mean()
+        nlv[i, j] = 1
+  if top:  # the highest level across each cell: it reads its neighbours' levels, so after them all
     read = top_levels(lv, nlv, lv_all, nlv_all, x_min, y_min, res, level_gap)
     if floating_step > 0:
       drop_floating(read, lv_all, nlv_all, x_min, y_min, res, floating_step, level_gap, FLOATING_SEED_RADIUS)
-  for i in range(nx):
+  height = np.zeros((nx, ny), np.float32)
+  invalid = np.ones((nx, ny), np.bool_)
+  offset = np.zeros((nx, ny, 2), np.float32)
+  for i in range(nx):  # what each measured cell reads, whatever the statistic
     cx = x_min + (i + 0.5) * res
     for j in range(ny):
       cy = y_min + (j + 0.5) * res
       if nlv[i, j] == 0:
         continue
-      if top:
-        hv, mx, my = read[i, j, 0], read[i, j, 1], read[i, j, 2]
-      else:
-        k = nearest_level(lv[i, j], nlv[i, j], cx, cy) if mode == STAT_LEVEL else 0
-        hv, mx, my = lv[i, j, k, 0], lv[i, j, k, 1], lv[i, j, k, 2]
-      height[i, j] = hv
-      offset[i, j, 0] = (mx - cx) / res
-      offset[i, j, 1] = (my - cy) / res
+      height[i, j] = read[i, j, 0]
+      offset[i, j, 0] = (read[i, j, 1] - cx) / res
+      offset[i, j, 1] = (read[i, j, 2] - cy) / res
       invalid[i, j] = False
   return height, invalid, conf_cell, offset
