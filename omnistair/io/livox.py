@@ -2,8 +2,9 @@
 
 The type is registered with rosbags' type stores from the definitions kept in
 ``omnistair/assets/msgs/livox_ros_driver2/msg`` (:func:`register`), so bags of it are written and read
-like any other. Decoding goes straight from the serialized bytes to arrays (strided views of the point
-records, one copy each): the generic deserializer builds a Python object per point.
+like any other. Decoding goes straight from the serialized bytes to arrays (the fields before the points
+read with :class:`omnistair.io.cdr.CdrReader`, then strided views of the point records, one copy each): the
+generic deserializer builds a Python object per point.
 
 Layouts (both read here; ``header`` is ``std_msgs/Header``, ROS 1's with ``seq`` first):
 
@@ -90,8 +91,6 @@ def decode_cdr(raw: bytes | memoryview) -> LivoxCloud:
   buf = byte_view(raw)
   if len(buf) < 4 + 12:
     raise ValueError(f"CustomMsg of {len(buf)} bytes is too short")
-  if buf[1] not in (0, 1):
-    raise ValueError(f"CDR encapsulation {bytes(buf[:2]).hex()} is not plain CDR")
   r = CdrReader.of_sample(buf, big_endian=True)
   t, flen = r.stamp(), r.u32()
   if flen == 0 or r.pos + flen > r.end:

@@ -1,6 +1,8 @@
 """The sensor extrinsic from a YAML file or flags, and a warning when clouds come in another frame."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -38,6 +40,17 @@ def test_the_default_mount_constant_is_the_simulated_scene_s():
     b = robot.model.body(body).id
     np.testing.assert_allclose(robot.data.xpos[b], xyz, atol=1e-12)
     np.testing.assert_allclose(robot.data.xmat[b].reshape(3, 3), np.eye(3), atol=1e-12)
+
+
+def test_the_default_mount_needs_no_mujoco():
+  """On the robot (``deploy run``) the default extrinsic comes without MuJoCo, mjlab or the simulation."""
+  code = ("import sys\n"
+          "for name in ('mujoco', 'mjlab', 'omnistair.sim', 'omnistair.replay', 'omnistair.terrain'):\n"
+          "  sys.modules[name] = None  # any import of these now raises ImportError\n"
+          "from omnistair.io.extrinsic import g1_mid360\n"
+          "print(g1_mid360().xyz.round(6).tolist())\n")
+  r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+  assert r.returncode == 0 and r.stdout.strip() == "[-0.00368, 3e-05, 0.472434]", r.stderr[-2000:]
 
 
 def test_the_default_mount_by_hand():
