@@ -199,7 +199,8 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     if not math.isfinite(v):
       raise UsageError(f"{flag} must be finite, got {v}")
   dds = _dds(domain_id, interface)
-  from omnistair.dds.onboard import OnboardCfg, OnboardLoop
+  from omnistair.dds.onboard import OnboardLoop
+  from omnistair.dds.onboard_cfg import OnboardCfg
   from omnistair.dds.wire_topics import WireTopics
   from omnistair.deploy.supervisor import SupervisorCfg
   from omnistair.io.extrinsic import resolve_extrinsic
@@ -208,7 +209,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
                       odom=_topic("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
   ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
   from omnistair.cli.deploy import load_policy
-  from omnistair.dds.onboard import check_no_other_commander
+  from omnistair.dds.commander_check import check_no_other_commander
 
   policy_model = load_policy(policy)
   node = _node(dds)

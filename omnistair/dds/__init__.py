@@ -1,16 +1,20 @@
 """Robot I/O over DDS (Cyclone DDS, no ROS install): the G1's low-level interface and ROS 2 topics.
 
-The wire layer imports numpy and cyclonedds only (:mod:`~omnistair.dds.onboard` adds the onboard
-controller of :mod:`omnistair.deploy`); no torch, mjlab or mujoco:
+The wire layer imports numpy and cyclonedds only (the controller's modules add :mod:`omnistair.deploy`,
+the topic names come from :mod:`omnistair.io.topics`); no torch, mjlab or mujoco:
 
 * :mod:`~omnistair.dds.crc`: CRC-32/MPEG-2, table-driven in numpy, as Unitree's messages carry it;
 * :mod:`~omnistair.dds.layout`: byte layouts (XCDR1 body, C struct) of fixed-size IDL structs;
-* :mod:`~omnistair.dds.unitree_hg`: the G1's ``LowCmd_`` / ``LowState_`` types, topics and codecs;
+* :mod:`~omnistair.dds.unitree_hg`: the G1's ``LowCmd_`` / ``LowState_`` types and codecs;
 * :mod:`~omnistair.dds.ros2_msgs`: ``PointCloud2``, ``Odometry`` and Livox ``CustomMsg`` over DDS;
 * :mod:`~omnistair.dds.remote`: the G1 remote's keys and sticks in ``LowState_``;
 * :mod:`~omnistair.dds.transport`: participants (loopback by default), readers, writers, raw samples;
+* :mod:`~omnistair.dds.wire_topics`: the robot's topics on the wire (controller and bridge alike);
 * :mod:`~omnistair.dds.command_writer`: the 500 Hz ``rt/lowcmd`` writer thread;
-* :mod:`~omnistair.dds.onboard`: the controller on the wire (``omnistair deploy run``).
+* :mod:`~omnistair.dds.inbox`: the receive thread of the controller, decoding what the readers get;
+* :mod:`~omnistair.dds.commander_check`: the refusal of a second ``rt/lowcmd`` publisher;
+* :mod:`~omnistair.dds.onboard`: the controller on the wire (``omnistair deploy run``), its configuration
+  (:mod:`~omnistair.dds.onboard_cfg`) and summary (:mod:`~omnistair.dds.onboard_summary`).
 
 The simulated robot on the same wire (``omnistair deploy bridge``) is :mod:`omnistair.sim.dds_bridge`.
 """

@@ -13,7 +13,8 @@ BLOCKED = ("torch", "mjlab", "mujoco", "warp", "rosbags")
 @pytest.mark.parametrize("module", ["omnistair.dds.crc", "omnistair.dds.layout", "omnistair.dds.unitree_hg",
                                     "omnistair.dds.ros2_msgs", "omnistair.dds.remote", "omnistair.dds.transport",
                                     "omnistair.dds.command_writer", "omnistair.dds.onboard",
-                                    "omnistair.dds.wire_topics"])
+                                    "omnistair.dds.wire_topics", "omnistair.dds.inbox", "omnistair.dds.commander_check",
+                                    "omnistair.dds.onboard_cfg", "omnistair.dds.onboard_summary"])
 def test_dds_modules_import_without_torch_mjlab_mujoco(module):
   code = (
     "import sys\n"

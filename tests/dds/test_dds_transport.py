@@ -8,7 +8,8 @@ import pytest
 
 from omnistair.dds import ros2_msgs as rm
 from omnistair.dds.command_writer import CommandWriter, period_stats
-from omnistair.dds.onboard import AnotherCommander, Inbox, check_no_other_commander
+from omnistair.dds.commander_check import AnotherCommander, check_no_other_commander
+from omnistair.dds.inbox import Inbox
 from omnistair.dds.remote import encode_remote
 from omnistair.dds.transport import DdsCfg, DdsError, Node, config_xml, matched_writers, take_raw, write_raw
 from omnistair.dds.unitree_hg import LowCmd_, LowState_, MotorCmd_, decode_lowcmd, encode_lowstate
