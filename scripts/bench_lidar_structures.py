@@ -13,7 +13,7 @@ import json
 from omnistair.machine import machine_info
 from omnistair.sim.courses import COURSES_DIR
 from omnistair.sim.lidar import bench_lidar, default_bench_terrain
-from omnistair.terrain.spec import load_terrain
+from omnistair.terrain.spec_file import load_terrain
 
 
 def main() -> None:

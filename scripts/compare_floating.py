@@ -18,7 +18,7 @@ import numpy as np
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 from omnistair.sim.courses import stairs_traversals
 from omnistair.sim.pipeline import MappingSim, PipelineCfg
-from omnistair.terrain.spec import load_terrain
+from omnistair.terrain.spec_file import load_terrain
 
 
 def main() -> None:

@@ -86,7 +86,7 @@ def course_and_route(terrain_spec: Path | None):
   forward ascent of its first flight (InputFileError for a course without stairs)."""
   from omnistair.errors import InputFileError
   from omnistair.sim.courses import demo_course, demo_route, stairs_traversals
-  from omnistair.terrain.spec import load_terrain
+  from omnistair.terrain.spec_file import load_terrain
 
   if terrain_spec is None:
     return demo_course(), demo_route()

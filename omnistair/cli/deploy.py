@@ -28,7 +28,7 @@ def load_policy(policy: Path):
 
 def _terrain(terrain_spec: Path | None):
   from omnistair.sim.courses import DEMO_COURSE
-  from omnistair.terrain.spec import load_terrain
+  from omnistair.terrain.spec_file import load_terrain
 
   return load_terrain(DEMO_COURSE if terrain_spec is None else terrain_spec)
 

@@ -44,6 +44,6 @@ def check_stair_cases(heights: tuple[float, ...], tread: float, duration_s: floa
 def terrain_or_demo(terrain_spec: Path | None):
   """The TerrainSpec of a ``--terrain-spec`` flag: the YAML/JSON file's, or the built-in demo course for None."""
   from omnistair.sim.courses import DEMO_COURSE
-  from omnistair.terrain.spec import load_terrain
+  from omnistair.terrain.spec_file import load_terrain
 
   return load_terrain(DEMO_COURSE if terrain_spec is None else terrain_spec)

@@ -38,7 +38,8 @@ from omnistair.recon.dataset import FORMAT_VERSION, OPTIONAL_FIELDS, SPLITS, Fra
 from omnistair.terrain.curriculum import (FAMILIES, NUM_LEVELS, CurriculumTerrainCfg, make_stairs,
                                           riser_for_level, sample_terrain)
 from omnistair.terrain.heights import height_at
-from omnistair.terrain.spec import Box, TerrainSpec, load_terrain, terrain_to_dict
+from omnistair.terrain.spec import Box, TerrainSpec
+from omnistair.terrain.spec_file import load_terrain, terrain_to_dict
 from omnistair.terrain.structures import STRUCTURE_PROBABILITIES, add_structures
 
 STRUCTURE_STREAM = 2
@@ -239,7 +240,7 @@ def _source(name: str) -> Callable:
 def run_job(job: TerrainJob, source: str, randomize_motion: bool, cell_statistic: str | None = None,
             walk_in: bool = False, warmup: float | None = None, noiseless: bool = False) -> FrameArrays:
   """Frames of one terrain (runs in a worker process)."""
-  from omnistair.terrain.spec import parse_terrain
+  from omnistair.terrain.spec_file import parse_terrain
 
   spec = parse_terrain(job.spec, name=job.spec.get("name", "terrain"))
   kw = {"walk_in_warmup": True} if walk_in and source == "pipeline" else {}

@@ -6,7 +6,8 @@ import math
 from pathlib import Path
 
 from omnistair.sim.motion import Route, Segment
-from omnistair.terrain.spec import Stairs, TerrainSpec, load_terrain
+from omnistair.terrain.spec import Stairs, TerrainSpec
+from omnistair.terrain.spec_file import load_terrain
 
 COURSES_DIR = Path(__file__).resolve().parent.parent / "terrain" / "courses"
 DEMO_COURSE = COURSES_DIR / "demo.yaml"

@@ -10,7 +10,7 @@ from omnistair.cli.main import main
 from omnistair.grid import GRID
 from omnistair.perception.frames import FootFrame
 from omnistair.sim.courses import structure_routes
-from omnistair.terrain.spec import parse_terrain
+from omnistair.terrain.spec_file import parse_terrain
 
 TINY = ("name: tiny_hall\nfeatures:\n  - type: slab\n    center: [0.0, 0.0]\n    size: [1.5, 2.0]\n"
         "    bottom: 2.5\n")

@@ -82,7 +82,8 @@ def test_missing_and_corrupt_dataset_errors(tmp_path):
 def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
   from omnistair.recon.generate import TerrainJob, run_job
   from omnistair.terrain.curriculum import make_stairs, CurriculumTerrainCfg
-  from omnistair.terrain.spec import TerrainSpec, terrain_to_dict
+  from omnistair.terrain.spec import TerrainSpec
+  from omnistair.terrain.spec_file import terrain_to_dict
 
   spec = terrain_to_dict(TerrainSpec((make_stairs(0.15, 0.3, False, CurriculumTerrainCfg()),), name="up"))
   job = TerrainJob(0, "train", "stairs_up", 5, 7, 3, spec)
@@ -102,7 +103,8 @@ def test_pipeline_source_uses_and_records_the_cell_statistic(tmp_path):
 
 def test_walk_in_is_the_default_and_recorded(tmp_path):
   from omnistair.recon.generate import TerrainJob, run_job
-  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+  from omnistair.terrain.spec import TerrainSpec
+  from omnistair.terrain.spec_file import terrain_to_dict
 
   meta = generate_dataset(_cfg(tmp_path / "d", frames=10), progress=False)
   assert meta["config"]["walk_in"] is True
@@ -114,7 +116,8 @@ def test_walk_in_is_the_default_and_recorded(tmp_path):
 
 def test_a_longer_walk_in_fills_the_map_and_is_recorded(tmp_path):
   from omnistair.recon.generate import TerrainJob, run_job
-  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+  from omnistair.terrain.spec import TerrainSpec
+  from omnistair.terrain.spec_file import terrain_to_dict
 
   # flat floor, motion seed 1: after a 2.5 s walk the part of the map behind the walk's start was
   # never in the Mid-360's view (its blind disc covers the whole map); after 8 s all of it was
@@ -167,7 +170,8 @@ def test_chosen_splits_alone_are_the_same_frames_as_in_the_full_dataset(tmp_path
 @pytest.mark.slow
 def test_noiseless_sensing_reads_a_floor_exactly(tmp_path):
   from omnistair.recon.generate import TerrainJob, run_job
-  from omnistair.terrain.spec import terrain_to_dict, TerrainSpec
+  from omnistair.terrain.spec import TerrainSpec
+  from omnistair.terrain.spec_file import terrain_to_dict
 
   # flat floor, motion seed 1, 8 s walk-in (the whole map measured): with range noise and drift the
   # floor reads within a few cm; with a perfect sensor and pose it reads exactly

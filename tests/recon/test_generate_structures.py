@@ -7,7 +7,8 @@ import pytest
 
 from omnistair.recon.generate import GenerateConfig, generate_dataset, plan_terrains
 from omnistair.recon.dataset import load_split
-from omnistair.terrain.spec import is_structure, parse_terrain
+from omnistair.terrain.spec import is_structure
+from omnistair.terrain.spec_file import parse_terrain
 from omnistair.terrain.structures import STRUCTURE_PROBABILITIES, add_structures
 from omnistair.terrain.curriculum import sample_terrain
 
@@ -57,7 +58,7 @@ def test_structures_do_not_change_the_ground_truth(tmp_path):
 def test_added_structures_parse_without_warnings_and_round_trip(family):
   import warnings
 
-  from omnistair.terrain.spec import terrain_to_dict
+  from omnistair.terrain.spec_file import terrain_to_dict
 
   for k in range(20):
     spec = add_structures(sample_terrain(family, 9, np.random.default_rng(k)), np.random.default_rng([3, k, 2]))
@@ -70,7 +71,8 @@ def test_added_structures_parse_without_warnings_and_round_trip(family):
 def test_the_pipeline_source_runs_a_terrain_with_structures():
   from omnistair.recon.generate import TerrainJob, run_job
   from omnistair.terrain.curriculum import CurriculumTerrainCfg, make_stairs
-  from omnistair.terrain.spec import Slab, TerrainSpec, terrain_to_dict
+  from omnistair.terrain.spec import Slab, TerrainSpec
+  from omnistair.terrain.spec_file import terrain_to_dict
   import dataclasses
 
   flight = dataclasses.replace(make_stairs(0.18, 0.3, False, CurriculumTerrainCfg()), tread_kind="grated")

@@ -4,7 +4,7 @@ import numpy as np
 
 from omnistair.sim.motion import Route, Segment
 from omnistair.sim.pipeline import MappingSim, PipelineCfg, generate_frames
-from omnistair.terrain.spec import parse_terrain
+from omnistair.terrain.spec_file import parse_terrain
 
 STEP = parse_terrain({"features": [
   {"type": "stairs", "origin": [1.0, 0.0], "width": 2.0, "treads": [0.3, 1.5], "risers": [0.15, 0.15]}]})

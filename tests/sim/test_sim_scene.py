@@ -13,7 +13,8 @@ import pytest
 from omnistair.perception.frames import quat_to_mat, rpy_to_quat
 from omnistair.sim.scene import Mid360Mount, build_scene, terrain_geom_ids
 from omnistair.terrain.heights import feature_height, height_at
-from omnistair.terrain.spec import TerrainSpec, parse_terrain
+from omnistair.terrain.spec import TerrainSpec
+from omnistair.terrain.spec_file import parse_terrain
 
 SPEC = parse_terrain({"features": [
   {"type": "stairs", "origin": [1.0, 0.0], "yaw": 0.3, "width": 1.5, "treads": [0.3, 0.25, 1.0],

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from omnistair.sim.scene import build_scene, grating_bar_offsets, structure_geom_ids, terrain_geom_ids
-from omnistair.terrain.spec import parse_terrain
+from omnistair.terrain.spec_file import parse_terrain
 
 SPEC = parse_terrain({"features": [
   {"type": "stairs", "origin": [1.0, 0.0], "width": 0.3, "treads": [0.25, 0.25, 0.6], "risers": [0.18, 0.18, 0.18],

@@ -7,7 +7,7 @@ import numpy as np
 from omnistair.grid import GRID
 from omnistair.perception.frames import FootFrame
 from omnistair.terrain.ground_truth import ground_truth_map, ground_truth_with_masks
-from omnistair.terrain.spec import parse_terrain
+from omnistair.terrain.spec_file import parse_terrain
 
 STEP = parse_terrain({"features": [{"type": "box", "center": [1.5, 0.0], "size": [2.0, 4.0], "height": 0.2}]})
 

@@ -8,7 +8,7 @@ import pytest
 
 import omnistair.terrain
 from omnistair.errors import InputWarning
-from omnistair.terrain.spec import TerrainSpecError, load_terrain, parse_terrain, terrain_to_dict
+from omnistair.terrain.spec_file import TerrainSpecError, load_terrain, parse_terrain, terrain_to_dict
 
 DEMO_COURSE = Path(omnistair.terrain.__file__).parent / "courses" / "demo.yaml"
 STAIRS = {"type": "stairs", "origin": [1.0, 0.0], "yaw": 0.5, "width": 1.5, "treads": [0.3, 0.3, 1.0],

@@ -11,8 +11,8 @@ from omnistair.errors import InputWarning
 from omnistair.terrain.ground_truth import ground_truth_map
 from omnistair.perception.frames import FootFrame
 from omnistair.terrain.heights import feature_height, height_at
-from omnistair.terrain.spec import (DoorFrame, Handrail, Slab, Stairs, Table, TerrainSpecError, is_structure,
-                                    load_terrain, parse_terrain, terrain_to_dict)
+from omnistair.terrain.spec import DoorFrame, Handrail, Slab, Stairs, Table, is_structure
+from omnistair.terrain.spec_file import TerrainSpecError, load_terrain, parse_terrain, terrain_to_dict
 
 COURSES = Path(omnistair.terrain.__file__).parent / "courses"
 FLIGHT = {"type": "stairs", "origin": [1.0, 0.0], "width": 1.0, "treads": [0.25, 0.25, 1.0],

@@ -8,7 +8,7 @@ import pytest
 
 from omnistair.terrain import curriculum
 from omnistair.terrain.heights import height_at
-from omnistair.terrain.spec import TerrainSpecError, load_terrain, parse_terrain, terrain_to_dict
+from omnistair.terrain.spec_file import TerrainSpecError, load_terrain, parse_terrain, terrain_to_dict
 
 STAIRS = {"type": "stairs", "origin": [1.0, 0.0], "yaw": 0.0, "width": 1.0,
           "treads": [0.3, 0.3, 1.0], "risers": [0.15, 0.15, 0.15]}
