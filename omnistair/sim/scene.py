@@ -27,6 +27,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from omnistair.io.extrinsic import G1_MID360_JOINT
 from omnistair.perception.frames import rpy_to_quat
 from omnistair.terrain.heights import height_at
 from omnistair.terrain.spec import Box, DoorFrame, Handrail, Slab, Slope, Stairs, Table, TerrainSpec, is_structure
@@ -44,11 +45,12 @@ STRUCTURE_RGBA = (0.62, 0.58, 0.70, 1.0)
 
 @dataclass(frozen=True)
 class Mid360Mount:
-  """Pose of the Mid-360 on its parent body; default is Unitree's G1 URDF ``mid360_joint``."""
+  """Pose of the Mid-360 on its parent body; default is Unitree's G1 URDF ``mid360_joint``
+  (:data:`omnistair.io.extrinsic.G1_MID360_JOINT`, which the robot uses without MuJoCo)."""
 
-  body: str = "torso_link"
-  xyz: tuple[float, float, float] = (0.0002835, 0.00003, 0.428434)  # m, in the body frame
-  rpy: tuple[float, float, float] = (math.pi, 0.0511, 0.0)  # URDF rpy (rad): mounted upside-down
+  body: str = G1_MID360_JOINT.parent
+  xyz: tuple[float, float, float] = G1_MID360_JOINT.xyz  # m, in the body frame
+  rpy: tuple[float, float, float] = G1_MID360_JOINT.rpy  # URDF rpy (rad): mounted upside-down
 
   def quat(self) -> np.ndarray:
     """(w, x, y, z) of the mount rotation, [4]."""
