@@ -100,7 +100,8 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
   check_positive("--gantry-s", gantry_s, strict=False)
   if physics_dt > 0.01:
     raise UsageError(f"--physics-dt must be <= 0.01 s, got {physics_dt}")
-  from omnistair.sim.dds_bridge import BridgeCfg, parse_faults
+  from omnistair.sim.bridge_faults import parse_faults
+  from omnistair.sim.dds_bridge import BridgeCfg
 
   try:
     faults = parse_faults(fault)

@@ -14,14 +14,16 @@ and its ROS 2 nodes do:
   and counted, as the robot drops them. Until the first valid command the robot holds the default
   pose with the policy's gains; when commands stop, the last one stays;
 * a gantry, as the real robot hangs on one while the controller starts: a spring-damper on the pelvis
-  pose (:class:`GantryCfg`) holds it up through damping and the ramp, and is released ``gantry_s``
-  after the first command with stiffness (0: no gantry);
+  pose (:mod:`omnistair.sim.gantry`) holds it up through damping and the ramp, and is released
+  ``gantry_s`` after the first command with stiffness (0: no gantry);
 * the Mid-360 as ``sensor_msgs/PointCloud2`` (or Livox ``CustomMsg``) at 10 Hz in the sensor frame,
-  self-filtered, cast on its own thread and ``MjData`` so the 500 Hz loop does not wait for it;
+  self-filtered, cast on its own thread and ``MjData`` (:mod:`omnistair.sim.bridge_lidar`) so the 500 Hz
+  loop does not wait for it;
 * DLIO-like drifting odometry (``nav_msgs/Odometry`` of the pelvis) at 100 Hz.
 
 Stamps are the wall clock at the simulated time (``t0 + t_sim``); the loop paces itself to the wall
-clock and counts the steps it ran late. Faults can be injected at given times (:data:`FAULTS`):
+clock and counts the steps it ran late. Faults can be injected at given times
+(:mod:`omnistair.sim.bridge_faults`):
 ``stop-odometry`` (no more odometry), ``corrupt-lowstate`` (every other state's CRC flipped for 1 s),
 ``huge-cloud`` (one cloud of 10^6 points), ``nan-cloud`` (one cloud of NaN points).
 """
@@ -36,7 +38,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from omnistair.dds.ros2_msgs import Odometry_, encode_odometry, encode_pointcloud2
@@ -47,23 +48,14 @@ from omnistair.deploy.messages import JointCommand
 from omnistair.deploy.motors import G1_JOINTS, motor_map
 from omnistair.deploy.policy import PolicyModel, PolicyRunner, open_policy
 from omnistair.deploy.report import percentiles
+from omnistair.sim.bridge_faults import FaultSchedule
+from omnistair.sim.bridge_lidar import LidarThread
 from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
+from omnistair.sim.gantry import Gantry, GantryCfg
 from omnistair.terrain.spec import TerrainSpec
 
-FAULTS = ("stop-odometry", "corrupt-lowstate", "huge-cloud", "nan-cloud")
-HUGE_CLOUD_POINTS = 1_000_000
 G1_MODE_MACHINE = 5
 """The ``mode_machine`` the bridge reports (a robot's own value identifies its hardware variant)."""
-
-
-@dataclass(frozen=True)
-class GantryCfg:
-  """The spring-damper holding the pelvis at its start pose until released."""
-
-  kp_pos: float = 8000.0  # N/m
-  kd_pos: float = 800.0  # N s/m
-  kp_rot: float = 800.0  # N m/rad
-  kd_rot: float = 80.0  # N m s/rad
 
 
 @dataclass(frozen=True)
@@ -81,7 +73,7 @@ class BridgeCfg:
   start_yaw: float = 0.0
   seed: int = 0
   faults: tuple[tuple[str, float], ...] = ()
-  """(fault, time s) pairs, fault one of :data:`FAULTS`."""
+  """(fault, time s) pairs, fault one of :data:`omnistair.sim.bridge_faults.FAULTS`."""
   gantry_s: float = 3.0
   """The gantry is released this long after the first command with stiffness (the 2.5 s ramp and a
   moment in hold); 0: no gantry."""
@@ -91,99 +83,11 @@ class BridgeCfg:
   switch_interval_s: float = 0.0005
 
 
-def parse_faults(items) -> tuple[tuple[str, float], ...]:
-  """'name@seconds' strings -> (name, seconds); ValueError naming a bad one."""
-  out = []
-  for s in items:
-    name, _, at = str(s).partition("@")
-    try:
-      t = float(at)
-    except ValueError:
-      t = math.nan
-    if name not in FAULTS or not math.isfinite(t) or t < 0:
-      raise ValueError(f"fault {s!r} is not NAME@SECONDS with NAME one of {', '.join(FAULTS)}")
-    out.append((name, t))
-  return tuple(out)
-
-
 def _rpy(q: np.ndarray) -> np.ndarray:
   w, x, y, z = q
   return np.array([math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
                    math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
                    math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))])
-
-
-class _LidarThread:
-  """Casts the Mid-360 on a copy of the state (own MjData) and publishes the cloud, off the 500 Hz loop."""
-
-  def __init__(self, bridge: "Bridge"):
-    from omnistair.sim.lidar import Mid360
-
-    self.b = bridge
-    self.data = mujoco.MjData(bridge.model)
-    self.lidar = Mid360(bridge.model, rng=np.random.default_rng([bridge.cfg.seed, 2]))
-    self.frame_dt = self.lidar.cfg.frame_dt
-    self._cv = threading.Condition()
-    self._job: tuple | None = None
-    self._stop = False
-    self.busy = False
-    self.stats = {"clouds": 0, "skipped_busy": 0, "points": 0, "errors": 0, "scan_ms_max": 0.0}
-    self.thread = threading.Thread(target=self._run, name="bridge-lidar", daemon=True)
-    self.thread.start()
-
-  def warmup(self) -> None:
-    """One scan and one cloud encoding before the real-time loop (the first of each is slow)."""
-    mujoco.mj_kinematics(self.b.model, self.data)
-    scan = self.lidar.scan(self.data, stamp=0.0)
-    encode_pointcloud2(0.0, scan.points_sensor)
-
-  def submit(self, t: float, stamp: float, special: str | None = None) -> bool:
-    """Start the frame of time t; False (counted) while the previous one is still being cast."""
-    with self._cv:
-      if self.busy or self._job is not None:
-        self.stats["skipped_busy"] += 1
-        return False
-      d, src = self.data, self.b.robot.data
-      d.qpos[:] = src.qpos
-      d.qvel[:] = src.qvel
-      mujoco.mj_kinematics(self.b.model, d)
-      self._job = (t, stamp, special)
-      self._cv.notify()
-      return True
-
-  def stop(self) -> None:
-    with self._cv:
-      self._stop = True
-      self._cv.notify()
-    self.thread.join(timeout=5.0)
-
-  def _run(self) -> None:
-    while True:
-      with self._cv:
-        self._cv.wait_for(lambda: self._job is not None or self._stop)
-        if self._stop:
-          return
-        (t, stamp, special), self._job = self._job, None
-        self.busy = True
-      try:
-        t0 = time.perf_counter()
-        if special == "huge-cloud":
-          pts = np.random.default_rng(1).uniform(-10, 10, (HUGE_CLOUD_POINTS, 3)).astype(np.float32)
-        elif special == "nan-cloud":
-          pts = np.full((20000, 3), np.nan, np.float32)
-        else:
-          scan = self.lidar.scan(self.data, stamp=t)
-          pts = scan.points_sensor[~np.asarray(scan.hit_robot, bool)]
-        self.b.publish_cloud(stamp, pts)
-        self.stats["clouds"] += 1
-        self.stats["points"] += int(pts.shape[0])
-        self.stats["scan_ms_max"] = max(self.stats["scan_ms_max"], (time.perf_counter() - t0) * 1e3)
-      except Exception as e:
-        self.stats["errors"] += 1
-        self.b.last_error = f"lidar: {type(e).__name__}: {e}"
-      finally:
-        with self._cv:
-          self.busy = False
 
 
 class Bridge:
@@ -200,14 +104,14 @@ class Bridge:
     self.robot = PhysicsG1(self.model)
     names = self.robot.joint_names
     _, self.motor_of_joint = motor_map(names, "the physics model")  # [J] motor of MJCF joint j
-    pol = PolicyRunner(policy_model, robot_joint_names=names)
-    self.default_pose = pol.default_pose
+    self.default_pose = PolicyRunner(policy_model, robot_joint_names=names).default_pose
     self.robot.place(terrain, cfg.start_xy, cfg.start_yaw, self.default_pose)  # as deploy sim
     m = self.model
     imu = m.site("imu_in_pelvis").id
     if not np.allclose(m.site_quat[imu], [1, 0, 0, 0]) or m.site_bodyid[imu] != m.body("pelvis").id:
       raise ValueError("the model's imu_in_pelvis site is not a pelvis frame: its orientation would differ")
-    self._acc = slice(int(m.sensor_adr[m.sensor("imu_lin_acc").id]), int(m.sensor_adr[m.sensor("imu_lin_acc").id]) + 3)
+    acc = int(m.sensor_adr[m.sensor("imu_lin_acc").id])
+    self._acc = slice(acc, acc + 3)
     self.odometry = DriftingOdometry(rng=np.random.default_rng([cfg.seed, 1]))
     self.node = node if node is not None else Node(dds)
     self.w_state = self.node.writer(cfg.topics.lowstate, LowState_)
@@ -227,11 +131,14 @@ class Bridge:
     self.nominal_base_z = float(self.robot.base_pose()[0][2])
     self.first_cmd_t: float | None = None
     self.first_stiff_t: float | None = None
-    self.gantry_released_at: float | None = None if cfg.gantry_s > 0 else 0.0
-    self._gantry_pose = (self.robot.data.qpos[self.robot._free_q:self.robot._free_q + 3].copy(),
-                         self.robot.data.qpos[self.robot._free_q + 3:self.robot._free_q + 7].copy())
-    self._pelvis = self.model.body("pelvis").id
+    self.gantry = Gantry(self.robot, cfg.gantry, cfg.gantry_s)
     self.fell_at: float | None = None
+    self.lidar_stats: dict | None = None
+    """The lidar thread's counters (None without the lidar)."""
+    self._last_cmd_wall: float | None = None
+
+  def _error(self, message: str) -> None:
+    self.last_error = message
 
   # ------------------------------------------------------------------ publishing
   def publish_cloud(self, stamp: float, pts: np.ndarray) -> None:
@@ -249,16 +156,16 @@ class Bridge:
     """The state after the last step: encoders and the IMU's orientation and gyro from qpos / qvel (the
     ``imu_in_pelvis`` site is not rotated on the pelvis: its frame is the pelvis'), the accelerometer and the
     torques as MuJoCo computed them during the step."""
-    d, r = self.robot.data, self.robot
-    quat = d.qpos[r._free_q + 3:r._free_q + 7]
-    gyro = d.qvel[r._free_d + 3:r._free_d + 6]  # the free joint's angular velocity is in the body frame
+    r = self.robot
+    s = r.state()
+    _, gyro = r.base_velocity()  # the free joint's angular velocity is in the body frame
     n = len(G1_JOINTS)
     q, dq, tau = np.zeros(n), np.zeros(n), np.zeros(n)
-    q[self.motor_of_joint] = d.qpos[r._qadr]
-    dq[self.motor_of_joint] = d.qvel[r._dadr]
-    tau[self.motor_of_joint] = d.actuator_force[r._act]
-    img = lowstate_image(int(round(self.t * 1000)), self.cfg.mode_machine, quat, gyro, d.sensordata[self._acc],
-                         _rpy(quat), q, dq, tau_est=tau)
+    q[self.motor_of_joint] = s.joint_pos
+    dq[self.motor_of_joint] = s.joint_vel
+    tau[self.motor_of_joint] = r.joint_torques()
+    img = lowstate_image(int(round(self.t * 1000)), self.cfg.mode_machine, s.base_quat, gyro,
+                         r.data.sensordata[self._acc], _rpy(s.base_quat), q, dq, tau_est=tau)
     if corrupt:
       img[-1] ^= 0xFF  # the CRC's last byte
     return LOWSTATE.serialize_c(img)
@@ -289,7 +196,7 @@ class Bridge:
                                   kp.astype(np.float64), kd.astype(np.float64),
                                   np.where(on, newest.tau[mo], 0.0).astype(np.float64)))
     now = time.perf_counter()
-    if getattr(self, "_last_cmd_wall", None) is not None:
+    if self._last_cmd_wall is not None:
       self.lowcmd_gaps_ms.append((now - self._last_cmd_wall) * 1e3)
     self._last_cmd_wall = now
     if self.first_cmd_t is None:
@@ -298,31 +205,13 @@ class Bridge:
       self.first_stiff_t = self.t
     self.stats["lowcmd_applied"] += 1
 
-  def _gantry(self) -> None:
-    """The gantry's force and torque on the pelvis, or their release."""
-    if self.gantry_released_at is not None:
-      return
-    d, r, g = self.robot.data, self.robot, self.cfg.gantry
-    if self.first_stiff_t is not None and self.t >= self.first_stiff_t + self.cfg.gantry_s:
-      d.xfrc_applied[self._pelvis] = 0.0
-      self.gantry_released_at = self.t
-      return
-    p0, q0 = self._gantry_pose
-    pos, quat = d.qpos[r._free_q:r._free_q + 3], d.qpos[r._free_q + 3:r._free_q + 7]
-    err = np.zeros(3)
-    mujoco.mju_subQuat(err, q0, quat)  # rotation from quat to q0, in quat's (body) frame
-    rot = d.xmat[self._pelvis].reshape(3, 3)
-    v, w_body = d.qvel[r._free_d:r._free_d + 3], d.qvel[r._free_d + 3:r._free_d + 6]
-    d.xfrc_applied[self._pelvis, :3] = g.kp_pos * (p0 - pos) - g.kd_pos * v
-    d.xfrc_applied[self._pelvis, 3:] = rot @ (g.kp_rot * err - g.kd_rot * w_body)
-
   # ------------------------------------------------------------------ loop
   def run(self, stop: threading.Event | None = None) -> dict:
     stop = stop if stop is not None else threading.Event()
     c = self.cfg
     old_switch = sys.getswitchinterval()
     sys.setswitchinterval(c.switch_interval_s)
-    lidar = _LidarThread(self) if c.lidar else None
+    lidar = LidarThread(self.model, c.seed, self.publish_cloud, self._error) if c.lidar else None
     if lidar is not None:
       lidar.warmup()
     self._lowstate(False)
@@ -330,10 +219,7 @@ class Bridge:
     dt = self.model.opt.timestep
     odom_every = max(1, int(round(1.0 / (c.odom_hz * dt))))
     cloud_every = max(1, int(round((lidar.frame_dt if lidar else 0.1) / dt)))
-    faults = sorted(c.faults, key=lambda f: f[1])
-    odometry_on = True
-    corrupt_until = -1.0
-    pending_special: list[str] = []
+    faults = FaultSchedule(c.faults)
     self.t0_wall = time.time()
     pc0 = time.perf_counter()
     next_status = 1.0
@@ -342,14 +228,7 @@ class Bridge:
       while not stop.is_set():
         if c.seconds is not None and self.t >= c.seconds:
           break
-        while faults and faults[0][1] <= self.t:
-          name, _ = faults.pop(0)
-          if name == "stop-odometry":
-            odometry_on = False
-          elif name == "corrupt-lowstate":
-            corrupt_until = self.t + 1.0
-          else:
-            pending_special.append(name)
+        faults.advance(self.t)
         lag = pc0 + self.t - time.perf_counter()
         if lag > 0:
           time.sleep(lag)
@@ -357,30 +236,30 @@ class Bridge:
           self.stats["late_steps"] += 1
           self.max_lag_ms = max(self.max_lag_ms, -lag * 1e3)
         self._apply_commands()
-        self._gantry()
-        mujoco.mj_step(self.model, self.robot.data)  # the state read below is the new qpos / qvel
+        self.gantry.update(self.t, self.first_stiff_t)
+        self.robot.step(1, forward=False)  # the state read below is the new qpos / qvel
         k += 1
         self.t = k * dt
         stamp = self.t0_wall + self.t
         try:
-          corrupt = self.t < corrupt_until and k % 2 == 0
+          corrupt = faults.corrupt_state(self.t, k)
           write_raw(self.w_state, self._lowstate(corrupt), int(stamp * 1e9))
           self.stats["lowstate_published"] += 1
           self.stats["lowstate_corrupted"] += int(corrupt)
-          if odometry_on and k % odom_every == 0:
+          if faults.odometry_on and k % odom_every == 0:
             pos, quat = self.robot.base_pose()
             ep, eq = self.odometry.update(self.t, pos, quat)
             write_raw(self.w_odom, encode_odometry(stamp, ep, eq), int(stamp * 1e9))
             self.stats["odometry_published"] += 1
           if lidar is not None and k % cloud_every == 0:
-            if lidar.submit(self.t, stamp, pending_special[0] if pending_special else None) and pending_special:
-              pending_special.pop(0)
+            if lidar.submit(self.t, stamp, self.robot.data, faults.next_cloud()):
+              faults.cloud_taken()
         except Exception as e:  # a DDS write error is counted; the physics goes on
           self.stats["publish_errors"] += 1
           self.last_error = f"{type(e).__name__}: {e}"
         self.stats["steps"] = k
         if k % max(1, int(round(0.02 / dt))) == 0:
-          z = float(self.robot.data.qpos[self.robot._free_q + 2])
+          z = float(self.robot.base_pose()[0][2])
           self.base_z.append(z)
           if self.fell_at is None and z < self.nominal_base_z - 0.3:
             self.fell_at = self.t
@@ -417,8 +296,8 @@ class Bridge:
       "terrain": self.terrain.name, "physics_dt": float(self.model.opt.timestep), "simulated_s": self.t,
       "dds": {"domain_id": self.dds.domain_id, "interface": self.dds.interface, **self.cfg.topics.summary()},
       "mode_machine": self.cfg.mode_machine, **self.stats,
-      "lidar": getattr(self, "lidar_stats", None), "max_lag_ms": self.max_lag_ms,
-      "first_command_s": self.first_cmd_t, "gantry_released_s": self.gantry_released_at,
+      "lidar": self.lidar_stats, "max_lag_ms": self.max_lag_ms,
+      "first_command_s": self.first_cmd_t, "gantry_released_s": self.gantry.released_at,
       "lowcmd_gap_ms": None if not self.lowcmd_gaps_ms else percentiles(self.lowcmd_gaps_ms, ("p50", "p99", "max")),
       "base_height": {"nominal": self.nominal_base_z, "final": float(pos[2]),
                       "min": None if z.size == 0 else float(z.min()), "max": None if z.size == 0 else float(z.max())},

@@ -173,6 +173,7 @@ class PhysicsG1:
     sid = model.sensor(GYRO_SENSOR).id
     self._gyro = slice(int(model.sensor_adr[sid]), int(model.sensor_adr[sid]) + 3)
     self._soles = np.array([model.site(s).id for s in SOLE_SITES])
+    self._base_body = int(model.jnt_bodyid[free])
     self.t = 0.0
 
   def reset(self, base_pos: np.ndarray, base_quat: np.ndarray, joint_pos: np.ndarray | None = None) -> None:
@@ -207,11 +208,14 @@ class PhysicsG1:
     self.data.ctrl[a] = cmd.q
     self.data.qfrc_applied[self._dadr] = cmd.tau_ff + np.asarray(cmd.kd) * np.asarray(cmd.dq)
 
-  def step(self, n: int = 1) -> None:
-    """n physics steps, then the derived quantities (sensors, site poses) of the new state."""
+  def step(self, n: int = 1, forward: bool = True) -> None:
+    """n physics steps, then the derived quantities (sensors, site poses) of the new state; ``forward`` False:
+    those of the last step left as it computed them (of the state it started from, as a robot's 500 Hz
+    loop reads its sensors)."""
     for _ in range(n):
       mujoco.mj_step(self.model, self.data)
-    mujoco.mj_forward(self.model, self.data)
+    if forward:
+      mujoco.mj_forward(self.model, self.data)
     self.t += n * self.model.opt.timestep
 
   def state(self) -> RobotState:
@@ -223,6 +227,25 @@ class PhysicsG1:
   def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
     d = self.data
     return d.qpos[self._free_q:self._free_q + 3].copy(), d.qpos[self._free_q + 3:self._free_q + 7].copy()
+
+  def base_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+    """(linear velocity [3] in the world frame, angular velocity [3] in the pelvis frame) of the free joint."""
+    d = self.data
+    return d.qvel[self._free_d:self._free_d + 3].copy(), d.qvel[self._free_d + 3:self._free_d + 6].copy()
+
+  def base_rotation(self) -> np.ndarray:
+    """The pelvis' rotation matrix [3, 3] as MuJoCo last computed it (``xmat``: after a step without
+    ``forward``, that of the state the step started from)."""
+    return self.data.xmat[self._base_body].reshape(3, 3).copy()
+
+  def set_base_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
+    """An external force and torque (world frame) on the pelvis from now on (zeros: none)."""
+    self.data.xfrc_applied[self._base_body, :3] = force
+    self.data.xfrc_applied[self._base_body, 3:] = torque
+
+  def joint_torques(self) -> np.ndarray:
+    """The actuators' torques [J] (robot order) as MuJoCo computed them in the last step."""
+    return self.data.actuator_force[self._act].copy()
 
   def base_lin_vel_b(self) -> np.ndarray:
     """Pelvis linear velocity in the pelvis frame (MuJoCo's free joint velocity is in the world frame)."""
