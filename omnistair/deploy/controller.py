@@ -28,7 +28,7 @@ import numpy as np
 from omnistair.deploy.kinematics import SiteKinematics
 from omnistair.deploy.messages import Cloud, JointCommand, OdometrySample, RobotState
 from omnistair.deploy.odometry import OdometryBuffer
-from omnistair.deploy.perception import PolicyMap
+from omnistair.deploy.perception import OnboardPerception, PolicyMap
 from omnistair.deploy.policy import PolicyRunner
 from omnistair.deploy.supervisor import (DAMPING, HOLD, POLICY_HALT, RAMP, STAND, WAIT, WALKING, Health,
                                          Supervisor, SupervisorCfg)
@@ -39,6 +39,14 @@ class MapSource(Protocol):
   """Where the policy's map comes from: the onboard perception, or (in simulation) the ground truth."""
 
   def policy_map(self, t: float, frame: FootFrame, base_pos: np.ndarray) -> PolicyMap: ...
+
+  def add_cloud(self, cloud: Cloud) -> str:
+    """Take one cloud; what became of it ('fused', 'queued', ..., 'ignored' by a source without clouds)."""
+    ...
+
+  def close(self) -> None:
+    """Stop what the source runs (the fusion thread)."""
+    ...
 
 
 @dataclass(frozen=True)
@@ -75,7 +83,9 @@ class Controller:
     self.policy = policy
     self.maps = maps
     self.command_source = command
-    self.odometry = odometry if odometry is not None else getattr(maps, "odometry", None) or OdometryBuffer()
+    if odometry is None:  # the onboard perception's own buffer: the poses of its clouds are those of the tick
+      odometry = maps.odometry if isinstance(maps, OnboardPerception) else OdometryBuffer()
+    self.odometry = odometry
     self.supervisor = Supervisor(cfg)
     self.kinematics = SiteKinematics(policy.spec.kinematics, policy.spec.joint_names, str(policy.path))
     self.control_dt = policy.spec.control_dt
@@ -97,8 +107,7 @@ class Controller:
     self.odometry.add(sample.t, sample.pos, sample.quat)
 
   def on_cloud(self, cloud: Cloud) -> str:
-    add = getattr(self.maps, "add_cloud", None)
-    return add(cloud) if add is not None else "ignored"
+    return self.maps.add_cloud(cloud)
 
   def stand(self, t: float) -> bool:
     """Operator: ramp from the current pose to the default pose (from damping)."""

@@ -93,6 +93,12 @@ class GroundTruthMaps:
     h = ground_truth_map(self.terrain, true)
     return PolicyMap(h, 0.0, None, None, (time.perf_counter() - t0) * 1e3)
 
+  def add_cloud(self, cloud: Cloud) -> str:
+    return "ignored"  # the map is the terrain's
+
+  def close(self) -> None:
+    pass
+
 
 @dataclass
 class ClosedLoopRun:
@@ -208,9 +214,7 @@ class ClosedLoopSim:
           if lag > 0:
             time.sleep(lag)
     finally:
-      close = getattr(self.maps, "close", None)
-      if close is not None:
-        close()
+      self.maps.close()
     out.wall_s = time.perf_counter() - wall0
     return out
 

@@ -34,6 +34,12 @@ class FlatMaps:
     self.frames.append(frame)
     return PolicyMap(np.zeros((28, 20), np.float32), 0.05)
 
+  def add_cloud(self, cloud):
+    return "ignored"
+
+  def close(self):
+    pass
+
 
 def make(tmp_path, weight=None, **cfg):
   runner = PolicyRunner(write_policy(tmp_path / "p.onnx", weight=weight))
