@@ -3,16 +3,12 @@ written, the perception's counts (:func:`onboard_summary`)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from omnistair.deploy.report import perception_json, percentiles, transitions_json
 
-if TYPE_CHECKING:
-  from omnistair.dds.onboard import OnboardLoop
 
-
-def onboard_summary(loop: OnboardLoop) -> dict:
-  """The summary of a loop (times from its start, ``loop.t0``); what it holds so far before or during a run."""
+def onboard_summary(loop) -> dict:
+  """The summary of an :class:`omnistair.dds.onboard.OnboardLoop` (times from its start, ``loop.t0``); what it
+  holds so far before or during a run."""
   ctl = loop.controller
   sup = ctl.supervisor
   recs = loop.records
