@@ -3,6 +3,7 @@
 Each command checks its flags and files first, before importing mjlab (seconds) or building an env
 (more seconds); the work then runs with stdout sent to stderr (mjlab's manager tables, Warp's
 module loads, rsl_rl's printed networks), so stdout holds only the result, one JSON document.
+`loco export` hides that output unless ``--verbose`` (omnistair.cli.output.quiet).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Annotated, Literal
 import tyro
 
 from omnistair.cli.flags import JsonLineFlag, check_positive, check_stair_cases
-from omnistair.cli.output import print_json, stdout_to_stderr
+from omnistair.cli.output import print_json, quiet, stdout_to_stderr
 from omnistair.errors import InputFileError, UsageError
 
 STAIR_TASKS = ("Omnistair-Stairs-Unitree-G1", "Omnistair-Stairs-NoPenalty-Unitree-G1",
@@ -83,7 +84,8 @@ def train(task: TaskId = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, ma
   """PPO training of a stair task (rsl_rl through mjlab); optional wall-clock limit and resume.
 
   Writes model_<iteration>.pt checkpoints, the ONNX policy, terrain_levels.csv (Fig. 5 (b)) and
-  summary.json to --log-dir, and prints the summary.
+  summary.json to --log-dir, and prints the summary. The ONNX policy, <log-dir>/<its name>.onnx, is the
+  deploy-ready one of the last checkpoint (what `omnistair loco export` writes, metadata included).
 
   Args:
     num_envs: parallel environments.
@@ -110,6 +112,12 @@ def train(task: TaskId = "Omnistair-Stairs-Unitree-G1", num_envs: int = 4096, ma
   with stdout_to_stderr():
     s = _train(task, num_envs, max_iterations, minutes, log_dir, resume, pick_device(device), seed,
                num_steps_per_env, weights)
+  if s.get("onnx") is None and s.get("checkpoint"):
+    import sys
+
+    why = f" ({s['onnx_error']})" if s.get("onnx_error") else ""
+    print(f"omnistair loco train: warning: no deploy-ready ONNX written{why}; run omnistair loco export "
+          f"--checkpoint {s['checkpoint']} --task {task}", file=sys.stderr)
   print_json(s, indent=None if json_out else 2)
   return 0
 
@@ -157,18 +165,19 @@ def evaluate(checkpoint: str | None = None, policy: Literal["checkpoint", "zero"
 
 
 def export(checkpoint: str, task: TaskId = "Omnistair-Stairs-Unitree-G1", out: str | None = None,
-           json_out: JsonLineFlag = False) -> int:
+           verbose: bool = False, json_out: JsonLineFlag = False) -> int:
   """ONNX export of a policy with its observation normalization and deployment metadata.
 
   Args:
     checkpoint: rsl_rl checkpoint (model_*.pt of `omnistair loco train`); checked before the env is built.
     out: ONNX file to write (default: the checkpoint's path with .onnx).
+    verbose: show what Warp, mjlab and rsl_rl print while the env is built (on stderr; hidden by default).
   """
   check_checkpoint(checkpoint)
   _known_task(task)
   from omnistair.tasks.tools import export as _export
 
-  with stdout_to_stderr():
+  with quiet(verbose):
     res = _export(checkpoint, task, out)
   print_json(res, indent=None if json_out else 2)
   return 0

@@ -11,11 +11,12 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import tempfile
 from typing import Any, Iterator
 
 from omnistair.strict_json import dumps, json_safe
 
-__all__ = ["dumps", "json_safe", "print_json", "stdout_to_stderr", "two_decimals"]
+__all__ = ["dumps", "json_safe", "print_json", "quiet", "stdout_to_stderr", "two_decimals"]
 
 
 def print_json(doc: Any, indent: int | None = None) -> None:
@@ -59,3 +60,48 @@ def stdout_to_stderr() -> Iterator[None]:
       _flush_c_stdio()
       os.dup2(saved, 1)
       os.close(saved)
+
+
+@contextlib.contextmanager
+def quiet(verbose: bool = False) -> Iterator[None]:
+  """Inside the block, what is printed (Python and C level, stdout and stderr: the libraries' banners,
+  tables and warnings) goes to a temporary log, dropped at the end; an exception other than a
+  :class:`omnistair.errors.UserError` (an internal failure) prints the log on stderr first, as the
+  traceback's context. ``verbose``: nothing is hidden, stdout goes to stderr (:func:`stdout_to_stderr`).
+  """
+  if verbose:
+    with stdout_to_stderr():
+      yield
+    return
+  from omnistair.errors import UserError
+
+  sys.stdout.flush()
+  sys.stderr.flush()
+  log = tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace")
+  saved: list[tuple[int, int]] = []
+  for fd in (1, 2):
+    try:
+      saved.append((fd, os.dup(fd)))
+      os.dup2(log.fileno(), fd)
+    except OSError:  # no usable descriptor (closed stdout): Python's writes are redirected still
+      pass
+  failed = False
+  try:
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+      yield
+  except UserError:
+    raise
+  except Exception:
+    failed = True
+    raise
+  finally:
+    log.flush()
+    _flush_c_stdio()
+    for fd, copy in saved:
+      os.dup2(copy, fd)
+      os.close(copy)
+    if failed:
+      log.seek(0)
+      sys.stderr.write(log.read())
+      sys.stderr.flush()
+    log.close()

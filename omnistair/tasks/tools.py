@@ -141,6 +141,10 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
           num_steps_per_env: int | None = None, reward_weights: dict[str, float] | None = None) -> dict:
   """PPO on a stair task; writes checkpoints, the ONNX policy and the terrain-level curve to log_dir.
 
+  At every checkpoint the deploy-ready ONNX policy (:func:`write_policy_onnx`, what `loco export` writes)
+  replaces the one mjlab's runner writes beside it, ``<log_dir>/<log_dir name>.onnx``; the summary's
+  ``onnx`` names it (``onnx_error`` says why not, for a task whose metadata cannot be read).
+
   ``reward_weights`` overrides term weights by name (e.g. ``{"joint_torques": -2e-5}``).
   """
   device = pick_device(device)
@@ -160,7 +164,20 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
   if resume:
     resume_training(runner, env, resume, task, device)
   save = runner.save
-  runner.save = lambda path, infos=None: save(path, {**(infos or {}), **terrain_state(terrain)})
+  policy_onnx = out / f"{out.name}.onnx"  # where mjlab's runner leaves its ONNX, without omnistair's metadata
+  onnx_state: dict = {"meta": None, "error": None}
+
+  def save_with_terrain_and_policy(path, infos=None):
+    """The checkpoint with the curriculum state, then the deploy-ready ONNX over mjlab's (its metadata
+    read once: the env's configuration does not change while it trains)."""
+    save(path, {**(infos or {}), **terrain_state(terrain)})
+    if onnx_state["error"] is None:
+      try:
+        onnx_state["meta"] = write_policy_onnx(runner, env, task, policy_onnx, onnx_state["meta"])
+      except Exception as e:  # a task the onboard runtime cannot run: training goes on, as after mjlab's own export
+        onnx_state["error"] = f"{type(e).__name__}: {' '.join(str(e).split())[:200]}"
+
+  runner.save = save_with_terrain_and_policy
   # Training curve: mean terrain level of all envs after each iteration (Fig. 5 (b)), and the mean
   # return and length of the last 100 finished episodes (NaN before the first one ends).
   curve: list[tuple[int, float, float, float]] = []
@@ -197,7 +214,10 @@ def train(task: str, num_envs: int, max_iterations: int, minutes: float | None, 
     "final_mean_episode_return": _finite_or_none(curve[-1][2]) if curve else None,
     "final_mean_episode_length": _finite_or_none(curve[-1][3]) if curve else None,
     "checkpoint": str(ckpts[-1]) if ckpts else None,
+    "onnx": str(policy_onnx) if onnx_state["meta"] is not None else None,
   }
+  if onnx_state["error"] is not None:
+    summary["onnx_error"] = onnx_state["error"]
   (out / "summary.json").write_text(strict_json.dumps(summary, indent=2))
   env.close()
   return summary
@@ -222,16 +242,26 @@ def deployment_metadata(env: ManagerBasedRlEnv, task: str) -> dict:
   return meta
 
 
+def write_policy_onnx(runner, env: ManagerBasedRlEnv, task: str, path: Path, meta: dict | None = None) -> dict:
+  """Write the deploy-ready ONNX policy of ``runner`` to ``path``: the actor with its observation
+  normalization baked in (rsl_rl's export) and the deployment metadata of ``env`` (``meta``: that
+  metadata computed before, :func:`deployment_metadata` and :func:`policy_metadata` otherwise), what
+  ``omnistair deploy`` reads. Returns the metadata."""
+  if meta is None:
+    meta = {**deployment_metadata(env, task), **policy_metadata(env, task)}
+  path.parent.mkdir(parents=True, exist_ok=True)
+  runner.export_policy_to_onnx(str(path.parent), path.name)
+  attach_metadata_to_onnx(str(path), meta)
+  return meta
+
+
 def export(checkpoint: str, task: str, out: str | None = None, device: str = "cpu") -> dict:
-  """ONNX policy (observation normalization baked in) with deployment metadata."""
+  """ONNX policy (observation normalization baked in) with deployment metadata (:func:`write_policy_onnx`)."""
   env = make_env(task, 1, device, play=True)
   runner, _ = make_runner(env, task, None, device, {"logger": "tensorboard", "upload_model": False})
   load_policy(runner, checkpoint, task, device)
   path = Path(out) if out else Path(checkpoint).with_suffix(".onnx")
-  path.parent.mkdir(parents=True, exist_ok=True)
-  runner.export_policy_to_onnx(str(path.parent), path.name)
-  meta = {**deployment_metadata(env, task), **policy_metadata(env, task)}
-  attach_metadata_to_onnx(str(path), meta)
+  meta = write_policy_onnx(runner, env, task, path)
   policy = runner.alg.get_policy().as_onnx(verbose=False)
   env.close()
   return {"onnx": str(path), "inputs": list(policy.input_names), "metadata_keys": sorted(meta)}

@@ -19,7 +19,7 @@ import pytest
 
 import omnistair
 from omnistair.cli.main import COMMANDS, main
-from omnistair.cli.output import dumps, json_safe, print_json, stdout_to_stderr
+from omnistair.cli.output import dumps, json_safe, print_json, quiet, stdout_to_stderr
 
 FAKE = '''
 import warnings
@@ -155,6 +155,36 @@ def test_stdout_to_stderr_moves_python_and_c_level_writes(capfd):
   out, err = capfd.readouterr()
   assert out == "before\nafter\n"
   assert "python print\n" in err and "fd write\n" in err and "through the saved stream\n" in err
+
+
+def test_quiet_hides_python_and_c_level_writes_unless_verbose(capfd):
+  with quiet():
+    print("a table")
+    os.write(1, b"fd write\n")
+    os.write(2, b"fd warning\n")
+    print("a warning", file=sys.stderr)
+  print("after")
+  assert capfd.readouterr() == ("after\n", "")
+  with quiet(verbose=True):
+    print("a table")
+    os.write(2, b"fd warning\n")
+  out, err = capfd.readouterr()
+  assert out == "" and "a table\n" in err and "fd warning\n" in err
+
+
+def test_quiet_shows_the_log_of_an_internal_failure_only(capfd):
+  from omnistair.errors import UsageError
+
+  with pytest.raises(RuntimeError):
+    with quiet():
+      print("what led to it")
+      raise RuntimeError("a bug")
+  assert capfd.readouterr() == ("", "what led to it\n")
+  with pytest.raises(UsageError):
+    with quiet():
+      print("noise")
+      raise UsageError("--x must be > 0")  # its one line says it all
+  assert capfd.readouterr() == ("", "")
 
 
 def _command(name):

@@ -126,11 +126,30 @@ def test_smoke_train_export_eval(tmp_path):
   assert meta["map_history"] == "5" and len(meta["joint_names"].split(",")) == 29
   act = sess.run(None, {"obs": np.zeros((1, 96), np.float32), "actor_map": np.zeros((1, 5, 28, 20), np.float32)})[0]
   assert act.shape == (1, 29) and np.isfinite(act).all()
+  # training leaves the same deploy-ready ONNX beside its checkpoints (where mjlab's runner writes its own)
+  assert s["onnx"] == str(tmp_path / "run" / "run.onnx") and "onnx_error" not in s
+  trained = ort.InferenceSession(s["onnx"])
+  assert trained.get_modelmeta().custom_metadata_map == meta
+  x = {"obs": np.ones((1, 96), np.float32), "actor_map": np.ones((1, 5, 28, 20), np.float32)}
+  assert np.array_equal(trained.run(None, x)[0], sess.run(None, x)[0])
   r = evaluate(TASK, s["checkpoint"], heights=(0.15,), tread=0.3, duration_s=0.6, repeats=1,
                out_dir=str(tmp_path / "eval"), device="cpu", plots=True, settle_s=0.2)
   assert set(r["safe_stepping"]) == {f"{d}_{k}" for d in ("forward", "backward", "lateral")
                                      for k in ("ascent", "descent")}
   assert (tmp_path / "eval" / "safe_stepping.png").exists() and len(r["velocity_tracking"]["vx"]) == 30
+
+
+def test_cli_export_is_quiet_unless_verbose(tmp_path):
+  from omnistair.tasks.tools import train
+
+  s = train(TASK, num_envs=2, max_iterations=1, minutes=None, log_dir=str(tmp_path / "run"), device="cpu",
+            num_steps_per_env=2)
+  cmd = [sys.executable, "-m", "omnistair.cli.main", "loco", "export", "--checkpoint", s["checkpoint"], "--out",
+         str(tmp_path / "p.onnx"), "--json"]
+  r = subprocess.run(cmd, capture_output=True, text=True, check=True)
+  assert r.stderr == "" and json.loads(r.stdout)["onnx"] == str(tmp_path / "p.onnx")
+  r = subprocess.run(cmd + ["--verbose"], capture_output=True, text=True, check=True)
+  assert "Warp" in r.stderr and len(r.stderr.splitlines()) > 50 and json.loads(r.stdout)["onnx"]
 
 
 def test_cli_eval_zero_and_bench_json(tmp_path):
