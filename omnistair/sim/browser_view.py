@@ -4,11 +4,11 @@ the policy saw and the footholds, on a timeline with a play button.
 :func:`serve_recording` starts a viser server (its web client ships with the package: nothing is fetched) and
 returns a :class:`BrowserView`. The scene is sent once: every MuJoCo geom of the default visible groups (0-2:
 ``scene.py``'s terrain, the G1's visual meshes; not its collision capsules) as a mesh (``mesh_vert`` /
-``mesh_face``, or a primitive built with trimesh), with its material's colour; an infinite ground plane becomes
-a slab around the run. Then per frame only the poses of the geoms that move (from ``qpos`` by
-``mj_kinematics``), the map (a point cloud of its 560 cell centres at their heights, at the true foot frame,
-coloured by height; unmeasured cells grey) and the footholds so far (points coloured by hazard: green safe,
-orange edge landing, red riser collision, magenta both).
+``mesh_face`` simplified by vertex clustering, or a primitive built with trimesh) in its material's colour; an
+infinite ground plane becomes a slab around the run. Then per frame only the poses of the geoms that move (from
+``qpos`` by ``mj_kinematics``), the map (a point cloud of its 560 cell centres at their heights, at the true foot
+frame, coloured by height; unmeasured cells grey) and the footholds so far (points coloured by hazard: green
+safe, orange edge landing, red riser collision, magenta both).
 
 GUI: a tick slider, Play/Pause, playback speed, "follow" (the camera of each browser moves with the pelvis),
 and check boxes for the robot, the map and the footholds.
@@ -64,6 +64,23 @@ def geom_mesh(model: mujoco.MjModel, g: int, plane_half: tuple[float, float] = (
   return np.asarray(m.vertices, np.float32), np.asarray(m.faces, np.int32)
 
 
+def simplify_mesh(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+  """Vertex clustering: the vertices in each ``cell``-sized cube merged into their mean, the faces that collapse
+  (or repeat) dropped, the others' winding kept; ``cell`` <= 0: unchanged."""
+  if cell <= 0 or len(faces) == 0:
+    return vertices, faces
+  _, inv, counts = np.unique(np.floor(vertices / cell).astype(np.int64), axis=0, return_inverse=True,
+                             return_counts=True)
+  inv = inv.reshape(-1)
+  merged = np.zeros((counts.size, 3))
+  np.add.at(merged, inv, vertices.astype(np.float64))
+  merged /= counts[:, None]
+  f = inv[faces]
+  f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+  first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)[1]
+  return merged.astype(np.float32), f[np.sort(first)].astype(np.int32)
+
+
 def geom_rgba(model: mujoco.MjModel, g: int) -> np.ndarray:
   """The colour a geom is drawn with: its material's when it has one, else its own (RGBA 0-1)."""
   mat = int(model.geom_matid[g])
@@ -91,8 +108,10 @@ def _ground_extent(model: mujoco.MjModel, data: mujoco.MjData, recording: RunRec
 class BrowserView:
   """A running viser server showing one recording. :attr:`url` to open; :meth:`stop` to close it."""
 
-  def __init__(self, server, model: mujoco.MjModel, recording: RunRecording, loop: bool = True):
+  def __init__(self, server, model: mujoco.MjModel, recording: RunRecording, loop: bool = True,
+               mesh_cell: float = 0.003):
     self.server, self.model, self.recording, self.loop = server, model, recording, loop
+    self.mesh_cell = mesh_cell
     self.url = f"http://{server.get_host()}:{server.get_port()}"
     self._data = mujoco.MjData(model)
     self._lock = threading.RLock()
@@ -124,6 +143,8 @@ class BrowserView:
       mesh = geom_mesh(m, g, half)
       if mesh is None:
         continue
+      if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh = simplify_mesh(*mesh, self.mesh_cell)
       static = int(m.body_weldid[m.geom_bodyid[g]]) == 0
       pos = d.geom_xpos[g].copy()
       if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE and not (m.geom_size[g][0] > 0 and m.geom_size[g][1] > 0):
@@ -266,10 +287,11 @@ class BrowserView:
 
 
 def serve_recording(model: mujoco.MjModel, recording: RunRecording, port: int = 8080, host: str = "127.0.0.1",
-                    loop: bool = True, play: bool = False) -> BrowserView:
+                    loop: bool = True, play: bool = False, mesh_cell: float = 0.003) -> BrowserView:
   """Start a viser server at ``host:port`` (the next free port when it is taken: see ``.url``) showing
-  ``recording`` (qpos in ``model``'s layout); ``play`` starts playback. Returns the view (:meth:`~BrowserView.stop`
-  closes it)."""
+  ``recording`` (qpos in ``model``'s layout); ``play`` starts playback; ``mesh_cell``: the meshes are simplified
+  by vertex clustering in cubes this big (m; 0: sent as they are; the G1's 393k triangles become 130k at 3 mm).
+  Returns the view (:meth:`~BrowserView.stop` closes it)."""
   check_model(model, recording)
   if not 1 <= int(port) <= 65535:
     raise UserError(f"port must be in 1..65535, got {port}")
@@ -283,7 +305,7 @@ def serve_recording(model: mujoco.MjModel, recording: RunRecording, port: int = 
     raise UserError(f"cannot serve the view on {host}:{port}: {e.strerror or e}; give another --host/--port") from None
   try:
     server.gui.configure_theme(control_width="small", show_share_button=False)
-    view = BrowserView(server, model, recording, loop=loop)
+    view = BrowserView(server, model, recording, loop=loop, mesh_cell=mesh_cell)
   except BaseException:
     server.stop()
     raise

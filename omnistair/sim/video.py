@@ -45,6 +45,7 @@ ctx.free()
 print("gl ok")
 """
 _backend: str | None = None
+SKY_RGB = (190, 205, 220)
 
 
 def _probe(backend: str) -> bool:
@@ -129,6 +130,7 @@ class OffscreenRenderer:
     self._pert = mujoco.MjvPerturb()
     self._rect = mujoco.MjrRect(0, 0, width, height)
     self._rgb = np.empty((height, width, 3), np.uint8)
+    self._depth = np.empty((height, width), np.float32)
 
   def update(self, data: mujoco.MjData, camera: mujoco.MjvCamera) -> mujoco.MjvScene:
     """The scene of ``data`` (kinematics computed) seen by ``camera``; add overlay geoms to it, then :meth:`read`."""
@@ -136,11 +138,14 @@ class OffscreenRenderer:
     return self.scene
 
   def read(self) -> np.ndarray:
-    """Draw the scene; an RGB image [H, W, 3] uint8 (row 0 at the top)."""
+    """Draw the scene; an RGB image [H, W, 3] uint8 (row 0 at the top), the background (nothing drawn: the
+    model has no skybox) filled with :data:`SKY_RGB`."""
     self._gl.make_current()
     mujoco.mjr_render(self._rect, self.scene, self._con)
-    mujoco.mjr_readPixels(self._rgb, None, self._rect, self._con)
-    return np.flipud(self._rgb).copy()
+    mujoco.mjr_readPixels(self._rgb, self._depth, self._rect, self._con)
+    rgb = np.flipud(self._rgb).copy()
+    rgb[np.flipud(self._depth) >= 1.0] = SKY_RGB
+    return rgb
 
   def close(self) -> None:
     """Free the GL resources (idempotent); the context goes now, not at interpreter exit (OSMesa's would then
