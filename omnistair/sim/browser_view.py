@@ -27,6 +27,10 @@ from omnistair.sim.run_recording import HAZARD_RGB, HAZARDS, RunRecording, check
 
 VISIBLE_GROUPS = (0, 1, 2)
 """Geom groups drawn (MuJoCo's default visible ones)."""
+CAMERA_OFFSET = np.array([1.6, -2.6, 0.9])
+"""Where a browser's camera starts, from the pelvis (m, world frame): front right, a little above."""
+CAMERA_LOOK_AT = np.array([0.0, 0.0, -0.3])
+"""What it looks at, from the pelvis."""
 GROUND_MARGIN = 4.0
 """An infinite plane is drawn as a slab this far (m) around the terrain and the run."""
 
@@ -162,9 +166,8 @@ class BrowserView:
                                       precision="float32", visible=False)
     self._feet = scene.add_point_cloud("/footholds", empty, (0, 0, 0), point_size=0.07, point_shape="circle",
                                        precision="float32", visible=False)
-    base = np.asarray(rec.qpos[0][:3], np.float64)
-    self.server.initial_camera.look_at = tuple(base - (0, 0, 0.3))
-    self.server.initial_camera.position = tuple(base + (1.6, -2.6, 0.9))
+    self._camera_base = None
+    self._initial_camera(np.asarray(rec.qpos[0][:3], np.float64))
 
   def _build_gui(self) -> None:
     gui, n = self.server.gui, len(self.recording)
@@ -224,7 +227,9 @@ class BrowserView:
         self._map.visible = pts is not None
         self._show_footholds(rec.t[i], force)
         self._time.content = f"t = {rec.t[i]:.2f} s ({rec.mode[i] or 'no mode'})"
-      self._follow_camera(np.asarray(rec.qpos[i][:3], np.float64))
+      pelvis = np.asarray(rec.qpos[i][:3], np.float64)
+      self._follow_camera(pelvis)
+      self._initial_camera(pelvis)
       self._index = i
 
   def _show_footholds(self, t: float, force: bool) -> None:
@@ -235,6 +240,15 @@ class BrowserView:
       self._feet.colors = np.array([HAZARD_RGB[HAZARDS[c]] for c in codes], np.uint8)
     self._n_footholds = len(pos)
     self._feet.visible = on
+
+  def _initial_camera(self, pelvis: np.ndarray) -> None:
+    """The camera a browser starts with (and "Reset View" returns to) looks at ``pelvis``; moved when the pelvis
+    is 0.25 m away from where it last looked (a message to every browser)."""
+    if self._camera_base is not None and np.linalg.norm(pelvis - self._camera_base) < 0.25:
+      return
+    self._camera_base = pelvis.copy()
+    self.server.initial_camera.position = tuple(pelvis + CAMERA_OFFSET)
+    self.server.initial_camera.look_at = tuple(pelvis + CAMERA_LOOK_AT)
 
   def _follow_camera(self, pelvis: np.ndarray) -> None:
     prev, self._pelvis = self._pelvis, pelvis

@@ -31,8 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from omnistair import strict_json
 from omnistair.errors import InputFileError, UserError
 from omnistair.grid import GRID
+from omnistair.terrain.spec import TerrainSpec
 
 FORMAT = "omnistair.run_recording/1"
 HAZARDS = ("safe", "edge", "riser", "edge+riser")
@@ -76,11 +78,11 @@ def _frame_row(frame) -> np.ndarray:
 class RunRecording:
   """Ticks and footholds of one run (lists while recording; :meth:`save` stacks them)."""
 
-  terrain: object | None = None
+  terrain: TerrainSpec | None = None
   """The run's TerrainSpec (saved as its dict; lets :meth:`scene_model` rebuild the scene)."""
   joint_names: tuple[str, ...] = ()
   meta: dict = field(default_factory=dict)
-  """Free-form JSON-able facts of the run (policy, map mode, seed...)."""
+  """Free-form JSON-able facts of the run (policy, map mode, seed...; :mod:`omnistair.strict_json`: NaN as null)."""
   t: list[float] = field(default_factory=list)
   qpos: list[np.ndarray] = field(default_factory=list)
   mode: list[str] = field(default_factory=list)
@@ -182,7 +184,7 @@ class RunRecording:
             "terrain": None if self.terrain is None else terrain_to_dict(self.terrain)}
     try:
       path.parent.mkdir(parents=True, exist_ok=True)
-      np.savez_compressed(path, meta=np.array(json.dumps(meta)), **self.arrays())
+      np.savez_compressed(path, meta=np.array(strict_json.dumps(meta)), **self.arrays())
     except OSError as e:
       raise UserError(f"cannot write the run recording {path}: {e.strerror or e}; give a writable path") from None
     return path
