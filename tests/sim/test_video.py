@@ -25,7 +25,7 @@ def gl():
   try:
     return video.gl_backend()
   except UserError as e:
-    pytest.skip(f"no OpenGL for offscreen rendering here ({e}); .ci/run installs it")
+    pytest.skip(f"{e} (.ci/run installs it)")
 
 
 @pytest.fixture(scope="module")
