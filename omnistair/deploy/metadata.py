@@ -123,6 +123,10 @@ class PolicySpec:
   physics: dict
   kinematics: dict
   command: dict
+  action_offset: np.ndarray | None = None  # [J]
+  """Joint target of a zero action; None: the default pose (omnistair's exports; unitree_rl_lab's ``offset``)."""
+  target_clip: np.ndarray | None = None  # [J, 2]
+  """Joint targets clipped to [lo, hi] after scale and offset (Isaac Lab's action ``clip``), or None."""
 
   @property
   def num_joints(self) -> int:

@@ -1,4 +1,5 @@
-"""The policy runner: a policy ONNX file configured entirely from its metadata, run with onnxruntime.
+"""The policy runner: a policy ONNX file configured entirely from its metadata (or a unitree_rl_lab policy
+folder, :mod:`omnistair.deploy.unitree_rl_lab`), run with onnxruntime.
 
 The file is opened once (:class:`PolicyModel`: session, metadata, their checks, the warm-up); a
 :class:`PolicyRunner` runs it in one robot joint order, with its own observation history.
@@ -19,6 +20,7 @@ import numpy as np
 
 from omnistair.deploy.metadata import PolicyMetadataError, parse
 from omnistair.deploy.observations import ObservationAssembler, ObservationInputs, check_terms
+from omnistair.deploy.unitree_rl_lab import read_policy_folder
 from omnistair.errors import InputFileError
 from omnistair.perception.onnx_session import onnx_session
 
@@ -67,13 +69,17 @@ class PolicyModel:
 
   def __init__(self, path: str | Path, num_threads: int = 1, providers: list[str] | None = None):
     self.path = Path(path)
+    """What was given: the ONNX file, or the unitree_rl_lab policy folder."""
     if not self.path.exists():
-      raise PolicyModelError(f"{self.path}: no such policy file")
-    if not self.path.is_file():
-      raise PolicyModelError(f"{self.path}: a folder, not a policy ONNX file")
-    self.session = onnx_session(self.path, num_threads, providers or ["CPUExecutionProvider"], PolicyModelError)
+      raise PolicyModelError(f"{self.path}: no such policy file or folder")
+    folder_spec = None
+    self.onnx_path = self.path
+    """The ONNX file."""
+    if self.path.is_dir():
+      self.onnx_path, folder_spec = read_policy_folder(self.path)
+    self.session = onnx_session(self.onnx_path, num_threads, providers or ["CPUExecutionProvider"], PolicyModelError)
     src = str(self.path)
-    self.spec = parse(dict(self.session.get_modelmeta().custom_metadata_map), src)
+    self.spec = folder_spec or parse(dict(self.session.get_modelmeta().custom_metadata_map), src)
     check_terms(self.spec, src)
     self.output = self._check_io(src)
     """The name of the ONNX output (the actions)."""
@@ -163,10 +169,16 @@ class PolicyRunner:
     return a if c is None else np.clip(a, -c, c)
 
   def _targets_of_clipped(self, a: np.ndarray) -> np.ndarray:
-    return self.joints.to_robot(self.spec.default_joint_pos + self.spec.action_scale * a.astype(np.float64))
+    s = self.spec
+    offset = s.default_joint_pos if s.action_offset is None else s.action_offset
+    q = offset + s.action_scale * a.astype(np.float64)
+    if s.target_clip is not None:
+      q = np.clip(q, s.target_clip[:, 0], s.target_clip[:, 1])
+    return self.joints.to_robot(q)
 
   def targets(self, action: np.ndarray) -> np.ndarray:
-    """Joint targets (robot order) of a raw action (policy order): default + scale * clip(action)."""
+    """Joint targets (robot order) of a raw action (policy order): offset + scale * clip(action), the offset
+    the default pose unless the policy has its own, then the policy's target clip if it has one."""
     return self._targets_of_clipped(self.clip(action))
 
   def feeds(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

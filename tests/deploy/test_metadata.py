@@ -75,7 +75,7 @@ def test_missing_and_corrupt_files(tmp_path):
   bad.write_bytes(b"not a model")
   with pytest.raises(PolicyModelError, match="corrupt or unreadable"):
     PolicyRunner(bad)
-  with pytest.raises(PolicyModelError, match="a folder"):
+  with pytest.raises(PolicyMetadataError, match="not a policy folder"):  # a folder is read as unitree_rl_lab's
     PolicyRunner(tmp_path)
 
 
