@@ -213,7 +213,7 @@ def render_frames(model: mujoco.MjModel, recording: RunRecording, fps: float = 2
                   height: int = 480, camera: TrackingCamera | str = TrackingCamera(), overlays: bool = True,
                   robot: bool = True) -> Iterator[np.ndarray]:
   """RGB frames [H, W, 3] uint8 of the recording at ``fps`` (each frame the last tick at or before its time);
-  ``robot`` False hides the robot's geoms (everything not on the world body)."""
+  ``robot`` False draws geom group 0 only (scene.py's ground and terrain: the robot left out)."""
   check_model(model, recording)
   data = mujoco.MjData(model)
   cam, track = _camera(model, camera)
