@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 from typing import Literal
 
-from omnistair.cli.flags import JsonFlag, check_positive, check_stair_cases
-from omnistair.cli.output import print_json
+from omnistair.cli.flags import JsonFlag, check_positive, check_stair_cases, terrain_or_demo
+from omnistair.cli.output import print_json, print_stage_table, print_transitions, two_decimals
 from omnistair.errors import InputFileError, UsageError
 
 MapMode = Literal["egau", "raw", "gt"]
@@ -26,17 +26,6 @@ def load_policy(policy: Path):
   return PolicyModel(policy)
 
 
-def _terrain(terrain_spec: Path | None):
-  from omnistair.sim.courses import DEMO_COURSE
-  from omnistair.terrain.spec_file import load_terrain
-
-  return load_terrain(DEMO_COURSE if terrain_spec is None else terrain_spec)
-
-
-def _fmt(v) -> str:
-  return "-" if v is None else f"{v:.2f}"
-
-
 def _print_run(res: dict) -> None:
   st = res["stage_ms"]
   print(f"{res['policy']} on {res['terrain']} ({res['maps']} maps): {res['ticks']} ticks "
@@ -44,12 +33,8 @@ def _print_run(res: dict) -> None:
   print(f"falls: {res['falls']}" + (f" at {res['fell_at']:.2f} s ({res['fall_cause']})" if res["falls"] else "")
         + f"; distance {res['distance_m']:.2f} m; deadline misses {res['deadline_misses']}; final mode "
         f"{res['final_mode']}")
-  print(f"{'stage (ms)':<12}{'p50':>8}{'p99':>8}{'max':>8}")
-  for k in ("extraction", "egau", "policy", "tick"):
-    print(f"{k:<12}{_fmt(st[k]['p50']):>8}{_fmt(st[k]['p99']):>8}{_fmt(st[k]['max']):>8}")
-  print("transitions:")
-  for tr in res["transitions"]:
-    print(f"  {tr['t']:7.2f} s  {tr['from']} -> {tr['to']}: {tr['cause']}")
+  print_stage_table(st)
+  print_transitions(res["transitions"])
 
 
 def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, realtime: bool = False,
@@ -82,7 +67,7 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
   if recon_model is not None and maps != "egau":
     raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
   policy_model = load_policy(policy)
-  terrain = _terrain(terrain_spec)
+  terrain = terrain_or_demo(terrain_spec)
   from omnistair.deploy.commands import CommandSegment
   from omnistair import strict_json
   from omnistair.deploy.report import write_sim_timeline
@@ -163,7 +148,7 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
   """
   check_positive("--minutes", minutes)
   policy_model = load_policy(policy)
-  terrain = _terrain(terrain_spec)
+  terrain = terrain_or_demo(terrain_spec)
   from omnistair.machine import machine_info, machine_label
   from omnistair.perception.recon_onnx import SHIPPED_INT8_MODEL, SHIPPED_MODEL
   from omnistair.sim.deploy_eval import bench_ticks
@@ -186,7 +171,7 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
     print(f"{'EGAU':<7}{'ticks':>7}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}{'misses':>8}{'p99 1st/last min':>19}")
     for name, r in res["models"].items():
       t = r["tick_ms"]
-      drift = f"{_fmt(r['first_minute_p99'])}/{_fmt(r['last_minute_p99'])}"
-      print(f"{name:<7}{t['n']:>7}{_fmt(t['p50']):>9}{_fmt(t['p99']):>9}{_fmt(t['max']):>9}{r['deadline_misses']:>8}"
+      drift = f"{two_decimals(r['first_minute_p99'])}/{two_decimals(r['last_minute_p99'])}"
+      print(f"{name:<7}{t['n']:>7}{two_decimals(t['p50']):>9}{two_decimals(t['p99']):>9}{two_decimals(t['max']):>9}{r['deadline_misses']:>8}"
             f"{drift:>19}")
   return 0

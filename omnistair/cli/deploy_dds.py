@@ -243,7 +243,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
 
 
 def _print_run(res: dict) -> None:
-  from omnistair.cli.output import two_decimals as _fmt
+  from omnistair.cli.output import print_stage_table, print_transitions, two_decimals
 
   st = res["stage_ms"]
   print(f"machine: {machine_label(res['machine'])}")
@@ -251,17 +251,13 @@ def _print_run(res: dict) -> None:
         f"modes {' -> '.join(res['modes_reached'])}; final {res['final_mode']}")
   w = res["command_writer"] or {}
   p = w.get("period") or {}
-  print(f"lowcmd writer: {w.get('writes', 0)} writes, period p50 {_fmt(p.get('p50_ms'))} / "
-        f"p99 {_fmt(p.get('p99_ms'))} / max {_fmt(p.get('max_ms'))} ms")
+  print(f"lowcmd writer: {w.get('writes', 0)} writes, period p50 {two_decimals(p.get('p50_ms'))} / "
+        f"p99 {two_decimals(p.get('p99_ms'))} / max {two_decimals(p.get('max_ms'))} ms")
   rcv = res["received"] or {}
   print(f"received: {rcv.get('states', 0)} states ({rcv.get('states_bad_crc', 0)} bad CRC), "
         f"{rcv.get('odometry', 0)} odometry, {rcv.get('clouds', 0)} clouds ({rcv.get('clouds_oversize', 0)} oversize, "
         f"{rcv.get('cloud_points_nonfinite', 0)} non-finite points)")
-  print(f"{'stage (ms)':<12}{'p50':>8}{'p99':>8}{'max':>8}")
-  for k in ("extraction", "egau", "policy", "tick"):
-    print(f"{k:<12}{_fmt(st[k]['p50']):>8}{_fmt(st[k]['p99']):>8}{_fmt(st[k]['max']):>8}")
+  print_stage_table(st)
   c = res["cloud_to_tick_ms"]
-  print(f"cloud publication -> first tick using it: p50 {_fmt(c['p50'])} / p99 {_fmt(c['p99'])} ms")
-  print("transitions:")
-  for tr in res["transitions"]:
-    print(f"  {tr['t']:7.2f} s  {tr['from']} -> {tr['to']}: {tr['cause']}")
+  print(f"cloud publication -> first tick using it: p50 {two_decimals(c['p50'])} / p99 {two_decimals(c['p99'])} ms")
+  print_transitions(res["transitions"])

@@ -105,3 +105,18 @@ def quiet(verbose: bool = False) -> Iterator[None]:
       sys.stderr.write(log.read())
       sys.stderr.flush()
     log.close()
+
+
+def print_stage_table(stage_ms: dict) -> None:
+  """The controller's stage times (``stage_ms`` of a deploy JSON: p50 / p99 / max per stage) as a table."""
+  print(f"{'stage (ms)':<12}{'p50':>8}{'p99':>8}{'max':>8}")
+  for k in ("extraction", "egau", "policy", "tick"):
+    st = stage_ms[k]
+    print(f"{k:<12}{two_decimals(st['p50']):>8}{two_decimals(st['p99']):>8}{two_decimals(st['max']):>8}")
+
+
+def print_transitions(transitions: list[dict]) -> None:
+  """The supervisor's mode transitions of a deploy JSON, one line each."""
+  print("transitions:")
+  for tr in transitions:
+    print(f"  {tr['t']:7.2f} s  {tr['from']} -> {tr['to']}: {tr['cause']}")

@@ -30,8 +30,6 @@ PRIMITIVES = {"bool": "?", "uint8": "u1", "int8": "i1", "byte": "u1", "char": "u
               "int32": "i4", "uint32": "u4", "int64": "i8", "uint64": "u8", "float32": "f4", "float64": "f8"}
 _PLAIN = {bool: "?", int: "<i8", float: "<f8"}
 """Plain Python annotations as cyclonedds reads them (bool, int64, float64)."""
-ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
-"""XCDR1 little-endian encapsulation header (what ROS 2 and Unitree's SDK send)."""
 
 
 @dataclass(frozen=True)
@@ -143,15 +141,6 @@ class Layout:
 
   def empty(self) -> np.ndarray:
     return np.zeros(self.size, np.uint8)
-
-
-def body(raw) -> np.ndarray:
-  """The body of a serialized sample (bytes after the encapsulation header) as a uint8 array; a
-  ValueError for anything but little-endian XCDR1."""
-  b = np.frombuffer(raw, np.uint8)
-  if b.size < 4 or b[0] != 0 or b[1] != 1:
-    raise ValueError(f"not a little-endian CDR sample (header {bytes(b[:4]).hex()})")
-  return b[4:]
 
 
 def byte_map(src: Layout, dst: Layout) -> np.ndarray:

@@ -21,16 +21,12 @@ from omnistair.io.livox import point_count_cdr as livox_point_count
 from omnistair.io.messages import (CloudMsg, CloudTooLarge, OdometryMsg, decode_custommsg, decode_odometry,
                                    decode_pointcloud2, encode_odometry, encode_pointcloud2)
 
-__all__ = ["DEFAULT_CLOUD_TOPIC", "DEFAULT_ODOM_TOPIC", "ros_topic",
+__all__ = ["ros_topic",
            "Time_", "Header_", "PointField_", "PointCloud2_", "Point_", "Quaternion_", "Vector3_", "Pose_",
            "PoseWithCovariance_", "Twist_", "TwistWithCovariance_", "Odometry_", "CustomPoint_", "CustomMsg_",
            "CloudMsg", "CloudTooLarge", "OdometryMsg", "decode_custommsg", "decode_odometry", "decode_pointcloud2",
            "encode_odometry", "encode_pointcloud2", "livox_point_count"]
 
-DEFAULT_CLOUD_TOPIC = "rt/livox/lidar"
-"""livox_ros_driver2's ``/livox/lidar`` (PointCloud2 with ``xfer_format`` 0, CustomMsg with 1)."""
-DEFAULT_ODOM_TOPIC = "rt/dlio/odom_node/odom"
-"""DLIO's ``/dlio/odom_node/odom``."""
 
 
 def ros_topic(name: str) -> str:

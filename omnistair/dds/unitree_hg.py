@@ -29,7 +29,8 @@ import cyclonedds.idl.types as types
 import numpy as np
 
 from omnistair.dds.crc import struct_crc
-from omnistair.dds.layout import ENCAPSULATION_CDR_LE, Layout, Transcoder, body
+from omnistair.dds.layout import Layout, Transcoder
+from omnistair.io.cdr import frame_sample, sample_body
 
 NUM_MOTORS = 35
 MODE_PR = 0
@@ -123,12 +124,11 @@ class _Codec:
 
   def serialize_c(self, image: np.ndarray) -> bytes:
     """The DDS sample (header + CDR body) of a C image, padded to 4 bytes as cyclonedds writes it."""
-    b = self.to_cdr(image).tobytes()
-    return ENCAPSULATION_CDR_LE + b + b"\x00" * (-len(b) % 4)
+    return frame_sample(self.to_cdr(image).tobytes(), 4)
 
   def c_image(self, raw) -> np.ndarray:
     """The C image of a serialized sample (ValueError when it is not one)."""
-    b = body(raw)
+    b = sample_body(raw)
     if b.size < self.cdr.size:
       raise ValueError(f"{self.cls.__name__} sample of {b.size} body bytes, needs {self.cdr.size}")
     return self.to_c(b)

@@ -7,13 +7,16 @@ body, strings as a uint32 length that counts a terminating NUL. :class:`CdrReade
 ROS 1 message (``aligned=False``, strings without a NUL: :meth:`CdrReader.sized`).
 
 A ROS time (``builtin_interfaces/Time``: int32 ``sec``, uint32 ``nanosec`` in [0, 1e9)) is made of float
-seconds by :func:`seconds_to_stamp`, the one place that rounds and carries.
+seconds by :func:`seconds_to_stamp`, the one place that rounds and carries. :func:`frame_sample` and
+:func:`sample_body` put on and take off the encapsulation header (the G1's fixed-layout messages use them too).
 """
 
 from __future__ import annotations
 
 import math
 import struct
+
+import numpy as np
 
 ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
 """XCDR1 little-endian encapsulation header (what ROS 2 sends)."""
@@ -46,6 +49,18 @@ def byte_view(raw) -> memoryview:
   """A flat unsigned-byte memoryview of ``raw`` (bytes, bytearray, memoryview or a numpy array), no copy."""
   view = memoryview(raw)
   return view if view.format == "B" and view.ndim == 1 else view.cast("B")
+
+
+def frame_sample(body: bytes, pad_to: int = 4) -> bytes:
+  """A serialized sample: the little-endian encapsulation header and ``body``, zero-padded to a multiple of
+  ``pad_to`` bytes (4: as a DDS DataWriter sends it; 1: as rosbags serializes it)."""
+  return ENCAPSULATION_CDR_LE + body + b"\x00" * (-len(body) % pad_to)
+
+
+def sample_body(raw):
+  """The body of a serialized little-endian CDR sample (the bytes after its encapsulation header) as a uint8
+  array, no copy; ValueError for anything else."""
+  return np.frombuffer(CdrReader.of_sample(raw).buf, np.uint8)[4:]
 
 
 class CdrReader:
@@ -175,5 +190,4 @@ class CdrWriter:
   def sample(self, pad_to: int = 4) -> bytes:
     """The encapsulation header and the body, zero-padded to a multiple of ``pad_to`` bytes (4: as a DDS
     DataWriter sends it; 1: as rosbags serializes it)."""
-    b = b"".join(self.parts)
-    return ENCAPSULATION_CDR_LE + b + b"\x00" * (-len(b) % pad_to)
+    return frame_sample(b"".join(self.parts), pad_to)
