@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # and run `make setup TORCH_SPEC=` to keep it.
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup demo lint test test-fast bench figures clean
+.PHONY: setup demo deploy-demo lint test test-fast bench figures clean
 
 setup: $(STAMP)
 
@@ -21,6 +21,13 @@ $(STAMP): requirements.txt constraints.txt pyproject.toml
 
 demo: setup
 	$(BIN)/omnistair demo
+
+# Unitree's G1 velocity policy (shipped, blind) through the onboard controller in MuJoCo, walking onto the
+# demo stairs: deploy_demo/ gets run.mp4 (and its last frame run.png), run.npz (`omnistair deploy view`),
+# timeline.csv and summary.json.
+deploy-demo: setup
+	$(BIN)/omnistair deploy sim --policy omnistair/assets/policies/unitree_rl_lab_g1_velocity --seconds 6 \
+	  --maps egau --out deploy_demo --video deploy_demo/run.mp4 --record deploy_demo/run.npz
 
 lint: setup
 	$(BIN)/ruff check

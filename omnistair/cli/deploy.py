@@ -35,17 +35,22 @@ def _print_run(res: dict) -> None:
         f"{res['final_mode']}")
   print_stage_table(st)
   print_transitions(res["transitions"])
+  for key in ("video", "record"):
+    if key in res:
+      print(f"{key}: {res[key]['path'] if key == 'video' else res[key]}")
 
 
 def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, realtime: bool = False,
         maps: MapMode = "egau", recon_model: Path | None = None, vx: float = 0.5, vy: float = 0.0, wz: float = 0.0,
         start_x: float = 0.0, start_y: float = 0.0, start_yaw: float = 0.0, walk_at: float = 0.6, seed: int = 0,
-        out: Path | None = None, json_out: JsonFlag = False) -> int:
+        out: Path | None = None, video: Path | None = None, record: Path | None = None, view: bool = False,
+        port: int = 8080, json_out: JsonFlag = False) -> int:
   """Closed-loop sim2sim: the onboard controller drives the G1 in plain MuJoCo with the simulated
   Mid-360 and drifting odometry; prints ticks, falls, supervisor transitions, stage times, distance.
 
   Args:
-    policy: policy ONNX of `omnistair loco export` (everything the controller needs is in its metadata).
+    policy: policy ONNX of `omnistair loco export`, or a unitree_rl_lab policy folder (exported/policy.onnx +
+      params/deploy.yaml), e.g. omnistair/assets/policies/unitree_rl_lab_g1_velocity.
     terrain_spec: YAML/JSON terrain; default: the built-in demo course (stairs 1 m ahead).
     seconds: simulated seconds.
     realtime: pace the simulation to the wall clock (default: lockstep, as fast as the CPU allows).
@@ -61,9 +66,21 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
     seed: seed of the sensor noise and odometry drift.
     out: folder for timeline.csv (one row per tick: mode, base pose, command, map age, stage times) and
       summary.json (the JSON printed).
+    video: MP4 file of the run (MuJoCo's offscreen renderer, a camera following the pelvis; the map the policy
+      saw and the footholds coloured by hazard drawn in). Needs an OpenGL: a GPU, or Mesa's EGL / OSMesa.
+    record: .npz file of the run (poses, maps, footholds) for `omnistair deploy view`.
+    view: after the run, serve a browser view of it (robot, terrain, the policy's map, footholds by hazard) on
+      http://127.0.0.1:PORT until Ctrl-C.
+    port: port of --view.
   """
   check_positive("--seconds", seconds)
   check_positive("--walk-at", walk_at, strict=False)
+  if video is not None and video.suffix.lower() != ".mp4":
+    raise UsageError(f"--video {video}: the file must end in .mp4")
+  if record is not None and record.suffix.lower() != ".npz":
+    raise UsageError(f"--record {record}: the file must end in .npz")
+  if not 1 <= port <= 65535:
+    raise UsageError(f"--port must be in 1..65535, got {port}")
   if recon_model is not None and maps != "egau":
     raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
   policy_model = load_policy(policy)
@@ -77,16 +94,79 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
                       start_xy=(start_x, start_y), start_yaw=start_yaw, walk_at=walk_at,
                       command=(CommandSegment(1e9, vx, vy, wz),), seed=seed, realtime=realtime)
   s = ClosedLoopSim(policy_model, terrain, cfg)
-  run = s.run()
+  recording = None
+  if video is not None or record is not None or view:
+    from omnistair.sim.run_recording import RunRecorder, RunRecording
+
+    recording = RunRecording(terrain=terrain, meta={"policy": str(policy), "maps": maps, "seed": seed})
+  run = s.run(None if recording is None else RunRecorder(recording))
   res = s.summary(run)
   if out is not None:
     out.mkdir(parents=True, exist_ok=True)
     write_sim_timeline(out / "timeline.csv", run.ticks, run.base_pose)
     (out / "summary.json").write_text(strict_json.dumps(res, indent=2))
+  if record is not None:
+    res["record"] = str(recording.save(record))
+  if video is not None:
+    from omnistair.sim.video import render_video
+
+    info = render_video(s.model, recording, video)
+    poster = video.with_suffix(".png")
+    _write_last_frame(video, poster)
+    res["video"] = {"path": str(info.path), "frames": info.frames, "fps": info.fps, "seconds": info.seconds,
+                    "poster": str(poster)}
   if json_out:
     print_json(res)
   else:
     _print_run(res)
+  if view:
+    _serve(s.model, recording, port)
+  return 0
+
+
+def _write_last_frame(video: Path, png: Path) -> None:
+  """The video's last frame as a PNG (a still of the run for a report)."""
+  import cv2
+
+  cap = cv2.VideoCapture(str(video))
+  try:
+    cap.set(cv2.CAP_PROP_POS_FRAMES, max(0, int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) - 1))
+    ok, frame = cap.read()
+  finally:
+    cap.release()
+  if not ok or not cv2.imwrite(str(png), frame):
+    raise InputFileError(f"{png}: could not write the last frame of {video}")
+
+
+def _serve(model, recording, port: int) -> None:
+  """The browser view of a recording until Ctrl-C (its URL on stderr)."""
+  import time
+
+  from omnistair.sim.browser_view import serve_recording
+
+  with serve_recording(model, recording, port=port) as v:
+    print(f"browser view: {v.url} (Ctrl-C stops it)", file=sys.stderr)
+    try:
+      while True:
+        time.sleep(1.0)
+    except KeyboardInterrupt:
+      pass
+
+
+def view(run: Path, port: int = 8080) -> int:
+  """Serve the browser view of a run recorded by `omnistair deploy sim --record RUN.npz`: the robot, the
+  terrain, the map the policy saw and the footholds coloured by hazard, with a timeline; until Ctrl-C.
+
+  Args:
+    run: .npz file of `deploy sim --record`.
+    port: port on 127.0.0.1.
+  """
+  if not 1 <= port <= 65535:
+    raise UsageError(f"--port must be in 1..65535, got {port}")
+  from omnistair.sim.run_recording import RunRecording
+
+  rec = RunRecording.load(run)
+  _serve(rec.scene_model(), rec, port)
   return 0
 
 
@@ -98,7 +178,7 @@ def evaluate(policy: Path, maps: tuple[MapMode, ...] = ("gt", "raw", "egau"),
   lateral, ascent and descent, per riser height and map source; safe stepping rate, falls, tracking.
 
   Args:
-    policy: policy ONNX of `omnistair loco export`.
+    policy: policy ONNX of `omnistair loco export`, or a unitree_rl_lab policy folder.
     maps: map sources, one row set each: gt (perfect perception), raw (rolling map), egau (rolling map + EGAU).
     heights: stair riser heights (m).
     tread: tread depth of every stair (m).
@@ -139,7 +219,7 @@ def bench(policy: Path, minutes: float = 1.0, recon_model: Path | None = None, i
   The JSON records the machine under "machine".
 
   Args:
-    policy: policy ONNX of `omnistair loco export`.
+    policy: policy ONNX of `omnistair loco export`, or a unitree_rl_lab policy folder.
     minutes: simulated minutes per EGAU model.
     recon_model: float EGAU ONNX (default: the shipped egau.onnx).
     int8_model: int8 EGAU ONNX (default: the shipped egau_int8.onnx).

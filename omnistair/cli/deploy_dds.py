@@ -73,8 +73,8 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
   (CRC), the Mid-360 at 10 Hz and odometry, applying the newest valid rt/lowcmd every physics step.
 
   Args:
-    policy: policy ONNX of `omnistair loco export`: the physics (actuators, armature, contacts, solver) as in
-      deploy sim.
+    policy: policy ONNX of `omnistair loco export` or a unitree_rl_lab policy folder: the physics (actuators,
+      armature, contacts, solver) as in deploy sim.
     terrain_spec: YAML/JSON terrain; default: the built-in demo course (stairs 1 m ahead).
     seconds: seconds to run (default: until Ctrl-C or SIGTERM).
     physics_dt: physics step (s) = the LowState period (0.002: the G1's 500 Hz; the policy trains at 0.005).
@@ -156,7 +156,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   joint commands to rt/lowcmd at 500 Hz; refuses to start while another process publishes rt/lowcmd.
 
   Args:
-    policy: policy ONNX of `omnistair loco export`.
+    policy: policy ONNX of `omnistair loco export`, or a unitree_rl_lab policy folder.
     seconds: seconds to run (default: until Ctrl-C or SIGTERM); damping is sent at the end.
     domain_id: DDS domain (the real robot: 0).
     interface: network interface DDS binds to (lo: loopback only; the robot: its Ethernet, e.g. eth0).

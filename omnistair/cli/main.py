@@ -46,6 +46,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "loco export": ("omnistair.cli.loco:export", "ONNX export of a policy"),
   "deploy sim": ("omnistair.cli.deploy:sim", "the onboard controller driving the G1 in MuJoCo (sim2sim)"),
   "deploy eval": ("omnistair.cli.deploy:evaluate", "safe stepping rate with perception in the loop"),
+  "deploy view": ("omnistair.cli.deploy:view", "a run of deploy sim --record in the browser (robot, map, footholds)"),
   "bench deploy": ("omnistair.cli.deploy:bench", "tick time of extraction + EGAU + policy, one core"),
   "deploy bridge": ("omnistair.cli.deploy_dds:bridge", "a simulated G1 on DDS (rt/lowstate, rt/lowcmd, ROS 2 topics)"),
   "deploy run": ("omnistair.cli.deploy_dds:run", "the onboard controller on DDS: the real G1 or deploy bridge"),
