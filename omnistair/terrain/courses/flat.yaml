@@ -1,0 +1,3 @@
+# Flat ground and nothing else: where a blind policy (the shipped unitree_rl_lab example) walks.
+name: flat
+features: []
