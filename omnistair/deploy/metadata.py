@@ -218,6 +218,12 @@ def _groups(meta, source) -> dict[str, GroupSpec]:
 
 def parse(meta: dict[str, str], source: str = "policy") -> PolicySpec:
   """The :class:`PolicySpec` of a policy file's metadata; ``source`` (the file) names it in errors."""
+  if "deploy.format" not in meta and {"joint_names", "observation_names", "action_scale"} <= set(meta):
+    raise PolicyMetadataError(
+      f"{source}: an ONNX of mjlab's own exporter, whose metadata lacks what the robot needs (the observation "
+      "terms' functions and shapes, the action clip, torque limits, armature, joint ranges, the physics, the "
+      "control period, the command ranges; gains and scales at 3 decimals): export the checkpoint with "
+      "`omnistair loco export`")
   fmt = _load(meta, "deploy.format", source)
   if fmt != POLICY_FORMAT:
     raise _bad(source, "deploy.format", f"{fmt!r}, want {POLICY_FORMAT!r}")

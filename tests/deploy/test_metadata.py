@@ -82,3 +82,12 @@ def test_missing_and_corrupt_files(tmp_path):
 def test_parse_names_the_source():
   with pytest.raises(PolicyMetadataError, match="^robot.onnx: no policy metadata key 'deploy.format'"):
     parse({}, "robot.onnx")
+
+
+def test_an_mjlab_export_is_told_what_it_lacks():
+  """mjlab's own exporter writes joint names, gains, default pose, observation names/scales/history and the
+  action scale as CSV: not enough to run on the robot, and the message says what is missing."""
+  meta = {"joint_names": "a,b", "joint_stiffness": "40.0,40.0", "default_joint_pos": "0.0,0.0",
+          "observation_names": "base_lin_vel,base_ang_vel", "action_scale": "0.548,0.351", "run_path": "x"}
+  with pytest.raises(PolicyMetadataError, match="^run.onnx: an ONNX of mjlab's own exporter.*omnistair loco export"):
+    parse(meta, "run.onnx")
