@@ -7,6 +7,7 @@ the metadata key. No torch and no mjlab are imported.
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Literal
@@ -200,12 +201,15 @@ def evaluate(policy: Path, maps: tuple[MapMode, ...] = ("gt", "raw", "egau"),
   if json_out:
     print_json(res)
   else:
-    print(f"{'maps':<6}{'case':<18}{'riser':>7}{'steps':>7}{'hazards':>9}{'safe %':>8}{'fell':>6}")
+    print(f"{'maps':<6}{'case':<18}{'riser':>7}{'steps':>7}{'hazards':>9}{'safe %':>8}{'fell':>6}{'fell at s':>11}"
+          f"{'path m':>8}{'net m':>7}{'cmd m/s':>9}")
     for m, cases in res["safe_stepping"].items():
       for case, rows in cases.items():
         for r in rows:
           rate = "-" if r["safe_rate"] is None else f"{100 * r['safe_rate']:.1f}"
-          print(f"{m:<6}{case:<18}{r['height']:>7.3f}{r['steps']:>7}{r['hazards']:>9}{rate:>8}{r['fell']:>6}")
+          cmd = f"{math.hypot(*r['command_applied']):.2f}"
+          print(f"{m:<6}{case:<18}{r['height']:>7.3f}{r['steps']:>7}{r['hazards']:>9}{rate:>8}{r['fell']:>6}"
+                f"{two_decimals(r['fell_at']):>11}{r['distance_m']:>8.2f}{r['displacement_m']:>7.2f}{cmd:>9}")
     for m, s in res["summary"].items():
       rate = "-" if s["safe_rate"] is None else f"{100 * s['safe_rate']:.1f} %"
       print(f"{m}: safe stepping {rate} over {s['steps']} steps, {s['falls']} falls in {s['cases']} cases")

@@ -5,8 +5,9 @@ lateral (0.5 m/s) walking, ascent and descent, one straight flight per riser hei
 tread -- each a closed-loop run (:mod:`omnistair.sim.closed_loop`) per map source (``gt``, ``raw``,
 ``egau``). Footsteps are counted after ``settle_s`` from the walk request with ``loco eval``'s
 hazard rule (:mod:`omnistair.sim.footsteps`); a run ends at its first fall. Reports per case the
-steps, hazards, safe stepping rate and falls, per map source the totals and the velocity tracking
-(mean speed along the commanded axis while walking).
+steps, hazards, safe stepping rate, falls, the command after the policy's range clamp and the base's
+path length / net displacement (m), per map source the totals and the velocity tracking (mean speed
+along the commanded axis while walking).
 
 :func:`bench_ticks` (``omnistair bench deploy``): the controller's tick (extraction + EGAU + policy,
 onnxruntime on one thread) over simulated minutes, the G1 posed kinematically on a back-and-forth
@@ -88,6 +89,8 @@ def run_case(policy: str | Path | PolicyModel, maps: str, riser: float, directio
           "riser_collisions": int(counter.riser.sum()), "edge_landings": int(counter.edge.sum()),
           "fell": int(run.fell_at is not None), "fell_at": run.fell_at, "policy_ticks": res["policy_ticks"],
           "mean_speed": float(np.mean(speeds)) if speeds else None, "command_speed": math.hypot(vx, vy),
+          "command_applied": [float(v) for v in sim.command(lc.walk_at)[:2]],
+          "distance_m": res["distance_m"], "displacement_m": res["displacement_m"],
           "faults": res["faults"], "stage_ms": res["stage_ms"]}
 
 
@@ -112,7 +115,9 @@ def evaluate(policy: str | Path | PolicyModel, cfg: EvalCfg = EvalCfg(), out_dir
           rows.append({"height": h, "steps": c["steps"], "hazards": c["hazards"],
                        "riser_collisions": c["riser_collisions"], "edge_landings": c["edge_landings"],
                        "safe_rate": (1.0 - c["hazards"] / c["steps"]) if c["steps"] else None, "fell": c["fell"],
-                       "fell_at": c["fell_at"], "mean_speed": c["mean_speed"], "command_speed": c["command_speed"]})
+                       "fell_at": c["fell_at"], "mean_speed": c["mean_speed"], "command_speed": c["command_speed"],
+                       "command_applied": c["command_applied"], "distance_m": c["distance_m"],
+                       "displacement_m": c["displacement_m"]})
           if c["mean_speed"] is not None:
             speeds.append((c["mean_speed"], c["command_speed"]))
           if progress:
