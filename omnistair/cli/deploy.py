@@ -175,7 +175,7 @@ def evaluate(policy: Path, maps: tuple[MapMode, ...] = ("gt", "raw", "egau"),
          heights: tuple[float, ...] = (0.05, 0.10, 0.15, 0.20), tread: float = 0.3, duration_s: float = 8.0,
          settle_s: float = 1.0, recon_model: Path | None = None, seed: int = 0, out_dir: Path | None = None,
          json_out: JsonFlag = False) -> int:
-  """The safe stepping evaluation (paper Fig. 3a) with perception in the loop: forward, backward and
+  """The safe stepping evaluation (paper Fig. 5 (a)) with perception in the loop: forward, backward and
   lateral, ascent and descent, per riser height and map source; safe stepping rate, falls, tracking.
 
   Args:

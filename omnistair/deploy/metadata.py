@@ -127,10 +127,25 @@ class PolicySpec:
   """Joint target of a zero action; None: the default pose (omnistair's exports; unitree_rl_lab's ``offset``)."""
   target_clip: np.ndarray | None = None  # [J, 2]
   """Joint targets clipped to [lo, hi] after scale and offset (Isaac Lab's action ``clip``), or None."""
+  action_joints: tuple[int, ...] | None = None
+  """Indices into :attr:`joint_names` of the joints the actions drive, in action order; None: all of them. The
+  other joints are held at their default pose with their gains (a policy of fewer joints than the robot)."""
 
   @property
   def num_joints(self) -> int:
     return len(self.joint_names)
+
+  @property
+  def num_actions(self) -> int:
+    return self.num_joints if self.action_joints is None else len(self.action_joints)
+
+  def expand_action(self, action: np.ndarray) -> np.ndarray:
+    """[num_actions] -> [J]: an action in joint order, zero at the held joints."""
+    if self.action_joints is None:
+      return np.asarray(action, np.float64)
+    out = np.zeros(self.num_joints)
+    out[list(self.action_joints)] = action
+    return out
 
   def target_limits(self) -> np.ndarray:
     """[J, 2]: the joint range widened by effort / stiffness (beyond it the PD torque saturates at any

@@ -11,8 +11,9 @@ The term functions (:data:`TERM_FUNCTIONS`) are the onboard readings of the func
 ``builtin_sensor``    ``robot/imu_ang_vel``: the gyro (base angular velocity, base frame)
 ``projected_gravity`` gravity (0, 0, -1) in the base frame, from the IMU orientation
 ``generated_commands`` the velocity command (vx, vy, wz)
-``joint_pos_rel``     joint positions minus the default pose (``biased``: the encoders are what they are)
-``joint_vel_rel``     joint velocities
+``joint_pos_rel``     joint positions minus the default pose (``biased``: the encoders are what they are);
+                      ``params.joint_ids``: only these joints
+``joint_vel_rel``     joint velocities (``params.joint_ids`` likewise)
 ``last_action``       the previous raw action (0 after reset)
 ``height_map``        the 28 x 20 elevation map in the foot frame, clamped to ``params.clip``
 ===================== =====================================================================
@@ -54,12 +55,18 @@ def _command(x: ObservationInputs, spec: PolicySpec, params: dict) -> np.ndarray
   return np.asarray(x.command, np.float64)
 
 
+def _joints(v: np.ndarray, params: dict) -> np.ndarray:
+  """The joints a term observes: ``params.joint_ids`` (indices into the policy's joints) or all."""
+  ids = params.get("joint_ids")
+  return v if ids is None else v[list(ids)]
+
+
 def _joint_pos_rel(x: ObservationInputs, spec: PolicySpec, params: dict) -> np.ndarray:
-  return np.asarray(x.joint_pos, np.float64) - spec.default_joint_pos
+  return _joints(np.asarray(x.joint_pos, np.float64) - spec.default_joint_pos, params)
 
 
 def _joint_vel_rel(x: ObservationInputs, spec: PolicySpec, params: dict) -> np.ndarray:
-  return np.asarray(x.joint_vel, np.float64)
+  return _joints(np.asarray(x.joint_vel, np.float64), params)
 
 
 def _last_action(x: ObservationInputs, spec: PolicySpec, params: dict) -> np.ndarray:
@@ -87,9 +94,10 @@ SENSORS = {"robot/imu_ang_vel": "the gyro"}
 
 
 def _expected_shape(t: TermSpec, spec: PolicySpec) -> tuple[int, ...]:
-  j = spec.num_joints
+  ids = t.params.get("joint_ids")
+  j = spec.num_joints if ids is None else len(ids)
   return {"builtin_sensor": (3,), "projected_gravity": (3,), "generated_commands": (3,), "joint_pos_rel": (j,),
-          "joint_vel_rel": (j,), "last_action": (j,), "height_map": spec.map_grid.shape}[t.func]
+          "joint_vel_rel": (j,), "last_action": (spec.num_actions,), "height_map": spec.map_grid.shape}[t.func]
 
 
 def check_terms(spec: PolicySpec, source: str = "policy") -> None:

@@ -58,7 +58,7 @@ class JointMap:
 class PolicyOutput:
   """One policy step."""
 
-  action: np.ndarray  # [J] raw action after the clip (policy order), float32
+  action: np.ndarray  # [A] raw action after the clip (action order: spec.action_joints or all), float32
   targets: np.ndarray  # [J] joint position targets (robot order)
   observations: dict[str, np.ndarray]  # group -> float32 array (no batch axis)
 
@@ -100,8 +100,8 @@ class PolicyModel:
         raise PolicyModelError(f"{src}: ONNX input {name!r} has shape {list(got)}, the observation groups "
                                f"{list(groups)} give {list(shape)}")
     outs = self.session.get_outputs()
-    if len(outs) != 1 or (isinstance(outs[0].shape[-1], int) and outs[0].shape[-1] != self.spec.num_joints):
-      raise PolicyModelError(f"{src}: want one output of {self.spec.num_joints} actions, got "
+    if len(outs) != 1 or (isinstance(outs[0].shape[-1], int) and outs[0].shape[-1] != self.spec.num_actions):
+      raise PolicyModelError(f"{src}: want one output of {self.spec.num_actions} actions, got "
                              f"{[(o.name, o.shape) for o in outs]}")
     return outs[0].name
 
@@ -135,7 +135,7 @@ class PolicyRunner:
     self.spec = self.model.spec
     self.joints = JointMap(self.spec.joint_names, robot_joint_names, str(self.path))
     self.assembler = ObservationAssembler(self.spec, tuple(dict.fromkeys(g for _, gs in self.spec.inputs for g in gs)))
-    self.last_action = np.zeros(self.spec.num_joints, np.float32)
+    self.last_action = np.zeros(self.spec.num_actions, np.float32)
 
   @property
   def default_pose(self) -> np.ndarray:
@@ -153,7 +153,7 @@ class PolicyRunner:
   def reset(self) -> None:
     """Before the first step of an episode: zero last action, histories refilled by the next frame."""
     self.assembler.reset()
-    self.last_action = np.zeros(self.spec.num_joints, np.float32)
+    self.last_action = np.zeros(self.spec.num_actions, np.float32)
 
   def inputs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, base_quat: np.ndarray, gyro: np.ndarray,
              command: np.ndarray, height_map: np.ndarray | None) -> ObservationInputs:
@@ -171,7 +171,7 @@ class PolicyRunner:
   def _targets_of_clipped(self, a: np.ndarray) -> np.ndarray:
     s = self.spec
     offset = s.default_joint_pos if s.action_offset is None else s.action_offset
-    q = offset + s.action_scale * a.astype(np.float64)
+    q = offset + s.action_scale * s.expand_action(a.astype(np.float64))
     if s.target_clip is not None:
       q = np.clip(q, s.target_clip[:, 0], s.target_clip[:, 1])
     return self.joints.to_robot(q)

@@ -11,7 +11,9 @@ as Unitree's own C++ deploy reads it: policy joint i drives SDK motor ``joint_id
 ``default_joint_pos`` and the action's ``scale`` / ``offset`` / ``clip`` per policy joint (joint target =
 action * scale + offset, then clipped to ``clip`` when given); the observation terms are Isaac Lab's, in
 order, each with its own ``scale``, ``clip`` and ``history_length`` (history oldest first, concatenated per
-term, filled with the first frame on reset).
+term, filled with the first frame on reset). A policy of fewer joints than the G1 (Unitree's 23-DoF policies)
+holds the motors it does not drive at 0 rad, with the YAML's gain for that motor where it gives one per motor,
+else the stair task's (the robot description's ``stiffness`` / ``damping``).
 
 What the YAML does not say about the robot -- torque limits, armature, joint ranges, the physics the
 sim2sim runs and the sole kinematics -- comes from the robot description
@@ -161,7 +163,9 @@ def _joint_ids(y: _Yaml, num_motors: int) -> list[int]:
   return ids
 
 
-def _terms(y: _Yaml, num_joints: int, command_name: str) -> tuple[TermSpec, ...]:
+def _terms(y: _Yaml, num_joints: int, command_name: str, partial: bool = False) -> tuple[TermSpec, ...]:
+  """The observation terms; ``partial``: the policy drives the first ``num_joints`` joints of the spec only, so
+  its joint terms observe those (``params.joint_ids``)."""
   obs = y.get("observations")
   if not isinstance(obs, dict) or not obs:
     raise y.error("observations", "must be a non-empty mapping of Isaac Lab terms")
@@ -177,6 +181,8 @@ def _terms(y: _Yaml, num_joints: int, command_name: str) -> tuple[TermSpec, ...]
     if func == "generated_commands":
       params["command_name"] = (d.get("params") or {}).get("command_name", command_name)
     size = num_joints if func in ("joint_pos_rel", "joint_vel_rel", "last_action") else 3
+    if partial and func in ("joint_pos_rel", "joint_vel_rel"):
+      params["joint_ids"] = list(range(num_joints))
     for k in ("scale", "clip", "history_length"):
       if k not in d:
         raise y.error(f"{key}.{k}", "missing")
@@ -204,17 +210,20 @@ def read_policy_folder(folder: str | Path, robot: dict | None = None) -> tuple[P
   motors = list(robot["joint_names"])
   ids = _joint_ids(y, len(motors))
   n = len(ids)
-  names = tuple(motors[i] for i in ids)
-  stiffness_m = y.floats("stiffness", len(motors))
-  damping_m = y.floats("damping", len(motors))
-  default = y.floats("default_joint_pos", n)
+  held = [m for m in range(len(motors)) if m not in ids]  # motors the policy does not drive (motor order)
+  joints = ids + held
+  names = tuple(motors[i] for i in joints)
+  kp, kd = _gains(y, robot, ids, joints)
+  zeros = np.zeros(len(held))
+  default = np.concatenate([y.floats("default_joint_pos", n), zeros])
   act = "actions.JointPositionAction"
   y.get(act)
-  scale = y.floats(f"{act}.scale", n)
-  offset = y.floats(f"{act}.offset", n)
+  scale = np.concatenate([y.floats(f"{act}.scale", n), zeros])
+  offset = np.concatenate([y.floats(f"{act}.offset", n), zeros])
   clip = y.clip(f"{act}.clip", y.get(f"{act}.clip"), n)
-  if clip is not None and len(clip) == 1:
-    clip = np.repeat(clip, n, axis=0)
+  if clip is not None:
+    clip = np.concatenate([np.repeat(clip, n, axis=0) if len(clip) == 1 else clip,
+                           np.asarray(robot["joint_pos_limits"], np.float64)[held]])
   step_dt = y.get("step_dt")
   if not (isinstance(step_dt, (int, float)) and not isinstance(step_dt, bool) and math.isfinite(step_dt)
           and step_dt > 0):
@@ -232,13 +241,32 @@ def read_policy_folder(folder: str | Path, robot: dict | None = None) -> tuple[P
   for k in ("lin_vel_x", "lin_vel_y", "ang_vel_z"):
     r = y.get(f"commands.{cmd_name}.ranges.{k}")
     ranges[k] = y.floats(f"commands.{cmd_name}.ranges.{k}", 2, r).tolist()
-  terms = _terms(y, n, cmd_name)
-  pick = lambda key: np.asarray(robot[key], np.float64)[ids]
+  terms = _terms(y, n, cmd_name, partial=bool(held))
+  pick = lambda key: np.asarray(robot[key], np.float64)[joints]
   spec = PolicySpec(
     task=f"unitree_rl_lab:{folder.resolve().name}", joint_names=names, default_joint_pos=default,
-    action_scale=scale, action_clip=None, stiffness=stiffness_m[ids], damping=damping_m[ids],
+    action_scale=scale, action_clip=None, stiffness=kp, damping=kd,
     effort_limit=pick("effort_limit"), armature=pick("armature"), joint_pos_limits=pick("joint_pos_limits"),
     groups={"policy": GroupSpec("policy", terms)}, inputs=((OBS_INPUT, ("policy",)),), map_grid=GRID,
     map_history=1, control_dt=float(step_dt), physics=physics, kinematics=dict(robot["kinematics"]),
-    command={"name": cmd_name, "ranges": ranges}, action_offset=offset, target_clip=clip)
+    command={"name": cmd_name, "ranges": ranges}, action_offset=offset, target_clip=clip,
+    action_joints=tuple(range(n)) if held else None)
   return onnx_path, spec
+
+
+def _gains(y: _Yaml, robot: dict, ids: list[int], joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
+  """(stiffness, damping) in ``joints`` order (the policy's joints, then the held ones). deploy.yaml gives them
+  per SDK motor (all motors: held joints keep the YAML's gain) or, for a policy of fewer joints, per policy joint
+  (held joints then take the stair task's gain from the robot description)."""
+  motors = len(robot["joint_names"])
+  out = []
+  for key in ("stiffness", "damping"):
+    v = y.get(key)
+    if isinstance(v, list) and len(v) == len(ids) and len(ids) < motors:
+      task = np.asarray(robot[key], np.float64)
+      per_motor = task.copy()
+      per_motor[ids] = y.floats(key, len(ids))
+    else:
+      per_motor = y.floats(key, motors)
+    out.append(per_motor[joints])
+  return out[0], out[1]

@@ -1,6 +1,6 @@
 """The paper's safe-stepping evaluation with perception in the loop, and the tick-time benchmark.
 
-:func:`evaluate` (``omnistair deploy eval``): Fig. 3a's cases -- forward, backward (0.7 m/s) and
+:func:`evaluate` (``omnistair deploy eval``): Fig. 5 (a)'s cases -- forward, backward (0.7 m/s) and
 lateral (0.5 m/s) walking, ascent and descent, one straight flight per riser height with a fixed
 tread -- each a closed-loop run (:mod:`omnistair.sim.closed_loop`) per map source (``gt``, ``raw``,
 ``egau``). Footsteps are counted after ``settle_s`` from the walk request with ``loco eval``'s
@@ -41,7 +41,7 @@ from omnistair.terrain.curriculum import CurriculumTerrainCfg, make_stairs
 from omnistair.terrain.spec import TerrainSpec
 
 DIRECTIONS = {"forward": (0.7, 0.0, 0.0), "backward": (-0.7, 0.0, math.pi), "lateral": (0.0, 0.5, -math.pi / 2)}
-"""Commands of Fig. 3 (vx, vy in the base frame, m/s) and the start heading that makes each walk along +x."""
+"""Commands of Fig. 5 (a) (vx, vy in the base frame, m/s) and the start heading that makes each walk along +x."""
 FLIGHT_START = 1.0
 """x of the first riser (ascent) or of the top edge (descent); the robot starts at x = 0."""
 
@@ -85,11 +85,12 @@ def run_case(policy: str | Path | PolicyModel, maps: str, riser: float, directio
 
   run = sim.run(observe)
   res = sim.summary(run)
+  applied = [float(v) for v in sim.command(lc.walk_at)[:2]]  # after the policy's range clamp
   return {"steps": int(counter.steps.sum()), "hazards": int(counter.hazards.sum()),
           "riser_collisions": int(counter.riser.sum()), "edge_landings": int(counter.edge.sum()),
           "fell": int(run.fell_at is not None), "fell_at": run.fell_at, "policy_ticks": res["policy_ticks"],
-          "mean_speed": float(np.mean(speeds)) if speeds else None, "command_speed": math.hypot(vx, vy),
-          "command_applied": [float(v) for v in sim.command(lc.walk_at)[:2]],
+          "mean_speed": float(np.mean(speeds)) if speeds else None, "command_speed": math.hypot(*applied),
+          "command_applied": applied,
           "distance_m": res["distance_m"], "displacement_m": res["displacement_m"],
           "faults": res["faults"], "stage_ms": res["stage_ms"]}
 

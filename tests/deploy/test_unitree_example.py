@@ -116,7 +116,7 @@ def _bad_folder(tmp_path, edit=None, drop: str | None = None, text: str | None =
     doc = yaml.load(y.read_text(), Loader=yaml.UnsafeLoader)
     edit(doc)
     doc["actions"]["JointPositionAction"]["joint_ids"] = None
-    y.write_text(yaml.safe_dump(doc))
+    y.write_text(yaml.safe_dump(doc, sort_keys=False))
   return d
 
 
