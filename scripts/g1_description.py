@@ -18,15 +18,12 @@ import json
 from pathlib import Path
 
 TASK = "Omnistair-Stairs-Unitree-G1"
-KEYS = {"joint_names": "deploy.joint_names", "stiffness": "deploy.joint_stiffness",
-        "damping": "deploy.joint_damping", "effort_limit": "deploy.joint_effort_limit",
-        "armature": "deploy.joint_armature", "joint_pos_limits": "deploy.joint_pos_limits",
-        "physics": "deploy.physics", "kinematics": "deploy.kinematics"}
 
 
 def description() -> dict:
   """The robot description of the stair task's G1, from a one-env CPU build of the task."""
   import omnistair.tasks  # noqa: F401  (registers the tasks)
+  from omnistair.deploy.unitree_rl_lab import ROBOT_KEYS
   from omnistair.tasks.policy_metadata import policy_metadata
   from omnistair.tasks.tools import make_env
 
@@ -36,7 +33,7 @@ def description() -> dict:
   finally:
     env.close()
   d = {"robot": "unitree_g1_29dof", "source": f"omnistair loco export of {TASK} (scripts/g1_description.py)"}
-  d.update({k: json.loads(meta[v]) for k, v in KEYS.items()})
+  d.update({k: json.loads(meta[v]) for k, v in ROBOT_KEYS.items()})
   return d
 
 

@@ -41,6 +41,11 @@ ONNX_FILE = Path("exported/policy.onnx")
 YAML_FILE = Path("params/deploy.yaml")
 ROBOT_DESCRIPTION = Path(__file__).resolve().parents[1] / "assets" / "robots" / "g1_29dof.json"
 """The G1 (29 DoF) as the stair task builds it: joints in SDK motor order, limits, physics, kinematics."""
+ROBOT_KEYS: dict[str, str] = {
+  "joint_names": "deploy.joint_names", "stiffness": "deploy.joint_stiffness", "damping": "deploy.joint_damping",
+  "effort_limit": "deploy.joint_effort_limit", "armature": "deploy.joint_armature",
+  "joint_pos_limits": "deploy.joint_pos_limits", "physics": "deploy.physics", "kinematics": "deploy.kinematics"}
+"""Robot description key -> the policy metadata key of an ``omnistair loco export`` it is copied from."""
 OBS_INPUT = "obs"
 """The ONNX input unitree_rl_lab's exporter names."""
 
