@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "eval mapping": ("omnistair.cli.eval_mapping:main", "rolling map vs probabilistic baseline per direction"),
   "record": ("omnistair.cli.replay:record", "write a simulated run as a ROS 2 bag (PointCloud2 + Odometry)"),
   "replay": ("omnistair.cli.replay:main", "replay a ROS 1 or ROS 2 bag through the rolling map and EGAU"),
+  "play": ("omnistair.cli.play:play", "publish a bag's clouds and odometry on DDS (ROS 2 topics), paced by its clock"),
   "convert": ("omnistair.cli.convert:convert", "point files (.npy, .pcd, .ply) with poses -> ROS 2 bag"),
   "bench lidar": ("omnistair.cli.bench:lidar", "Mid-360 simulation throughput per frame"),
   "bench mapping": ("omnistair.cli.bench:mapping", "fusion and extraction time, rolling map vs baseline"),

@@ -21,7 +21,7 @@ from typing import Iterator
 
 import numpy as np
 
-from omnistair.io import livox
+from omnistair.io import grid_map, livox
 from omnistair.io.bag import Bag, open_storage
 from omnistair.io.cdr import seconds_to_stamp, stamp_to_seconds
 from omnistair.io.messages import pointcloud2_to_xyz
@@ -40,12 +40,15 @@ POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped", "geometr
 
 def typestore(encoding: str = "cdr"):
   """The rosbags type store of ``encoding``: ROS 2 Humble for 'cdr' (the messages used here are identical
-  in later distributions), ROS 1 Noetic for 'ros1'; both with the Livox CustomMsg."""
+  in later distributions), ROS 1 Noetic for 'ros1'; both with the Livox CustomMsg, the ROS 2 one with
+  grid_map's GridMap (:mod:`omnistair.io.grid_map`; ROS 1's GridMap is another message)."""
   if encoding not in _STORES:
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_HUMBLE if encoding == "cdr" else Stores.ROS1_NOETIC)
     livox.register(store)
+    if encoding == "cdr":
+      grid_map.register(store)
     _STORES[encoding] = store
   return _STORES[encoding]
 
@@ -212,11 +215,15 @@ def _to_ros1(msg, store):
 class BagWriter:
   """Writes messages to a new bag: ROS 2 (storage 'sqlite3', version 8, or 'mcap') or ROS 1 ('ros1', a
   ``.bag`` file). Messages are given as ROS 2 objects (:func:`xyz_to_pointcloud2`, :func:`pose_to_odometry`)
-  or, for :data:`omnistair.io.livox.MSGTYPE`, as CDR bytes (:func:`omnistair.io.livox.encode_cdr`)."""
+  or as serialized CDR samples (:func:`omnistair.io.livox.encode_cdr`, :func:`omnistair.io.grid_map.encode_grid_map`,
+  any sample a DDS reader took), written as they are to a ROS 2 bag. ``grid_map_msgs/msg/GridMap`` goes to
+  ROS 2 bags only (ValueError for 'ros1')."""
 
   def __init__(self, path: str | Path, topics: dict[str, str], storage: str = "sqlite3"):
     self.storage = storage
     path = Path(path)
+    if storage == "ros1" and grid_map.GRID_MAP_MSGTYPE in topics.values():
+      raise ValueError(f"{grid_map.GRID_MAP_MSGTYPE} is written to ROS 2 bags only (storage 'sqlite3' or 'mcap')")
     if storage == "ros1":
       from rosbags.rosbag1 import Writer as Writer1
 
