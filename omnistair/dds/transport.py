@@ -6,7 +6,8 @@
   network, domain 0) uses Cyclone's default multicast discovery on it.
 * :class:`Node`: one participant with its topics; readers are best effort (they match reliable and
   best-effort writers alike) except where a sample spans many UDP fragments (a point cloud: one lost
-  fragment loses a best-effort sample; a reliable reader has it resent), writers reliable with keep-last 1.
+  fragment loses a best-effort sample; a reliable reader has it resent), writers reliable with keep-last 1
+  (or a deeper history where a sample must outlive the next write until it is resent: the clouds).
 * Samples go in and out as bytes (:func:`take_raw`, :meth:`Node.write_raw`), with the numpy codecs of
   :mod:`omnistair.dds.unitree_hg` and :mod:`omnistair.dds.ros2_msgs`; the IDL types give the
   topics their names and structure. These use cyclonedds' C layer calls that its own ``take`` and
@@ -86,8 +87,10 @@ def reader_qos(depth: int, reliable: bool = False) -> Qos:
   return Qos(rel, Policy.History.KeepLast(depth))
 
 
-def writer_qos() -> Qos:
-  return Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(1))
+def writer_qos(depth: int = 1) -> Qos:
+  """Reliable, keep-last ``depth``: a sample pushed out of the writer's history by newer ones is no longer
+  resent (its readers are told it is gone), even if a reader still misses fragments of it."""
+  return Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(depth))
 
 
 def take_raw(reader: DataReader, n: int = 64) -> list[tuple[bytes, int]]:
@@ -140,8 +143,8 @@ class Node:
       self._conds.append(c)
     return r
 
-  def writer(self, name: str, data_type) -> DataWriter:
-    return DataWriter(self.dp, self.topic(name, data_type), qos=writer_qos())
+  def writer(self, name: str, data_type, depth: int = 1) -> DataWriter:
+    return DataWriter(self.dp, self.topic(name, data_type), qos=writer_qos(depth))
 
   def wait(self, timeout_s: float) -> int:
     """Block (GIL released) until a reader has data or the timeout passes; the number of triggered conditions."""

@@ -54,6 +54,10 @@ from omnistair.sim.g1_physics import PhysicsG1, build_physics_model
 from omnistair.sim.gantry import Gantry, GantryCfg
 from omnistair.terrain.spec import TerrainSpec
 
+CLOUD_WRITER_DEPTH = 10
+"""History of the cloud writer (a ROS 2 publisher's default depth): a cloud stays resendable for 1 s of newer
+frames; with keep-last 1 the next frame, 0.1 s later, pushed a large cloud still missing fragments at a reader
+(a loaded machine: the reader's process stalled, its socket buffer overrun) out of the history, and it was lost."""
 G1_MODE_MACHINE = 5
 """The ``mode_machine`` the bridge reports (a robot's own value identifies its hardware variant)."""
 
@@ -117,7 +121,7 @@ class Bridge:
     self.w_state = self.node.writer(cfg.topics.lowstate, LowState_)
     self.r_cmd = self.node.reader(cfg.topics.lowcmd, LowCmd_, depth=16, wait=False)
     self.w_odom = self.node.writer(cfg.topics.odom, Odometry_)
-    self.w_cloud = self.node.writer(cfg.topics.cloud, cfg.topics.cloud_idl)
+    self.w_cloud = self.node.writer(cfg.topics.cloud, cfg.topics.cloud_idl, depth=CLOUD_WRITER_DEPTH)
     self._cloud_lock = threading.Lock()
     self.stats = {"steps": 0, "lowstate_published": 0, "lowstate_corrupted": 0, "lowcmd_received": 0,
                   "lowcmd_bad_crc": 0, "lowcmd_wrong_mode_machine": 0, "lowcmd_malformed": 0, "lowcmd_applied": 0,

@@ -134,7 +134,9 @@ def test_stand_with_bad_clouds_and_states_then_bridge_killed(tmp_path, stiff_pol
   assert res["modes_reached"][:4] == ["wait", "damping", "ramp", "hold"], res["transitions"]
   assert set(res["faults"]) == {"state_stale"} and res["transitions"][-1]["to"] == "damping", res["transitions"]
   assert len(res["state_loss_to_damping"]) >= 1  # how long it took is printed there, not asserted (a timing)
-  # the bad inputs were dropped and counted
+  # the bad inputs were dropped and counted (the 12 MB cloud reaches the inbox on a loaded machine too: the bridge's
+  # cloud writer keeps 10 frames, so it is resent until complete, and the inbox's reader holds the burst of frames
+  # that waited behind it; with a history of 1 and 2 it was lost, uncounted, now and then)
   rcv = res["received"]
   assert rcv["clouds_oversize"] == 1 and rcv["clouds_empty"] == 1 and rcv["cloud_points_nonfinite"] == 20000, rcv
   assert 1 <= rcv["states_bad_crc"] <= s["lowstate_corrupted"]
