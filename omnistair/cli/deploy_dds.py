@@ -63,6 +63,27 @@ def _topic(flag: str, name: str) -> str:
   return ros_topic(name)
 
 
+def check_map_inputs(max_cloud_points: int, maps: str, recon_model: Path | None) -> None:
+  """The perception's flags of ``deploy run`` and ``map serve``: the cloud size limit, the model for EGAU maps."""
+  if max_cloud_points <= 0:
+    raise UsageError(f"--max-cloud-points must be > 0, got {max_cloud_points}")
+  if recon_model is not None and maps != "egau":
+    raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
+
+
+def wire_inputs(cloud_type: CloudType, cloud_topic: str, odom_topic: str, cloud_best_effort: bool,
+                extrinsic: Path | None, sensor_xyz, sensor_rpy):
+  """(WireTopics, Extrinsic) of the clouds' and the odometry's flags of ``deploy run`` and ``map serve``: their
+  topics and types, the clouds' QoS, the sensor's pose on the pelvis
+  (:func:`omnistair.io.extrinsic.resolve_extrinsic`)."""
+  from omnistair.dds.wire_topics import WireTopics
+  from omnistair.io.extrinsic import resolve_extrinsic
+
+  topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
+                      odom=_topic("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
+  return topics, resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
+
+
 def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None = None, physics_dt: float = 0.002,
            domain_id: int = 0, interface: str = "lo", cloud_type: CloudType = "pointcloud2",
            cloud_topic: str = CLOUD_TOPIC, odom_topic: str = ODOM_TOPIC, odom_hz: float = 100.0,
@@ -190,10 +211,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   check_positive("--ramp-s", ramp_s)
   check_positive("--state-timeout-ms", state_timeout_ms)
   check_positive("--discovery-s", discovery_s)
-  if max_cloud_points <= 0:
-    raise UsageError(f"--max-cloud-points must be > 0, got {max_cloud_points}")
-  if recon_model is not None and maps != "egau":
-    raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
+  check_map_inputs(max_cloud_points, maps, recon_model)
   if command == "remote" and (vx or vy or wz):
     raise UsageError("--vx/--vy/--wz are for --command script; --command remote takes the remote's sticks")
   for flag, v in (("--vx", vx), ("--vy", vy), ("--wz", wz)):
@@ -202,13 +220,9 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   dds = _dds(domain_id, interface)
   from omnistair.dds.onboard import OnboardLoop
   from omnistair.dds.onboard_cfg import OnboardCfg
-  from omnistair.dds.wire_topics import WireTopics
   from omnistair.deploy.supervisor import SupervisorCfg
-  from omnistair.io.extrinsic import resolve_extrinsic
 
-  topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
-                      odom=_topic("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
-  ext = resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
+  topics, ext = wire_inputs(cloud_type, cloud_topic, odom_topic, cloud_best_effort, extrinsic, sensor_xyz, sensor_rpy)
   from omnistair.cli.deploy import load_policy
   from omnistair.dds.commander_check import check_no_other_commander
 

@@ -51,6 +51,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
   "bench deploy": ("omnistair.cli.deploy:bench", "tick time of extraction + EGAU + policy, one core"),
   "deploy bridge": ("omnistair.cli.deploy_dds:bridge", "a simulated G1 on DDS (rt/lowstate, rt/lowcmd, ROS 2 topics)"),
   "deploy run": ("omnistair.cli.deploy_dds:run", "the onboard controller on DDS: the real G1 or deploy bridge"),
+  "map serve": ("omnistair.cli.map_serve:serve", "rolling map + EGAU on DDS: elevation map as GridMap, PointCloud2"),
 }
 
 
