@@ -64,7 +64,8 @@ class ViewGrid:
 
   @property
   def length(self) -> tuple[float, float]:
-    return (self.nx * self.resolution, self.ny * self.resolution)
+    """(length x, length y) in m, rounded to the nanometre (28 x 0.05 is 1.4, not 1.4000000000000001)."""
+    return (round(self.nx * self.resolution, 9), round(self.ny * self.resolution, 9))
 
   @property
   def shape(self) -> tuple[int, int]:

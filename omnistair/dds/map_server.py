@@ -149,7 +149,7 @@ class MapServer:
     self.record_summary: dict | None = None
     self.inbox: SensorInbox | None = None
     self.stats = {"ticks": 0, "maps_published": 0, "ticks_without_odometry": 0, "ticks_odometry_stale": 0,
-                  "tick_errors": 0, "publish_errors": 0, "deadline_misses": 0}
+                  "tick_errors": 0, "publish_errors": 0, "deadline_misses": 0, "grid_map_bytes": 0, "points_bytes": 0}
     self.last_error: str | None = None
     self.error: str | None = None
     self.guardrails = {"frames": 0, "fallbacks": 0, "outliers": 0, "clamped": 0, "clamped_unmeasured": 0}
@@ -243,6 +243,8 @@ class MapServer:
     p3 = time.perf_counter()
     now = time.time()
     self.stats["maps_published"] += 1
+    self.stats["grid_map_bytes"] += 0 if grid is None else len(grid)
+    self.stats["points_bytes"] += len(points)
     self.published_t.append(now)
     tm = self.times
     for k, v in times.items():

@@ -47,6 +47,7 @@ def map_server_summary(server) -> dict:
     "seconds": server.cfg.seconds, "rate_hz_target": server.cfg.rate_hz, "ticks": server.stats["ticks"],
     "maps_published": server.stats["maps_published"],
     "first_map_s": None if not pub.size else float(pub[0] - t0),
+    "message_bytes": {k: server.stats[k + "_bytes"] / pub.size if pub.size else None for k in ("grid_map", "points")},
     "rate_hz": (pub.size - 1) / span if span > 0 else None,
     "interval_ms": percentiles(np.diff(pub) * 1e3, INTERVAL_KEYS),
     "latency_ms": {k: percentiles(tm[k]) for k in ("cloud_arrival_to_map", "cloud_publication_to_map",

@@ -1,7 +1,8 @@
 """`map serve` on loopback against the simulated G1 (`deploy bridge`) and against a played recording (`play`).
 
 Every process binds to the loopback interface with this session's domain id and is ended by the test (SIGTERM:
-the map server prints its summary and exits 0). The bridge needs a policy for its physics: the shipped
+the map server prints its summary and exits 0); they run under the real-time scheduler where the OS allows it.
+The bridge needs a policy for its physics: the shipped
 unitree_rl_lab folder; nothing commands the motors, so the bridge holds the default pose on its gantry and the
 G1 stands. Standing, the head-mounted Mid-360 sees no ground within ~0.9 m (docs/perception.md), so the policy's
 1.4 m x 1.0 m map stays empty (EGAU's guardrails fall back, counted): the floor and the step are read on a
@@ -46,13 +47,25 @@ the inner rim of the sensor's ring, 0.9-1.2 m from the base, where its grazing r
 cells within 0.1 m of its edges are left out (E-MAE 3-8 cm)."""
 
 
+def _priority():
+  """The round-robin real-time scheduler where the OS allows it (root), as the nodes run on the robot (``chrt -r``):
+  background jobs on a shared machine then do not stall them; else a higher nice level where allowed."""
+  try:
+    os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
+  except (OSError, AttributeError):
+    try:
+      os.nice(-10)
+    except OSError:
+      pass
+
+
 class Proc:
   """A CLI process with its stdout and stderr in files."""
 
   def __init__(self, tmp: Path, name: str, *args):
     self.out, self.err = tmp / f"{name}.out", tmp / f"{name}.err"
     self.p = subprocess.Popen([*CLI, *args], stdout=open(self.out, "w"), stderr=open(self.err, "w"),
-                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                              preexec_fn=_priority, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
   def wait_stderr(self, words: str, timeout: float) -> None:
     t0 = time.time()
@@ -238,7 +251,7 @@ def test_a_played_recording_gives_the_maps_of_replay(tmp_path, domain_id):
   try:
     server.wait_stderr("map serve: on DDS", 120)
     play = subprocess.run([*CLI, "play", "--bag", str(bag), "--domain-id", d, "--restamp", "--wait", "30", "--json"],
-                          capture_output=True, text=True, env=env, timeout=300)
+                          capture_output=True, text=True, env=env, timeout=300, preexec_fn=_priority)
     assert play.returncode == 0, play.stderr[-2000:]
     time.sleep(1.0)
     res = server.stop()
