@@ -17,6 +17,7 @@ from omnistair.dds.map_grid import (LAYERS, POLICY_EXTENT, RAW_LAYERS, ViewGrid,
 from omnistair.dds.map_points import POINT_FIELDS, decode_map_points, encode_map_points, map_points
 from omnistair.dds.transport import DdsCfg, Node, matched_readers, matched_writers, take_raw, write_raw
 from omnistair.grid import GRID
+from omnistair.io import livox
 from omnistair.perception.frames import FootFrame, quat_to_mat, yaw_to_quat
 from omnistair.perception.rolling_map import RollingMap, RollingMapCfg
 
@@ -185,9 +186,10 @@ class Feeder:
   """A base standing at (0.3, -0.2, 0.78), heading ``yaw``, seeing a floor with a step (sensor at the base,
   identity extrinsic): odometry at 100 Hz, clouds at 10 Hz, and the bad inputs asked for."""
 
-  def __init__(self, node: Node, yaw: float = 0.3):
+  def __init__(self, node: Node, yaw: float = 0.3, cloud_type: str = "pointcloud2"):
+    self.livox = cloud_type == "livox"
     self.w_odom = node.writer(rm.ros_topic("/dlio/odom_node/odom"), rm.Odometry_)
-    self.w_cloud = node.writer(rm.ros_topic("/livox/lidar"), rm.PointCloud2_, depth=10)
+    self.w_cloud = node.writer(rm.ros_topic("/livox/lidar"), rm.CustomMsg_ if self.livox else rm.PointCloud2_, depth=10)
     self.pos, self.quat = np.array([0.3, -0.2, 0.78]), yaw_to_quat(yaw)
     self.odometry_on = True
     self.sent = {"odometry": 0, "clouds": 0}
@@ -207,7 +209,8 @@ class Feeder:
         self.sent["odometry"] += 1
       if k % 10 == 0:
         pts = self.faults.pop(0) if self.faults else self.cloud_points(k)
-        write_raw(self.w_cloud, rm.encode_pointcloud2(now, pts))
+        write_raw(self.w_cloud, livox.encode_cdr(now, "livox_frame", pts) if self.livox else
+                  rm.encode_pointcloud2(now, pts))
         self.sent["clouds"] += 1
       k += 1
       time.sleep(0.01)
@@ -220,21 +223,22 @@ def wait_for(cond, timeout: float) -> bool:
   return cond()
 
 
-@pytest.mark.parametrize("extent", [POLICY_EXTENT, (3.0, 2.0)])
-def test_server_publishes_maps_of_the_odometry_frame_and_counts_bad_input(domain_id, tmp_path, extent):
+@pytest.mark.parametrize("extent,cloud_type", [(POLICY_EXTENT, "pointcloud2"), ((3.0, 2.0), "pointcloud2"),
+                                              (POLICY_EXTENT, "livox")])
+def test_server_publishes_maps_of_the_odometry_frame_and_counts_bad_input(domain_id, tmp_path, extent, cloud_type):
   from omnistair.dds.grid_map_msgs import GridMap_
   from omnistair.dds.map_server import MapServeCfg, MapServer, MapTopics
   from omnistair.dds.wire_topics import WireTopics
   from omnistair.io.grid_map import decode_grid_map
 
-  d = domain_id + 7 + int(extent[0])
+  d = domain_id + 7 + int(extent[0]) + 3 * (cloud_type == "livox")
   pub, sub = Node(DdsCfg(d)), Node(DdsCfg(d))
-  feeder = Feeder(pub)
+  feeder = Feeder(pub, cloud_type=cloud_type)
   r_map = sub.reader(rm.ros_topic("/omnistair/elevation_map"), GridMap_, depth=400, wait=False)
   r_pts = sub.reader(rm.ros_topic("/omnistair/elevation_map/points"), rm.PointCloud2_, depth=400, wait=False)
   cfg = MapServeCfg(seconds=6.0, extent=extent, max_cloud_points=50000)
-  server = MapServer(DdsCfg(d), WireTopics(), MapTopics(), cfg, extrinsic=(np.zeros(3), np.eye(3)),
-                     record=tmp_path / "bag")
+  server = MapServer(DdsCfg(d), WireTopics(cloud_type=cloud_type), MapTopics(), cfg,
+                     extrinsic=(np.zeros(3), np.eye(3)), record=tmp_path / "bag")
   res = {}
   stop = threading.Event()
   t_feed = threading.Thread(target=feeder.run, args=(stop,), daemon=True)
@@ -300,6 +304,32 @@ def test_server_publishes_maps_of_the_odometry_frame_and_counts_bad_input(domain
   with open_storage(tmp_path / "bag") as bag:
     got = [decode_grid_map(bytes(raw)) for _, _, raw in bag.messages(["/omnistair/elevation_map"])]
   assert len(got) == n and got[-1].stamp == pytest.approx(maps[-1].stamp)
+
+
+def test_raw_maps_have_no_egau_layers(domain_id):
+  """--maps raw: no EGAU; ``elevation`` is the raw map; the map built at a pose holds the fused clouds."""
+  from omnistair.dds.map_server import MapServeCfg, MapServer
+  from omnistair.deploy.messages import Cloud
+
+  server = MapServer(DdsCfg(domain_id + 20), cfg=MapServeCfg(extent=(2.0, 2.0)), maps="raw",
+                     extrinsic=(np.zeros(3), np.eye(3)))
+  try:
+    pos, quat = np.array([0.0, 0.0, 0.78]), yaw_to_quat(0.0)
+    server.odometry.add(1.0, pos, quat)
+    server.odometry.add(1.2, pos, quat)
+    assert server.perception.add_cloud(Cloud(1.1, floor_and_step() - pos, np.zeros(3), np.eye(3))) == "queued"
+    assert server.perception.fusion.wait_idle()
+    spec, layers, times = server.build(1.2, pos, quat)
+  finally:
+    server.perception.close()
+  assert server.recon is None and list(layers) == list(RAW_LAYERS) and layers["elevation"] is layers["elevation_raw"]
+  h = layers["elevation_raw"]
+  assert np.isfinite(h).mean() > 0.9 and np.nanmax(np.abs(h[spec.centers_xy()[..., 0] < 0.3])) < 1e-3
+  assert set(times) == {"extraction", "view"}
+  grid, points = server.encode(1.2, spec, layers)
+  from omnistair.io.grid_map import decode_grid_map
+
+  assert list(decode_grid_map(grid).layers) == list(RAW_LAYERS) and decode_map_points(points)[2]["edge"].max() == 0
 
 
 # ------------------------------------------------------------------------------------------ the CLI
