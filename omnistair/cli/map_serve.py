@@ -133,7 +133,7 @@ def _print(res: dict) -> None:
   print(f"machine: {machine_label(res['machine'])}")
   g = res["grid"]
   print(f"{res['maps']} maps, {g['nx']} x {g['ny']} cells ({g['length_x']:g} x {g['length_y']:g} m) in frame "
-        f"{g['frame_id']}: {res['maps_published']} published of {res['ticks']} ticks, "
+        f"{g['frame_id'] or '- (no odometry)'}: {res['maps_published']} published of {res['ticks']} ticks, "
         f"{two_decimals(res['rate_hz'])} Hz")
   lat = res["latency_ms"]
   for k in ("cloud_arrival_to_map", "extraction_to_publication"):
