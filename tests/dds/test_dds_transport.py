@@ -120,6 +120,27 @@ def test_inbox_decodes_drops_and_counts(nodes):
   assert inbox.published_at(1.1) == pytest.approx(time.time(), abs=5.0)
 
 
+def test_inbox_counts_every_cloud_of_a_burst(nodes):
+  """Clouds that come out of DDS together (a reliable reader delivers in order: those behind a large cloud whose
+  fragments are being resent wait and come out with it) are all taken and counted, the newest two kept, the
+  others counted as backlog drops (a history of 2 in the reader dropped the oldest uncounted: an oversize cloud
+  at the head of such a burst was never seen by the inbox)."""
+  a, b = nodes
+  topics = WireTopics(lowstate="rt/ibb_state", cloud="rt/ibb_cloud", odom="rt/ibb_odom")
+  inbox = Inbox(b, topics, None, max_cloud_points=1000)
+  wc = a.writer(topics.cloud, rm.PointCloud2_, depth=10)
+  assert wait_matched(inbox.r_cloud) == 1
+  write_raw(wc, rm.encode_pointcloud2(1.0, np.zeros((1001, 3), np.float32)))  # too large, first of the burst
+  for k in range(1, 6):
+    write_raw(wc, rm.encode_pointcloud2(1.0 + 0.1 * k, np.ones((10, 3), np.float32)))
+  time.sleep(0.3)
+  inbox.poll()
+  s = inbox.stats
+  assert (s["clouds"], s["clouds_oversize"], s["clouds_backlog_dropped"]) == (6, 1, 3), s
+  _, _, clouds, _, _ = inbox.drain()
+  assert [round(t, 3) for t, _ in clouds] == [1.4, 1.5]
+
+
 def test_command_writer_holds_the_latest_command_in_motor_order():
   sent = []
   order = np.array([G1_JOINTS.index(n) for n in ("right_knee_joint", "left_knee_joint")])  # robot order: 9, 3
