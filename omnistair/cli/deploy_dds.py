@@ -9,58 +9,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
 import sys
-import threading
 from pathlib import Path
 from typing import Literal
 
 from omnistair.cli.flags import JsonFlag, check_positive
+from omnistair.cli.dds_flags import dds_cfg, open_node, stop_on_sigterm, topic_name
 from omnistair.cli.output import print_json
 from omnistair.errors import UsageError
 from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
 from omnistair.machine import machine_info, machine_label
 
 CloudType = Literal["pointcloud2", "livox"]
-
-
-def _dds(domain_id: int, interface: str):
-  from omnistair.dds.transport import MAX_DOMAIN_ID, DdsCfg, DdsError, config_xml
-
-  if not 0 <= domain_id <= MAX_DOMAIN_ID:
-    raise UsageError(f"--domain-id must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
-  try:
-    config_xml(interface)
-  except DdsError as e:
-    raise UsageError(f"--interface: {e}") from e
-  return DdsCfg(domain_id, interface)
-
-
-def _node(cfg):
-  from omnistair.dds.transport import DdsError, Node
-  from omnistair.errors import UserError
-
-  try:
-    return Node(cfg)
-  except DdsError as e:
-    raise UserError(str(e)) from e
-
-
-def _stop_on_sigterm() -> threading.Event:
-  stop = threading.Event()
-  try:
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-  except ValueError:  # not the main thread (tests calling the function)
-    pass
-  return stop
-
-
-def _topic(flag: str, name: str) -> str:
-  from omnistair.dds.ros2_msgs import ros_topic
-
-  if not name or any(c.isspace() for c in name):
-    raise UsageError(f"{flag} must be a topic name, got {name!r}")
-  return ros_topic(name)
 
 
 def check_map_inputs(max_cloud_points: int, maps: str, recon_model: Path | None) -> None:
@@ -79,8 +39,8 @@ def wire_inputs(cloud_type: CloudType, cloud_topic: str, odom_topic: str, cloud_
   from omnistair.dds.wire_topics import WireTopics
   from omnistair.io.extrinsic import resolve_extrinsic
 
-  topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
-                      odom=_topic("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
+  topics = WireTopics(cloud=topic_name("--cloud-topic", cloud_topic), cloud_type=cloud_type,
+                      odom=topic_name("--odom-topic", odom_topic), cloud_reliable=not cloud_best_effort)
   return topics, resolve_extrinsic(extrinsic, sensor_xyz, sensor_rpy)
 
 
@@ -128,11 +88,11 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
     faults = parse_faults(fault)
   except ValueError as e:
     raise UsageError(f"--fault: {e}") from e
-  dds = _dds(domain_id, interface)
+  dds = dds_cfg(domain_id, interface)
   from omnistair.dds.wire_topics import WireTopics
 
-  topics = WireTopics(cloud=_topic("--cloud-topic", cloud_topic), cloud_type=cloud_type,
-                      odom=_topic("--odom-topic", odom_topic))
+  topics = WireTopics(cloud=topic_name("--cloud-topic", cloud_topic), cloud_type=cloud_type,
+                      odom=topic_name("--odom-topic", odom_topic))
   cfg = BridgeCfg(seconds=seconds, physics_dt=physics_dt, odom_hz=odom_hz, topics=topics, lidar=not no_lidar,
                   gantry_s=gantry_s, start_xy=(start_x, start_y), start_yaw=start_yaw, seed=seed, faults=faults,
                   status_path=None if status is None else str(status))
@@ -143,11 +103,11 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
   terrain = terrain_or_demo(terrain_spec)
   from omnistair.sim.dds_bridge import Bridge
 
-  node = _node(dds)
+  node = open_node(dds)
   b = Bridge(policy_model, terrain, dds, cfg, node=node)
   print(f"deploy bridge: G1 on DDS domain {domain_id} ({interface}), {topics.lowstate} every {physics_dt * 1e3:g} ms"
         + ("" if seconds is None else f", {seconds:g} s"), file=sys.stderr)
-  res = b.run(_stop_on_sigterm())
+  res = b.run(stop_on_sigterm())
   res["machine"] = machine_info()
   if json_out:
     print_json(res)
@@ -217,7 +177,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   for flag, v in (("--vx", vx), ("--vy", vy), ("--wz", wz)):
     if not math.isfinite(v):
       raise UsageError(f"{flag} must be finite, got {v}")
-  dds = _dds(domain_id, interface)
+  dds = dds_cfg(domain_id, interface)
   from omnistair.dds.onboard import OnboardLoop
   from omnistair.dds.onboard_cfg import OnboardCfg
   from omnistair.deploy.supervisor import SupervisorCfg
@@ -227,7 +187,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   from omnistair.dds.commander_check import check_no_other_commander
 
   policy_model = load_policy(policy)
-  node = _node(dds)
+  node = open_node(dds)
   monitor = check_no_other_commander(node, topics.lowcmd, discovery_s)
   sup = SupervisorCfg(ramp_s=ramp_s)
   if state_timeout_ms is not None:
@@ -240,7 +200,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   print(f"deploy run: controller on DDS domain {domain_id} ({interface}); waiting for {topics.lowstate}; "
         + ("stand at --stand-at" if stand_at is not None else "remote: start = stand, A = walk, B = damping"),
         file=sys.stderr)
-  res = loop.run(_stop_on_sigterm())
+  res = loop.run(stop_on_sigterm())
   res["machine"] = machine_info(threads=1)
   if out is not None:
     from omnistair import strict_json

@@ -13,7 +13,8 @@ import sys
 from pathlib import Path
 from typing import Literal
 
-from omnistair.cli.deploy_dds import CloudType, _dds, _node, _stop_on_sigterm, _topic, check_map_inputs, wire_inputs
+from omnistair.cli.dds_flags import dds_cfg, open_node, stop_on_sigterm, topic_name
+from omnistair.cli.deploy_dds import CloudType, check_map_inputs, wire_inputs
 from omnistair.cli.flags import JsonFlag, check_positive
 from omnistair.cli.output import print_json
 from omnistair.errors import UsageError
@@ -98,22 +99,22 @@ def serve(seconds: float | None = None, domain_id: int = 0, interface: str = "lo
     raise UsageError(f"--record {record} exists; choose a new folder")
   if recon_model is not None and not recon_model.is_file():
     raise UsageError(f"--recon-model {recon_model}: no such file")
-  dds = _dds(domain_id, interface)
+  dds = dds_cfg(domain_id, interface)
   topics, ext = wire_inputs(cloud_type, cloud_topic, odom_topic, cloud_best_effort, extrinsic, sensor_xyz, sensor_rpy)
   from omnistair.dds.map_server import MapServeCfg, MapServer, MapTopics
 
   for flag, name in (("--map-topic", map_topic), ("--points-topic", points_topic)):
-    _topic(flag, name)
+    topic_name(flag, name)
   out = MapTopics(map=_ros2_name(map_topic), points=_ros2_name(points_topic))
   cfg = MapServeCfg(seconds=seconds, rate_hz=rate_hz, extent=extent, max_cloud_points=max_cloud_points,
                     odom_timeout_s=odom_timeout_ms * 1e-3, nominal_base_height=nominal_base_height, frame_id=frame_id)
-  node = _node(dds)
+  node = open_node(dds)
   server = MapServer(dds, topics, out, cfg, maps=maps, recon_model=None if recon_model is None else str(recon_model),
                      extrinsic=ext.as_tuple(), node=node, record=record, grid_map=not points_only)
   what = "GridMap + PointCloud2" if server.codec is not None else "PointCloud2"
   print(f"map serve: on DDS domain {domain_id} ({interface}); reading {topics.cloud} and {topics.odom}; "
         f"publishing {what} on {out.summary()['map']} / {out.summary()['points']} at {rate_hz:g} Hz", file=sys.stderr)
-  res = server.run(_stop_on_sigterm())
+  res = server.run(stop_on_sigterm())
   res["machine"] = machine_info(threads=1)
   if json_out:
     print_json(res)

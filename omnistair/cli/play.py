@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from omnistair.cli.deploy_dds import _dds, _node, _stop_on_sigterm, _topic
+from omnistair.cli.dds_flags import dds_cfg, open_node, stop_on_sigterm, topic_name
 from omnistair.cli.flags import JsonFlag, check_positive
 from omnistair.cli.output import print_json
 from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
@@ -227,9 +227,10 @@ def streams_of(bag_path: Path, cloud_topic: str, odom_topic: str) -> dict[str, S
   with open_bag(bag_path) as bag:
     infos = check_topics(bag, {cloud_topic: (CLOUD_TYPES, "cloud"), odom_topic: (POSE_TYPES, "pose")})
   c, o = infos[cloud_topic], infos[odom_topic]
-  return {cloud_topic: Stream(cloud_topic, _topic("--cloud-topic", cloud_topic), c.msgtype, c.encoding,
+  return {cloud_topic: Stream(cloud_topic, topic_name("--cloud-topic", cloud_topic), c.msgtype, c.encoding,
                               CustomMsg_ if c.msgtype == livox.MSGTYPE else PointCloud2_, "cloud"),
-          odom_topic: Stream(odom_topic, _topic("--odom-topic", odom_topic), o.msgtype, o.encoding, Odometry_, "odom")}
+          odom_topic: Stream(odom_topic, topic_name("--odom-topic", odom_topic), o.msgtype, o.encoding, Odometry_,
+                             "odom")}
 
 
 def play(bag: Path, rate: float = 1.0, seconds: float | None = None, domain_id: int = 0, interface: str = "lo",
@@ -257,14 +258,14 @@ def play(bag: Path, rate: float = 1.0, seconds: float | None = None, domain_id: 
   check_positive("--rate", rate)
   check_positive("--seconds", seconds)
   check_positive("--wait", wait, strict=False)
-  dds = _dds(domain_id, interface)
+  dds = dds_cfg(domain_id, interface)
   streams = streams_of(bag, cloud_topic, odom_topic)  # a missing bag or topic fails before DDS starts
-  node = _node(dds)
+  node = open_node(dds)
   names = ", ".join(f"{s.dds_topic} ({s.msgtype.rsplit('/', 1)[-1]})" for s in streams.values())
   print(f"play: {bag} on DDS domain {domain_id} ({interface}): {names}, rate {rate:g}", file=sys.stderr)
   try:
     doc = play_bag(bag, streams, node, rate=rate, seconds=seconds, restamp=restamp, wait_s=wait,
-                   stop=_stop_on_sigterm())
+                   stop=stop_on_sigterm())
   finally:
     node.close()
   doc["domain_id"], doc["interface"] = domain_id, interface
