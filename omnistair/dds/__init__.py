@@ -14,7 +14,14 @@ the topic names come from :mod:`omnistair.io.topics`); no torch, mjlab or mujoco
 * :mod:`~omnistair.dds.inbox`: the receive thread of the controller, decoding what the readers get;
 * :mod:`~omnistair.dds.commander_check`: the refusal of a second ``rt/lowcmd`` publisher;
 * :mod:`~omnistair.dds.onboard`: the controller on the wire (``omnistair deploy run``), its configuration
-  (:mod:`~omnistair.dds.onboard_cfg`) and summary (:mod:`~omnistair.dds.onboard_summary`).
+  (:mod:`~omnistair.dds.onboard_cfg`) and summary (:mod:`~omnistair.dds.onboard_summary`);
+* :mod:`~omnistair.dds.background`: the daemon thread under the command writer and the inboxes;
+* :mod:`~omnistair.dds.sensor_inbox`: the clouds and odometry off the wire, shared by ``deploy run`` and
+  ``map serve``;
+* :mod:`~omnistair.dds.grid_map_msgs`: ``grid_map_msgs/GridMap`` over DDS (its codec: :mod:`omnistair.io.grid_map`);
+* :mod:`~omnistair.dds.map_server`: the mapper as a node (``omnistair map serve``), with its grid
+  (:mod:`~omnistair.dds.map_grid`), PointCloud2 of cells (:mod:`~omnistair.dds.map_points`), bag recorder
+  (:mod:`~omnistair.dds.map_recorder`) and summary (:mod:`~omnistair.dds.map_server_summary`).
 
 The simulated robot on the same wire (``omnistair deploy bridge``) is :mod:`omnistair.sim.dds_bridge`.
 """
