@@ -19,12 +19,13 @@ from omnistair.errors import InputFileError, UsageError
 MapMode = Literal["egau", "raw", "gt"]
 
 
-def load_policy(policy: Path):
+def load_policy(policy: Path, providers: tuple[str, ...] | None = None):
   """The policy file opened (:class:`omnistair.deploy.policy.PolicyModel`, passed on: the file is read once);
-  PolicyModelError / PolicyMetadataError naming the file when it cannot be run."""
+  PolicyModelError / PolicyMetadataError naming the file when it cannot be run. ``providers``: onnxruntime's
+  (:func:`omnistair.perception.onnx_session.parse_providers`; None: the CPU)."""
   from omnistair.deploy.policy import PolicyModel
 
-  return PolicyModel(policy)
+  return PolicyModel(policy, providers=providers)
 
 
 def _print_run(res: dict) -> None:
@@ -45,7 +46,7 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
         maps: MapMode = "egau", recon_model: Path | None = None, vx: float = 0.5, vy: float = 0.0, wz: float = 0.0,
         start_x: float = 0.0, start_y: float = 0.0, start_yaw: float = 0.0, walk_at: float = 0.6, seed: int = 0,
         out: Path | None = None, video: Path | None = None, record: Path | None = None, view: bool = False,
-        port: int = 8080, json_out: JsonFlag = False) -> int:
+        port: int = 8080, providers: str | None = None, json_out: JsonFlag = False) -> int:
   """Closed-loop sim2sim: the onboard controller drives the G1 in plain MuJoCo with the simulated
   Mid-360 and drifting odometry; prints ticks, falls, supervisor transitions, stage times, distance.
 
@@ -73,7 +74,13 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
     view: after the run, serve a browser view of it (robot, terrain, the policy's map, footholds by hazard) on
       http://127.0.0.1:PORT until Ctrl-C.
     port: port of --view.
+    providers: onnxruntime execution providers of the policy and EGAU, comma-separated from tensorrt, cuda, cpu;
+      the first one this onnxruntime build offers runs, one line on stderr says when one is skipped (default:
+      the policy on cpu, EGAU on cuda when offered, else cpu).
   """
+  from omnistair.perception.onnx_session import parse_providers
+
+  ort_providers = None if providers is None else parse_providers(providers)
   check_positive("--seconds", seconds)
   check_positive("--walk-at", walk_at, strict=False)
   if video is not None and video.suffix.lower() != ".mp4":
@@ -84,7 +91,7 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
     raise UsageError(f"--port must be in 1..65535, got {port}")
   if recon_model is not None and maps != "egau":
     raise UsageError(f"--recon-model is used by --maps egau only (got --maps {maps})")
-  policy_model = load_policy(policy)
+  policy_model = load_policy(policy, ort_providers)
   terrain = terrain_or_demo(terrain_spec)
   from omnistair.deploy.commands import CommandSegment
   from omnistair import strict_json
@@ -93,7 +100,8 @@ def sim(policy: Path, terrain_spec: Path | None = None, seconds: float = 10.0, r
 
   cfg = ClosedLoopCfg(seconds=seconds, maps=maps, recon_model=None if recon_model is None else str(recon_model),
                       start_xy=(start_x, start_y), start_yaw=start_yaw, walk_at=walk_at,
-                      command=(CommandSegment(1e9, vx, vy, wz),), seed=seed, realtime=realtime)
+                      command=(CommandSegment(1e9, vx, vy, wz),), seed=seed, realtime=realtime,
+                      providers=ort_providers)
   s = ClosedLoopSim(policy_model, terrain, cfg)
   recording = None
   if video is not None or record is not None or view:

@@ -132,7 +132,8 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
         vy: float = 0.0, wz: float = 0.0, extrinsic: Path | None = None,
         sensor_xyz: tuple[float, float, float] | None = None, sensor_rpy: tuple[float, float, float] | None = None,
         ramp_s: float = 2.5, state_timeout_ms: float | None = None, max_cloud_points: int = 200_000,
-        discovery_s: float = 1.0, out: Path | None = None, json_out: JsonFlag = False) -> int:
+        discovery_s: float = 1.0, out: Path | None = None, providers: str | None = None,
+        json_out: JsonFlag = False) -> int:
   """The onboard controller on DDS: robot state from rt/lowstate, clouds and odometry from the ROS 2 topics,
   joint commands to rt/lowcmd at 500 Hz; refuses to start while another process publishes rt/lowcmd.
 
@@ -164,7 +165,13 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     max_cloud_points: clouds with more points are refused and counted.
     discovery_s: how long to listen for another rt/lowcmd publisher before the first command (s).
     out: folder for timeline.csv (one row per tick) and summary.json.
+    providers: onnxruntime execution providers of the policy and EGAU, comma-separated from tensorrt, cuda, cpu;
+      the first one this onnxruntime build offers runs, one line on stderr says when one is skipped (default:
+      the policy on cpu, EGAU on cuda when offered, else cpu).
   """
+  from omnistair.perception.onnx_session import parse_providers
+
+  ort_providers = None if providers is None else parse_providers(providers)
   check_positive("--seconds", seconds)
   check_positive("--stand-at", stand_at, strict=False)
   check_positive("--walk-at", walk_at, strict=False)
@@ -186,7 +193,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
   from omnistair.cli.deploy import load_policy
   from omnistair.dds.commander_check import check_no_other_commander
 
-  policy_model = load_policy(policy)
+  policy_model = load_policy(policy, ort_providers)
   node = open_node(dds)
   monitor = check_no_other_commander(node, topics.lowcmd, discovery_s)
   sup = SupervisorCfg(ramp_s=ramp_s)
@@ -196,7 +203,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
                    max_cloud_points=max_cloud_points, discovery_s=discovery_s, supervisor=sup)
   loop = OnboardLoop(policy_model, dds, topics, cfg, maps=maps,
                      recon_model=None if recon_model is None else str(recon_model), extrinsic=ext.as_tuple(), node=node,
-                     monitor=monitor)
+                     monitor=monitor, providers=ort_providers)
   print(f"deploy run: controller on DDS domain {domain_id} ({interface}); waiting for {topics.lowstate}; "
         + ("stand at --stand-at" if stand_at is not None else "remote: start = stand, A = walk, B = damping"),
         file=sys.stderr)

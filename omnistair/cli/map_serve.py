@@ -49,7 +49,7 @@ def serve(seconds: float | None = None, domain_id: int = 0, interface: str = "lo
           extent: tuple[float, float] = (1.4, 1.0), rate_hz: float = 50.0, odom_timeout_ms: float = 100.0,
           nominal_base_height: float = 0.78, map_topic: str = MAP_TOPIC, points_topic: str = POINTS_TOPIC,
           frame_id: str | None = None, points_only: bool = False, record: Path | None = None,
-          json_out: JsonFlag = False) -> int:
+          providers: str | None = None, json_out: JsonFlag = False) -> int:
   """The mapper on DDS without ROS and without a policy: clouds and odometry in (as deploy run reads them), the
   rolling map at the clouds' rate, extraction + EGAU (with its guardrails) at --rate-hz, and the elevation map
   out as grid_map_msgs/GridMap (layers elevation, elevation_raw, valid, confidence, edge) and as a PointCloud2
@@ -81,7 +81,13 @@ def serve(seconds: float | None = None, domain_id: int = 0, interface: str = "lo
     frame_id: header.frame_id of the maps (default: the odometry's header.frame_id).
     points_only: publish the PointCloud2 only (no GridMap).
     record: write what is published to this new ROS 2 bag folder (sqlite3).
+    providers: onnxruntime execution providers of EGAU, comma-separated from tensorrt, cuda, cpu; the first one
+      this onnxruntime build offers runs, one line on stderr says when one is skipped (default: cuda when
+      offered, else cpu).
   """
+  from omnistair.perception.onnx_session import parse_providers
+
+  ort_providers = None if providers is None else parse_providers(providers)
   check_positive("--seconds", seconds)
   check_positive("--rate-hz", rate_hz)
   check_positive("--odom-timeout-ms", odom_timeout_ms)
@@ -110,7 +116,8 @@ def serve(seconds: float | None = None, domain_id: int = 0, interface: str = "lo
                     odom_timeout_s=odom_timeout_ms * 1e-3, nominal_base_height=nominal_base_height, frame_id=frame_id)
   node = open_node(dds)
   server = MapServer(dds, topics, out, cfg, maps=maps, recon_model=None if recon_model is None else str(recon_model),
-                     extrinsic=ext.as_tuple(), node=node, record=record, grid_map=not points_only)
+                     extrinsic=ext.as_tuple(), node=node, record=record, grid_map=not points_only,
+                     providers=ort_providers)
   what = "GridMap + PointCloud2" if server.codec is not None else "PointCloud2"
   print(f"map serve: on DDS domain {domain_id} ({interface}); reading {topics.cloud} and {topics.odom}; "
         f"publishing {what} on {out.summary()['map']} / {out.summary()['points']} at {rate_hz:g} Hz", file=sys.stderr)

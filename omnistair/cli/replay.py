@@ -73,7 +73,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
          cell_statistic: str = DEFAULT_CELL_STATISTIC, max_rise: str = DEFAULT_MAX_RISE,
          max_rise_slope: float = DEFAULT_MAX_RISE_SLOPE, floating_step: str = DEFAULT_FLOATING_STEP,
          reconstruct: bool = True,
-         recon_model: Path | None = None, json_out: JsonFlag = False) -> int:
+         recon_model: Path | None = None, providers: str | None = None, json_out: JsonFlag = False) -> int:
   """Replay a bag through the rolling map (and EGAU): timings, coverage, counts of what was dropped, saved maps.
 
   Reads ROS 2 bags (a folder, or a .db3 / .mcap file) and ROS 1 .bag files; clouds may be
@@ -103,6 +103,9 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
     reconstruct: run the shipped EGAU ONNX model on every map.
     recon_model: reconstruction ONNX file (default: the shipped egau.onnx; omnistair/assets also
       holds egau_int8.onnx and egau_light.onnx, faster on a CPU).
+    providers: onnxruntime execution providers of EGAU, comma-separated from tensorrt, cuda, cpu; the first one
+      this onnxruntime build offers runs, one line on stderr says when one is skipped (default: cuda when
+      offered, else cpu).
     json_out: print JSON instead of text.
   """
   import math
@@ -110,8 +113,10 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   from omnistair.io.extrinsic import resolve_extrinsic
   from omnistair.io.ros2 import read_bag
   from omnistair.perception.recon_onnx import ReconModelError, ReconRunner, rolling_map_cfg
+  from omnistair.perception.onnx_session import parse_providers
   from omnistair.replay import GuardrailTally, ReplayCfg, replay
 
+  ort_providers = None if providers is None else parse_providers(providers)
   if not nominal_base_height > 0:
     raise UsageError(f"--nominal-base-height must be a positive height in m, got {nominal_base_height}")
   if not math.isfinite(cloud_time_offset):
@@ -124,7 +129,7 @@ def main(bag: Path, out: Path | None = None, cloud_topic: str = CLOUD_TOPIC, odo
   runner = None
   if reconstruct:
     try:
-      runner = ReconRunner(recon_model, num_threads=1)
+      runner = ReconRunner(recon_model, num_threads=1, providers=ort_providers)
     except ReconModelError as e:
       if recon_model is not None:  # a file the user asked for is never skipped
         raise

@@ -115,7 +115,8 @@ class MapServer:
   def __init__(self, dds: DdsCfg, topics: WireTopics = WireTopics(), out: MapTopics = MapTopics(),
                cfg: MapServeCfg = MapServeCfg(), maps: str = "egau", recon_model: str | None = None,
                extrinsic: tuple[np.ndarray, np.ndarray] | None = None, threads: int = 1, node: Node | None = None,
-               record: str | Path | None = None, grid_map: bool = True):
+               record: str | Path | None = None, grid_map: bool = True,
+               providers: tuple[str, ...] | None = None):
     from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner
 
     if maps not in ("egau", "raw"):
@@ -126,7 +127,8 @@ class MapServer:
     self.odometry = OdometryBuffer()
     self.recon = None
     if maps == "egau":
-      self.recon = ReconRunner(recon_model if recon_model is not None else SHIPPED_MODEL, num_threads=threads)
+      self.recon = ReconRunner(recon_model if recon_model is not None else SHIPPED_MODEL, num_threads=threads,
+                               providers=providers)
     self.perception = OnboardPerception(self.odometry, self.recon, self.map_cfg, asynchronous=True)
     if extrinsic is None:
       from omnistair.io.extrinsic import g1_mid360

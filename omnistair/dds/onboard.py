@@ -57,13 +57,13 @@ class OnboardLoop:
   def __init__(self, policy: str | Path | PolicyModel, dds: DdsCfg, topics: WireTopics = WireTopics(),
                cfg: OnboardCfg = OnboardCfg(), maps: str = "egau", recon_model: str | None = None,
                extrinsic: tuple[np.ndarray, np.ndarray] | None = None, threads: int = 1, node: Node | None = None,
-               monitor=None):
+               monitor=None, providers: tuple[str, ...] | None = None):
     from omnistair.perception.recon_onnx import SHIPPED_MODEL, ReconRunner
 
     if maps not in ("egau", "raw"):
       raise ValueError(f"maps must be 'egau' or 'raw' on the robot, got {maps!r}")
     self.cfg, self.topics, self.dds, self.maps_mode = cfg, topics, dds, maps
-    policy_model = open_policy(policy, threads)
+    policy_model = open_policy(policy, threads, providers)
     # the robot's joints: the policy's in motor order
     self.robot_joints, self.motor_index = motor_map(policy_model.spec.joint_names, str(policy_model.path),
                                                     in_motor_order=True)
@@ -73,7 +73,8 @@ class OnboardLoop:
     self.odometry = OdometryBuffer()
     recon = None
     if maps == "egau":
-      recon = ReconRunner(recon_model if recon_model is not None else SHIPPED_MODEL, num_threads=threads)
+      recon = ReconRunner(recon_model if recon_model is not None else SHIPPED_MODEL, num_threads=threads,
+                          providers=providers)
     self.perception = OnboardPerception(self.odometry, recon, asynchronous=True)
     if extrinsic is None:
       from omnistair.io.extrinsic import g1_mid360

@@ -77,6 +77,9 @@ class ClosedLoopCfg:
   alone do not hold the G1 up for long (mjlab's zero-action rollouts fall within ~1.5 s too)."""
   threads: int = 1
   """onnxruntime intra-op threads of the policy and EGAU (the bench's one core)."""
+  providers: tuple[str, ...] | None = None
+  """onnxruntime execution providers of the policy and EGAU, first available runs (None: the policy on the CPU,
+  EGAU on CUDA when offered, else the CPU)."""
 
 
 class GroundTruthMaps:
@@ -124,7 +127,7 @@ class ClosedLoopSim:
       raise ValueError(f"maps must be one of {MAP_MODES}, got {cfg.maps!r}")
     self.cfg = cfg
     self.terrain = terrain
-    policy_model = open_policy(policy, cfg.threads)
+    policy_model = open_policy(policy, cfg.threads, cfg.providers)
     self.model = build_physics_model(policy_model.spec, terrain)
     self.robot = PhysicsG1(self.model)
     self.policy = PolicyRunner(policy_model, robot_joint_names=self.robot.joint_names)
@@ -143,7 +146,8 @@ class ClosedLoopSim:
     else:
       recon = None
       if cfg.maps == "egau":
-        recon = ReconRunner(cfg.recon_model if cfg.recon_model is not None else SHIPPED_MODEL, num_threads=cfg.threads)
+        recon = ReconRunner(cfg.recon_model if cfg.recon_model is not None else SHIPPED_MODEL, num_threads=cfg.threads,
+                            providers=cfg.providers)
       self.maps = OnboardPerception(buffer, recon, asynchronous=cfg.realtime)
     self.command = ScriptedCommand(cfg.command, start=cfg.walk_at, ranges=spec.command.get("ranges"))
     self.controller = Controller(self.policy, self.maps, self.command, cfg.supervisor, odometry=buffer)
