@@ -15,7 +15,8 @@ the topic names come from :mod:`omnistair.io.topics`); no torch, mjlab or mujoco
 * :mod:`~omnistair.dds.commander_check`: the refusal of a second ``rt/lowcmd`` publisher;
 * :mod:`~omnistair.dds.onboard`: the controller on the wire (``omnistair deploy run``), its configuration
   (:mod:`~omnistair.dds.onboard_cfg`) and summary (:mod:`~omnistair.dds.onboard_summary`);
-* :mod:`~omnistair.dds.background`: the daemon thread under the command writer and the inboxes;
+* :mod:`~omnistair.dds.background`: the daemon thread under the command writer and the inboxes, and
+  :mod:`~omnistair.dds.pacing` the wall-clock ticks of the loops;
 * :mod:`~omnistair.dds.sensor_inbox`: the clouds and odometry off the wire, shared by ``deploy run`` and
   ``map serve``;
 * :mod:`~omnistair.dds.grid_map_msgs`: ``grid_map_msgs/GridMap`` over DDS (its codec: :mod:`omnistair.io.grid_map`);

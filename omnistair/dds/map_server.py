@@ -33,6 +33,7 @@ import numpy as np
 
 from omnistair.dds.map_grid import POLICY_EXTENT, ViewGrid, grid_center, map_layers, policy_cells, rasterize_view
 from omnistair.dds.map_points import encode_map_points, map_points
+from omnistair.dds.pacing import paced_ticks
 from omnistair.dds.ros2_msgs import PointCloud2_, ros_topic
 from omnistair.dds.sensor_inbox import SensorInbox
 from omnistair.dds.transport import DdsCfg, Node, write_raw
@@ -294,18 +295,8 @@ class MapServer:
     self.inbox = SensorInbox(self.node, self.topics, self.cfg.max_cloud_points).start()
     dt = 1.0 / self.cfg.rate_hz
     self.t0 = time.time()
-    wall0 = time.perf_counter()
-    k = 0
     try:
-      while not stop.is_set():
-        k += 1
-        target = wall0 + k * dt
-        lag = target - time.perf_counter()
-        if lag > 0:
-          time.sleep(lag)
-        late_ms = max(0.0, (time.perf_counter() - target) * 1e3)
-        if self.cfg.seconds is not None and time.time() - self.t0 >= self.cfg.seconds:
-          break
+      for late_ms in paced_ticks(dt, stop, self.cfg.seconds, self.t0):
         t_start = time.perf_counter()
         self.stats["ticks"] += 1
         try:
@@ -317,8 +308,6 @@ class MapServer:
         self.times["tick"].append(tick_ms)
         self.times["late"].append(late_ms)
         self.stats["deadline_misses"] += int(tick_ms > dt * 1e3)
-        if late_ms > dt * 1e3:  # a whole tick late: do not try to catch up with a burst
-          wall0 += (late_ms // (dt * 1e3)) * dt
     except KeyboardInterrupt:
       self.error = "interrupted"
     finally:

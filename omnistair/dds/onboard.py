@@ -38,6 +38,7 @@ from omnistair.dds.commander_check import check_no_other_commander
 from omnistair.dds.inbox import Inbox
 from omnistair.dds.onboard_cfg import OnboardCfg
 from omnistair.dds.onboard_summary import onboard_summary
+from omnistair.dds.pacing import paced_ticks
 from omnistair.dds.transport import DdsCfg, Node, matched_writers
 from omnistair.dds.unitree_hg import LowCmd_
 from omnistair.dds.wire_topics import WireTopics
@@ -194,19 +195,9 @@ class OnboardLoop:
     dt = self.policy.spec.control_dt
     ctl = self.controller
     self.t0 = time.time()
-    wall0 = time.perf_counter()
-    k = 0
     try:
-      while not stop.is_set():
-        k += 1
-        target = wall0 + k * dt
-        lag = target - time.perf_counter()
-        if lag > 0:
-          time.sleep(lag)
-        late_ms = max(0.0, (time.perf_counter() - target) * 1e3)
+      for late_ms in paced_ticks(dt, stop, self.cfg.seconds, self.t0):
         now = time.time()
-        if self.cfg.seconds is not None and now - self.t0 >= self.cfg.seconds:
-          break
         self._feed(now)
         self._operator(now)
         others = matched_writers(self._monitor) - 1  # ours is one
@@ -216,8 +207,6 @@ class OnboardLoop:
         rec = ctl.tick(now)
         self.writer.set(rec.command)
         self._record(now, rec, late_ms)
-        if late_ms > dt * 1e3:  # a whole tick late: do not try to catch up with a burst
-          wall0 += (late_ms // (dt * 1e3)) * dt
     except KeyboardInterrupt:
       self.error = "interrupted"
     finally:
