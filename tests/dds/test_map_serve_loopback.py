@@ -23,6 +23,9 @@ import pytest
 from omnistair.dds.transport import DdsCfg, Node, matched_writers, take_raw
 from omnistair.grid import GRID
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_dds_loopback import Proc as LoopbackProc, _priority, read_status  # noqa: E402
+
 CLI = [sys.executable, "-m", "omnistair.cli.main"]
 POLICY = str(Path(__file__).resolve().parents[2] / "omnistair" / "assets" / "policies" / "unitree_rl_lab_g1_velocity")
 STEP_YAML = """name: step
@@ -47,32 +50,8 @@ the inner rim of the sensor's ring, 0.9-1.2 m from the base, where its grazing r
 cells within 0.1 m of its edges are left out (E-MAE 3-8 cm)."""
 
 
-def _priority():
-  """The round-robin real-time scheduler where the OS allows it (root), as the nodes run on the robot (``chrt -r``):
-  background jobs on a shared machine then do not stall them; else a higher nice level where allowed."""
-  try:
-    os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
-  except (OSError, AttributeError):
-    try:
-      os.nice(-10)
-    except OSError:
-      pass
-
-
-class Proc:
-  """A CLI process with its stdout and stderr in files."""
-
-  def __init__(self, tmp: Path, name: str, *args):
-    self.out, self.err = tmp / f"{name}.out", tmp / f"{name}.err"
-    self.p = subprocess.Popen([*CLI, *args], stdout=open(self.out, "w"), stderr=open(self.err, "w"),
-                              preexec_fn=_priority, env={**os.environ, "PYTHONUNBUFFERED": "1"})
-
-  def wait_stderr(self, words: str, timeout: float) -> None:
-    t0 = time.time()
-    while words not in self.err.read_text():
-      if self.p.poll() is not None or time.time() - t0 > timeout:
-        raise AssertionError(f"no {words!r} on stderr:\n{self.err.read_text()[-3000:]}")
-      time.sleep(0.1)
+class Proc(LoopbackProc):
+  """A CLI process of the loopback tests (tests/dds/test_dds_loopback.py) that ends with its JSON summary."""
 
   def stop(self, timeout: float = 60.0) -> dict:
     """SIGTERM, then the JSON summary (exit code 0 asserted)."""
@@ -82,18 +61,6 @@ class Proc:
     err = self.err.read_text()
     assert rc == 0, err[-3000:]
     return json.loads(self.out.read_text())
-
-  def kill(self) -> None:
-    if self.p.poll() is None:
-      self.p.kill()
-      self.p.wait(10)
-
-
-def read_status(path: Path) -> dict | None:
-  try:
-    return json.loads(path.read_text())
-  except (FileNotFoundError, json.JSONDecodeError):
-    return None
 
 
 class MapReader:
