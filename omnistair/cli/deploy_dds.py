@@ -15,7 +15,7 @@ from typing import Literal
 
 from omnistair.cli.flags import JsonFlag, check_positive
 from omnistair.cli.dds_flags import dds_cfg, open_node, stop_on_sigterm, topic_name
-from omnistair.cli.output import print_json
+from omnistair.cli.output import finish_run
 from omnistair.errors import UsageError
 from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
 from omnistair.machine import machine_info, machine_label
@@ -109,19 +109,19 @@ def bridge(policy: Path, terrain_spec: Path | None = None, seconds: float | None
         + ("" if seconds is None else f", {seconds:g} s"), file=sys.stderr)
   res = b.run(stop_on_sigterm())
   res["machine"] = machine_info()
-  if json_out:
-    print_json(res)
-  else:
-    bh = res["base_height"]
-    print(f"{res['simulated_s']:.2f} s simulated: {res['lowstate_published']} states, "
-          f"{res['odometry_published']} odometry, {res['clouds_published']} clouds; late steps {res['late_steps']} "
-          f"(max lag {res['max_lag_ms']:.1f} ms)")
-    print(f"lowcmd: {res['lowcmd_received']} received, {res['lowcmd_applied']} applied, "
-          f"{res['lowcmd_bad_crc']} bad CRC, {res['lowcmd_wrong_mode_machine']} wrong mode_machine, "
-          f"{res['lowcmd_malformed']} malformed")
-    print(f"base height: nominal {bh['nominal']:.3f} m, final {bh['final']:.3f} m"
-          + ("" if res["fell_at"] is None else f"; fell at {res['fell_at']:.2f} s"))
-  return 130 if res.get("error") == "interrupted" else 0
+  return finish_run(res, json_out, _print_bridge)
+
+
+def _print_bridge(res: dict) -> None:
+  bh = res["base_height"]
+  print(f"{res['simulated_s']:.2f} s simulated: {res['lowstate_published']} states, "
+        f"{res['odometry_published']} odometry, {res['clouds_published']} clouds; late steps {res['late_steps']} "
+        f"(max lag {res['max_lag_ms']:.1f} ms)")
+  print(f"lowcmd: {res['lowcmd_received']} received, {res['lowcmd_applied']} applied, "
+        f"{res['lowcmd_bad_crc']} bad CRC, {res['lowcmd_wrong_mode_machine']} wrong mode_machine, "
+        f"{res['lowcmd_malformed']} malformed")
+  print(f"base height: nominal {bh['nominal']:.3f} m, final {bh['final']:.3f} m"
+        + ("" if res["fell_at"] is None else f"; fell at {res['fell_at']:.2f} s"))
 
 
 def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interface: str = "lo",
@@ -216,11 +216,7 @@ def run(policy: Path, seconds: float | None = None, domain_id: int = 0, interfac
     out.mkdir(parents=True, exist_ok=True)
     write_wire_timeline(out / "timeline.csv", loop.timeline())
     (out / "summary.json").write_text(strict_json.dumps(res, indent=2))
-  if json_out:
-    print_json(res)
-  else:
-    _print_run(res)
-  return 130 if res.get("error") == "interrupted" else 0
+  return finish_run(res, json_out, _print_run)
 
 
 def _print_run(res: dict) -> None:

@@ -16,7 +16,7 @@ from typing import Literal
 from omnistair.cli.dds_flags import dds_cfg, open_node, stop_on_sigterm, topic_name
 from omnistair.cli.deploy_dds import CloudType, check_map_inputs, wire_inputs
 from omnistair.cli.flags import JsonFlag, check_positive
-from omnistair.cli.output import print_json
+from omnistair.cli.output import finish_run
 from omnistair.errors import UsageError
 from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
 from omnistair.machine import machine_info, machine_label
@@ -123,11 +123,7 @@ def serve(seconds: float | None = None, domain_id: int = 0, interface: str = "lo
         f"publishing {what} on {out.summary()['map']} / {out.summary()['points']} at {rate_hz:g} Hz", file=sys.stderr)
   res = server.run(stop_on_sigterm())
   res["machine"] = machine_info(threads=1)
-  if json_out:
-    print_json(res)
-  else:
-    _print(res)
-  return 130 if res.get("error") == "interrupted" else 0
+  return finish_run(res, json_out, _print)
 
 
 def _ros2_name(name: str) -> str:

@@ -12,17 +12,32 @@ import contextlib
 import os
 import sys
 import tempfile
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 from omnistair.strict_json import dumps, json_safe
 
-__all__ = ["dumps", "json_safe", "print_json", "quiet", "stdout_to_stderr", "two_decimals"]
+__all__ = ["dumps", "finish_run", "json_safe", "print_json", "print_stage_table", "print_transitions", "quiet",
+           "stdout_to_stderr", "two_decimals"]
 
 
 def print_json(doc: Any, indent: int | None = None) -> None:
   """Print ``doc`` as the one JSON document of a command's stdout."""
   sys.stdout.write(dumps(doc, indent) + "\n")
   sys.stdout.flush()
+
+
+def finish_run(res: dict, json_out: bool, print_table: Callable[[dict], None],
+               interrupted: bool | None = None) -> int:
+  """The end of a command that runs until a time, SIGTERM or Ctrl-C (``deploy run``, ``deploy bridge``, ``map
+  serve``, ``play``): its summary as the JSON document or as a table, and the exit code, 130 when it was
+  interrupted (``interrupted``, or by default the summary's ``error`` being ``"interrupted"``), else 0."""
+  if json_out:
+    print_json(res)
+  else:
+    print_table(res)
+  if interrupted is None:
+    interrupted = res.get("error") == "interrupted"
+  return 130 if interrupted else 0
 
 
 def two_decimals(value: float | None) -> str:

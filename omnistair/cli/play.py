@@ -29,7 +29,7 @@ from pathlib import Path
 
 from omnistair.cli.dds_flags import dds_cfg, open_node, stop_on_sigterm, topic_name
 from omnistair.cli.flags import JsonFlag, check_positive
-from omnistair.cli.output import print_json
+from omnistair.cli.output import finish_run
 from omnistair.io.topics import CLOUD_TOPIC, ODOM_TOPIC
 
 NS = 1_000_000_000
@@ -269,14 +269,14 @@ def play(bag: Path, rate: float = 1.0, seconds: float | None = None, domain_id: 
   finally:
     node.close()
   doc["domain_id"], doc["interface"] = domain_id, interface
-  if json_out:
-    print_json(doc)
-  else:
-    for t, s in doc["topics"].items():
-      span = s["stamps"]
-      when = "" if span[0] is None else f", stamps {span[0]:.3f} .. {span[1]:.3f} s"
-      print(f"{t} -> {s['dds_topic']}: {s['published']} published ({s['reencoded']} re-encoded, "
-            f"{s['bad_messages']} bad){when}; {s['subscribers']} subscriber(s)")
-    print(f"{doc['played_bag_s']:.2f} s of bag time in {doc['wall_s']:.2f} s (rate {rate:g}, latest send "
-          f"{doc['late_max_ms']:.1f} ms behind)" + ("; interrupted" if doc["interrupted"] else ""))
-  return 130 if doc["interrupted"] else 0
+  return finish_run(doc, json_out, _print_play, interrupted=doc["interrupted"])
+
+
+def _print_play(doc: dict) -> None:
+  for t, s in doc["topics"].items():
+    span = s["stamps"]
+    when = "" if span[0] is None else f", stamps {span[0]:.3f} .. {span[1]:.3f} s"
+    print(f"{t} -> {s['dds_topic']}: {s['published']} published ({s['reencoded']} re-encoded, "
+          f"{s['bad_messages']} bad){when}; {s['subscribers']} subscriber(s)")
+  print(f"{doc['played_bag_s']:.2f} s of bag time in {doc['wall_s']:.2f} s (rate {doc['rate']:g}, latest send "
+        f"{doc['late_max_ms']:.1f} ms behind)" + ("; interrupted" if doc["interrupted"] else ""))
