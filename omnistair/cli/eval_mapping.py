@@ -31,22 +31,32 @@ def _maps_of(step, recon: np.ndarray | None) -> dict[str, tuple[np.ndarray, np.n
 
 class FloorStats:
   """Floor cells (ground truth on the ground plane, z = 0): share reading > :data:`ABOVE_FLOOR` above the
-  ground truth, mean over frames of the per-frame std of (map - truth), and the mean (map - truth)."""
+  ground truth, mean over frames of the per-frame std of (map - truth), and the mean (map - truth); and the
+  share on the clear floor, the floor cells no post or leg of a structure stands on
+  (``omnistair.terrain.footprints``: a map that reads those high reads the post)."""
 
   def __init__(self):
     self.cells = {m: 0 for m in MAPS}
     self.above = {m: 0 for m in MAPS}
+    self.clear_cells = {m: 0 for m in MAPS}
+    self.clear_above = {m: 0 for m in MAPS}
     self.err_sum = {m: 0.0 for m in MAPS}
     self.stds = {m: [] for m in MAPS}
     self.frames = 0
 
-  def add(self, gt_world: np.ndarray, gt: np.ndarray, maps: dict) -> None:
+  def add(self, gt_world: np.ndarray, gt: np.ndarray, maps: dict, on_parts: np.ndarray | None = None) -> None:
+    """One frame: world ground truth, local ground truth, the maps (name -> (height, valid)) and the cells
+    a structure's post or leg occupies (None: none). Each [NX, NY]."""
     floor = np.abs(gt_world) < 1e-6  # [NX, NY]
+    clear = floor if on_parts is None else floor & ~on_parts
     self.frames += 1
     for m, (h, valid) in maps.items():
       err = (h - gt)[floor & valid]  # [K]
       self.cells[m] += int(err.size)
       self.above[m] += int((err > ABOVE_FLOOR).sum())
+      sel = clear & valid
+      self.clear_cells[m] += int(sel.sum())
+      self.clear_above[m] += int(((h - gt) > ABOVE_FLOOR)[sel].sum())
       self.err_sum[m] += float(err.sum())
       if err.size >= 10:
         self.stds[m].append(float(err.std()))
@@ -54,18 +64,17 @@ class FloorStats:
   def merge(self, other: FloorStats) -> None:
     self.frames += other.frames
     for m in MAPS:
-      self.cells[m] += other.cells[m]
-      self.above[m] += other.above[m]
-      self.err_sum[m] += other.err_sum[m]
-      self.stds[m] += other.stds[m]
+      for name in ("cells", "above", "clear_cells", "clear_above", "err_sum", "stds"):
+        getattr(self, name)[m] += getattr(other, name)[m]
 
   def result(self) -> dict:
     out = {"frames": self.frames}
     for m in MAPS:
-      n = self.cells[m]
+      n, nc = self.cells[m], self.clear_cells[m]
       if m == "egau" and n == 0:
         continue
       out[m] = {"floor_cells": n, "share_above_0_5m": self.above[m] / n if n else None,
+                "clear_floor_cells": nc, "clear_share_above_0_5m": self.clear_above[m] / nc if nc else None,
                 "floor_std": float(np.mean(self.stds[m])) if self.stds[m] else None,
                 "floor_bias": self.err_sum[m] / n if n else None}
     return out
@@ -135,6 +144,7 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
   from omnistair.sim.evaluation import MapAccumulator
   from omnistair.sim.motion import Route, Segment
   from omnistair.sim.pipeline import MappingSim, PipelineCfg, noiseless_sensing
+  from omnistair.terrain.footprints import all_standing_parts, cells_on_parts
 
   from omnistair.grid import GRID
 
@@ -160,6 +170,7 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
   walks += [(key, None, route, 500 + 1000 * k)
             for k, (key, route) in enumerate(structure_routes(spec, speed, structure_max_length).items())]
   centers = GRID.centers_xy()
+  parts = all_standing_parts(spec)
   for key, direction, route, seed_offset in walks:
     # Stand still for `warmup` s first so the map is populated as it would be when walking up to the stairs.
     route = Route(route.start_xy, route.start_yaw, (Segment(warmup, gait=False, name="warmup"),) + route.segments)
@@ -174,8 +185,9 @@ def evaluate_mapping(spec, seed: int = 0, warmup: float = 1.5, speed: float = 0.
       if direction is not None:
         per_dir[direction].add_step(step, recon)
       maps = _maps_of(step, recon)
-      floor.add(step.gt + step.frame_true.z, step.gt, maps)
       world_xy = step.frame_true.to_world_xy(centers)
+      on_parts = cells_on_parts(parts, world_xy, step.frame_true.yaw, GRID.resolution / 2) if parts else None
+      floor.add(step.gt + step.frame_true.z, step.gt, maps, on_parts)
       for t in treads:
         t.add(world_xy, step.gt, maps)
     doc["routes"][key] = acc.result()
@@ -201,9 +213,10 @@ def main(terrain_spec: Path | None = None, seed: int = 0, cell_statistic: str | 
 
   JSON keys: ``per_direction.<direction>.{frames, rolling_map, baseline[, egau, egau_on_raw_valid]}.{coverage,
   g_mse, e_mae, f_mae, f_rgh}`` (SI units: m^2, m, m, m/m) and the same per route under ``routes``;
-  ``floor.{all_routes, structure_routes.<route>}.<map>.{floor_cells, share_above_0_5m, floor_std,
-  floor_bias}``: valid cells whose ground truth is the floor (z = 0), the share of them reading more
-  than 0.5 m above it, the per-frame std of map - truth averaged over frames (m) and the mean
+  ``floor.{all_routes, structure_routes.<route>}.<map>.{floor_cells, share_above_0_5m, clear_floor_cells,
+  clear_share_above_0_5m, floor_std, floor_bias}``: valid cells whose ground truth is the floor (z = 0), the
+  share of them reading more than 0.5 m above it, the same on the clear floor (no post or leg of a
+  structure stands on the cell), the per-frame std of map - truth averaged over frames (m) and the mean
   map - truth (m); ``treads.stairs<i>.treads[k].<map>.{cells, mean_error}``: cells wholly on tread k's
   top, mean map - truth (m), and ``max_abs_mean_error`` per map. ``<map>``: rolling_map, baseline and
   (with EGAU) egau, the shipped model's reconstruction on every cell.
@@ -284,15 +297,15 @@ def floor_table(doc: dict):
 
   table = Table(title=f"floor cells along the structure routes: {doc['terrain']}", box=box.SIMPLE_HEAD,
                 pad_edge=False, caption=f"> {ABOVE_FLOOR} m: share of valid floor cells reading more than "
-                f"{ABOVE_FLOOR} m above the truth")
-  for col in ("route", "map", "> 0.5 m\n%", "std\ncm", "bias\ncm"):
+                f"{ABOVE_FLOOR} m above the truth; clear: of those no post or leg stands on")
+  for col in ("route", "map", "> 0.5 m\n%", "clear\n%", "std\ncm", "bias\ncm"):
     table.add_column(col, justify="left" if col in ("route", "map") else "right", no_wrap=True)
   rows = dict(doc["floor"]["structure_routes"], all_routes=doc["floor"]["all_routes"])
   for key, r in rows.items():
     for i, m in enumerate(x for x in MAPS if x in r):
       v = r[m]
-      table.add_row(key if i == 0 else "", m, _cell(v["share_above_0_5m"], 1e-2), _cell(v["floor_std"], 1e-2),
-                    _cell(v["floor_bias"], 1e-2))
+      table.add_row(key if i == 0 else "", m, _cell(v["share_above_0_5m"], 1e-2),
+                    _cell(v["clear_share_above_0_5m"], 1e-2), _cell(v["floor_std"], 1e-2), _cell(v["floor_bias"], 1e-2))
   return table
 
 

@@ -29,7 +29,8 @@ import numpy as np
 
 from omnistair.io.extrinsic import G1_MID360_JOINT
 from omnistair.perception.frames import rpy_to_quat
-from omnistair.terrain.heights import height_at
+from omnistair.terrain.footprints import standing_parts
+from omnistair.terrain.heights import height_at, local_to_world
 from omnistair.terrain.spec import Box, DoorFrame, Handrail, Slab, Slope, Stairs, Table, TerrainSpec, is_structure
 
 G1_XML_RELPATH = "asset_zoo/robots/unitree_g1/xmls/g1.xml"
@@ -70,11 +71,6 @@ def g1_xml_path() -> Path:
 
 def _yaw_quat(yaw: float) -> list[float]:
   return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-
-
-def _local_to_world(origin: tuple[float, float], yaw: float, u: float, v: float) -> tuple[float, float]:
-  c, s = math.cos(yaw), math.sin(yaw)
-  return origin[0] + c * u - s * v, origin[1] + s * u + c * v
 
 
 def _add_static_box(spec: mujoco.MjSpec, name: str, cx: float, cy: float, yaw: float, hx: float, hy: float,
@@ -135,6 +131,16 @@ def stairs_boxes(f: Stairs) -> list[tuple[str, float, float, float, float, float
   return [b for b in out if b[6] - b[5] > 1e-9]
 
 
+def _add_standing_parts(spec: mujoco.MjSpec, name: str, f, walkable: TerrainSpec) -> None:
+  """Geoms of a structure's posts and legs (``omnistair.terrain.footprints.standing_parts``)."""
+  for p in standing_parts(f, walkable):
+    if p.radius is not None:
+      _add_rod(spec, f"{name}_{p.name}", mujoco.mjtGeom.mjGEOM_CYLINDER, (p.x, p.y, p.bottom), (p.x, p.y, p.top),
+               p.radius)
+    else:
+      _add_static_box(spec, f"{name}_{p.name}", p.x, p.y, p.yaw, *p.half, p.bottom, p.top, structure=True)
+
+
 def _add_structure(spec: mujoco.MjSpec, name: str, f, walkable: TerrainSpec) -> None:
   """Geoms of a slab, handrail, table or door frame (collide with nothing)."""
   if isinstance(f, Slab):
@@ -142,30 +148,17 @@ def _add_structure(spec: mujoco.MjSpec, name: str, f, walkable: TerrainSpec) -> 
                     f.bottom, f.bottom + f.thickness, structure=True)
   elif isinstance(f, Handrail):
     _add_rod(spec, f"{name}_rail", mujoco.mjtGeom.mjGEOM_CAPSULE, f.start, f.end, f.radius)
-    xy = f.post_xy()  # [P, 2]
-    floor = height_at(walkable, xy[:, 0], xy[:, 1])  # [P]
-    top = f.z_at(np.linspace(0.0, 1.0, len(xy)))  # [P]
-    for k in range(len(xy)):
-      if top[k] > floor[k]:
-        _add_rod(spec, f"{name}_post{k}", mujoco.mjtGeom.mjGEOM_CYLINDER, (*xy[k], floor[k]), (*xy[k], top[k]),
-                 f.radius)
+    _add_standing_parts(spec, name, f, walkable)
   elif isinstance(f, Table):
-    floor = float(height_at(walkable, np.array(f.center[0]), np.array(f.center[1])))
-    top = floor + f.height
+    top = float(height_at(walkable, np.array(f.center[0]), np.array(f.center[1]))) + f.height
     _add_static_box(spec, f"{name}_top", f.center[0], f.center[1], f.yaw, f.size[0] / 2, f.size[1] / 2,
                     top - f.thickness, top, structure=True)
-    for k, (su, sv) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-      x, y = _local_to_world(f.center, f.yaw, su * (f.size[0] - f.leg_size) / 2, sv * (f.size[1] - f.leg_size) / 2)
-      _add_static_box(spec, f"{name}_leg{k}", x, y, f.yaw, f.leg_size / 2, f.leg_size / 2, floor, top - f.thickness,
-                      structure=True)
+    _add_standing_parts(spec, name, f, walkable)
   elif isinstance(f, DoorFrame):
+    _add_standing_parts(spec, name, f, walkable)
     floor = float(height_at(walkable, np.array(f.center[0]), np.array(f.center[1])))
-    half = f.thickness / 2
-    for k, side in enumerate((1, -1)):
-      x, y = _local_to_world(f.center, f.yaw, 0.0, side * (f.width / 2 + half))
-      _add_static_box(spec, f"{name}_post{k}", x, y, f.yaw, half, half, floor, floor + f.height, structure=True)
-    _add_static_box(spec, f"{name}_lintel", f.center[0], f.center[1], f.yaw, half, f.width / 2 + f.thickness,
-                    floor + f.height, floor + f.height + f.thickness, structure=True)
+    _add_static_box(spec, f"{name}_lintel", f.center[0], f.center[1], f.yaw, f.thickness / 2,
+                    f.width / 2 + f.thickness, floor + f.height, floor + f.height + f.thickness, structure=True)
   else:  # pragma: no cover - is_structure covers the structure kinds
     raise TypeError(f"unknown structure {f!r}")
 
@@ -175,7 +168,7 @@ def slope_vertices(f: Slope) -> np.ndarray:
   verts = []
   for u in (0.0, f.length):
     for v in (-f.width / 2, f.width / 2):
-      x, y = _local_to_world(f.origin, f.yaw, u, v)
+      x, y = local_to_world(f.origin, f.yaw, u, v)
       top = f.start_height + u * math.tan(f.angle)
       verts.append((x, y, SLOPE_BOTTOM_Z))
       verts.append((x, y, top))
@@ -188,7 +181,7 @@ def _add_terrain(spec: mujoco.MjSpec, terrain: TerrainSpec) -> None:
     if isinstance(f, Stairs):
       prefix = f"structure{i}" if f.overhead else f"terrain{i}"
       for name, uc, vc, hu, hv, z0, z1 in stairs_boxes(f):
-        cx, cy = _local_to_world(f.origin, f.yaw, uc, vc)
+        cx, cy = local_to_world(f.origin, f.yaw, uc, vc)
         _add_static_box(spec, f"{prefix}_{name}", cx, cy, f.yaw, hu, hv, z0, z1, structure=f.overhead)
     elif is_structure(f):
       _add_structure(spec, f"structure{i}", f, walkable)

@@ -22,6 +22,12 @@ def _to_local(x: np.ndarray, y: np.ndarray, origin: tuple[float, float], yaw: fl
   return c * dx + s * dy, -s * dx + c * dy
 
 
+def local_to_world(origin: tuple[float, float], yaw: float, u: float, v: float) -> tuple[float, float]:
+  """World (x, y) of the point (u, v) of a feature's frame (origin ``origin``, heading ``yaw``)."""
+  c, s = math.cos(yaw), math.sin(yaw)
+  return origin[0] + c * u - s * v, origin[1] + s * u + c * v
+
+
 def feature_height(f: Feature, x: np.ndarray, y: np.ndarray) -> np.ndarray:
   """Walkable top surface of one feature at (x, y), -inf outside its footprint (and everywhere for a
   structure); same shape as x."""

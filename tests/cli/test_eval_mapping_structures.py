@@ -59,12 +59,16 @@ def test_floor_and_tread_statistics_by_hand():
   h[1, :] += 0.02  # a floor row 2 cm up
   valid = np.ones(GRID.shape, bool)
   valid[2, :] = False
+  on_parts = np.zeros(GRID.shape, bool)
+  on_parts[0, :2] = True  # a post stands on two of the five (the map reads the post there)
+  on_parts[2, 0] = True  # and on an invalid cell
   fs = FloorStats()
-  fs.add(gt, gt, {"rolling_map": (h, valid)})
+  fs.add(gt, gt, {"rolling_map": (h, valid)}, on_parts)
   r = fs.result()["rolling_map"]
   n = int((floor & valid).sum())
   assert n == 19 * 20 and r["floor_cells"] == n
   assert r["share_above_0_5m"] == pytest.approx(5 / n)
+  assert r["clear_floor_cells"] == n - 2 and r["clear_share_above_0_5m"] == pytest.approx(3 / (n - 2))
   err = (h - gt)[floor & valid]
   assert r["floor_std"] == pytest.approx(err.std()) and r["floor_bias"] == pytest.approx(err.mean())
   ts = TreadStats(spec.stairs()[0])
@@ -94,6 +98,7 @@ def test_eval_mapping_of_a_tiny_structure_spec_prints_strict_json(tmp_path, caps
   for m in ("rolling_map", "baseline", "egau"):
     assert slab[m]["floor_cells"] > 0 and 0.0 <= slab[m]["share_above_0_5m"] <= 1.0
     assert slab[m]["floor_std"] >= 0.0
+    assert slab[m]["clear_floor_cells"] == slab[m]["floor_cells"]  # a slab stands on nothing
   assert slab["egau"]["floor_cells"] == slab["frames"] * GRID.nx * GRID.ny  # EGAU fills every cell: all floor here
   assert doc["treads"] == {} and all(v == {"frames": 0} for v in doc["per_direction"].values())
 
