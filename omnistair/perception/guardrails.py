@@ -18,8 +18,9 @@ Three rules, each counted (:func:`guarded_reconstruction` returns the counts per
    At a measured cell on an edge of the output (Sobel slope above ``edge_slope``, :func:`edge_bounds`)
    the bound is one-sided: the output may not rise above the cell's reading by more than ``edge_rise``
    (the ``top`` statistic reads the highest surface in the cell, so its centre is not higher), and may
-   fall below it by more than ``edge_drop`` only where the cell's returns lie uphill of its centre or
-   off it (then by up to ``off_centre_bound``: the centre may be on the lower tread). Optionally
+   fall below it by more than ``edge_drop`` only where the cell's returns lie uphill of its centre
+   (then by up to ``off_centre_bound``: the centre may be on the lower tread; returns off the centre
+   across the slope, a grating's bars, are no such sliver). Optionally
    (``unmeasured_margin``, off by default) the output at unmeasured cells is kept within the measured
    heights' range plus a margin.
 3. **Coverage fallback**: when under ``min_coverage`` of the cells are measured (after rule 1), the
@@ -83,7 +84,7 @@ class GuardrailCfg:
   reads the highest surface in the cell; docs/guardrails.md)."""
   edge_drop: float = 0.0
   """m; at an edge cell whose returns lie at its centre or downhill of it, the output may fall at most this
-  below the cell's reading; where they lie uphill of it (or off it), by up to ``off_centre_bound``."""
+  below the cell's reading; where they lie uphill of it, by up to ``off_centre_bound``."""
   unmeasured_margin: float | None = None
   """m; when set, the output at unmeasured cells is kept within [lowest - margin, highest + margin] of
   the map's measured heights (default None, unbounded: even one riser's margin cuts off the treads the
@@ -185,7 +186,7 @@ def edge_bounds(out: np.ndarray, invalid: np.ndarray, cell_offset: np.ndarray | 
   """(edge cells, how far (m) the output may fall there, how far it may rise) of rule 2's edge bound: measured
   cells where the Sobel slope of the network's output ``out`` exceeds ``edge_slope``. The output may rise by
   ``edge_rise``; it may fall by ``off_centre_bound`` where the cell's returns lie uphill of its centre
-  (``cell_offset`` . grad out > 0) or off it, and everywhere without ``cell_offset``; elsewhere by
+  (``cell_offset`` . grad out > 0), and everywhere without ``cell_offset``; elsewhere by
   ``edge_drop``. bool, float32, float32 [..., NX, NY]"""
   gx, gy = sobel_xy(out)
   edge = ~invalid & (gx * gx + gy * gy > cfg.edge_slope ** 2)
@@ -194,8 +195,7 @@ def edge_bounds(out: np.ndarray, invalid: np.ndarray, cell_offset: np.ndarray | 
     drop = np.full(invalid.shape, loose, np.float32)
   else:
     uphill = cell_offset[..., 0] * gx + cell_offset[..., 1] * gy > 0
-    off = (cell_offset * cell_offset).sum(axis=-1) > cfg.centre_offset ** 2
-    drop = np.where(uphill | off, loose, np.float32(cfg.edge_drop)).astype(np.float32)
+    drop = np.where(uphill, loose, np.float32(cfg.edge_drop)).astype(np.float32)
   return edge, drop, np.full(invalid.shape, cfg.edge_rise, np.float32)
 
 

@@ -189,8 +189,9 @@ def test_edge_bound_by_hand():
   out = h.copy()
   out[i1, 2] = 0.18  # upper cell, centred: rises 3 cm -> held at its reading 0.15 (edge_rise 0)
   out[i1, 6] = 0.11  # upper cell, centred: falls 4 cm -> held at 0.15 (returns not uphill: edge_drop 0)
-  out[i1, 10], off[i1, 10] = 0.07, (-0.3, 0.0)  # off centre (0.3 cells): may fall by 0.25 -> 0.07 kept
-  out[i1, 14], off[i1, 14] = 0.22, (0.0, 0.3)  # off centre: may not rise either -> 0.15 (old bound: 0.22)
+  out[i1, 10], off[i1, 10] = 0.07, (-0.3, 0.0)  # off centre (0.3 cells) downhill: no sliver -> 0.15
+  out[i1, 14], off[i1, 14] = 0.22, (0.0, 0.3)  # off centre across the slope: may not rise -> 0.15 (old: 0.22)
+  out[i1, 18], off[i1, 18] = 0.11, (0.0, 0.3)  # ... nor fall (a grating's bars) -> 0.15
   h[i0, 4], out[i0, 4], off[i0, 4] = 0.15, 0.02, (0.2, 0.0)  # a lower cell reading the upper tread, returns
   # 0.2 cells uphill (+x, centred by the 0.25 limit): may fall by 0.25 -> 0.02 kept (the old bound: 0.10)
   h[i0, 8], out[i0, 8], off[i0, 8] = 0.15, 0.02, (-0.2, 0.0)  # the same with its returns downhill -> 0.15
@@ -198,13 +199,13 @@ def test_edge_bound_by_hand():
   cfg = GuardrailCfg()
   edge, drop, rise = edge_bounds(out, inv, off, cfg)
   assert edge[[i0, i1]].all() and edge.sum() == 2 * NY  # the rows beside the riser, nothing else
-  assert drop[i0, 4] == drop[i1, 10] == drop[i1, 14] == pytest.approx(0.25) and drop[i1, 6] == drop[i0, 8] == 0
+  assert drop[i0, 4] == pytest.approx(0.25) and drop[i1, 6] == drop[i0, 8] == drop[i1, 10] == drop[i1, 14] == 0
   res, moved, _ = bound_output(out, h, inv, off, cfg)
-  want = {(i1, 2): 0.15, (i1, 6): 0.15, (i1, 10): 0.07, (i1, 14): 0.15, (i0, 4): 0.02, (i0, 8): 0.15,
+  want = {(i1, 2): 0.15, (i1, 6): 0.15, (i1, 10): 0.15, (i1, 14): 0.15, (i1, 18): 0.15, (i0, 4): 0.02, (i0, 8): 0.15,
           (2, 10): 0.03, (2, 12): 0.05}
   for (i, j), v in want.items():
     assert res[i, j] == pytest.approx(v, abs=1e-6), (i, j)
-  assert moved.sum() == 5  # (i1, 2), (i1, 6), (i1, 14), (i0, 8), (2, 12)
+  assert moved.sum() == 7  # (i1, 2), (i1, 6), (i1, 10), (i1, 14), (i1, 18), (i0, 8), (2, 12)
   # without cell_offset an edge cell may fall by the riser bound, and still not rise
   res, _, _ = bound_output(out, h, inv, None, cfg)
   assert res[i1, 6] == pytest.approx(0.11) and res[i1, 2] == pytest.approx(0.15) and res[2, 12] == pytest.approx(0.08)
