@@ -37,16 +37,19 @@ def drop_floating(read, lv_all, nlv_all, x_min, y_min, res, max_step, gap, seed_
   Every level of every cell (``lv_all``, ``cell_statistics.split_levels`` of all its points) is reachable or not: the
   levels within ``max_step`` of 0 of the cells within ``seed_radius`` of the foot-frame origin are, if they are
   surfaces (:func:`_surface`; the robot stands there), and so is a surface level within ``max_step`` of a
-  reachable level of a 4-neighbour (an unmeasured cell passes on the heights it is entered at). A cell whose
-  reading is not reachable reads the highest level more than ``max_step`` below it that is reachable, or that
-  continues a reachable level of a 4-neighbour (within ``gap``: the floor beside a table, seen under it by a
-  return or two), when at most ``max_stray`` returns lie between the two: air under a surface the robot
-  cannot step onto, a table top or a rail over the floor. A box or a wall has a face under its edge; the bars
-  of a grated tread are reached from the treads below them even where a cell reads the floor through them.
-  Then the same floating surface (its reading within ``gap``, unreachable) in the 4-neighbours of a changed
-  cell, where nothing was seen beneath it, is unknown: its height is set to NaN (the rasterization leaves it
-  invalid), and so on across it. Nothing changes when no seed cell is measured. Returns the number of cells
-  changed (NaN included).
+  reachable level of a 4-neighbour (an unmeasured cell passes on the heights it is entered at).
+  A cell whose reading is not reachable reads the highest level more than ``max_step`` below it that is
+  reachable, or that continues a reachable level of a 4-neighbour (within ``gap``: the floor beside a table, seen
+  under it by a return or two), when at most ``max_stray`` returns lie between the two: air under a surface the
+  robot cannot step onto, a table top or a rail over the floor. A box or a wall has a face under its edge; the
+  bars of a grated tread are reached from the treads below them even where a cell reads the floor through them.
+  Then the same floating surface (its reading within 2 ``gap``, a rail's slope across a cell; unreachable) in the
+  4-neighbours of a changed cell, where nothing was seen beneath it, is unknown: its height is set to NaN (the
+  rasterization leaves it invalid), and so on across it. Last, the same from each cell that reads a reachable
+  level under an unreachable highest level more than ``max_step`` above it, with at most ``max_stray`` returns
+  between the two (:func:`_floating_above`: the floor seen beside a rail, with a return of the rail), but only
+  into cells with at most ``max_stray`` returns below their reading: a box's or a wall's face stops it at the
+  edge. Nothing changes when no seed cell is measured. Returns the number of cells changed (NaN included).
   """
   nx, ny = nlv_all.shape
   nl_max = lv_all.shape[2]
@@ -98,13 +101,25 @@ def drop_floating(read, lv_all, nlv_all, x_min, y_min, res, max_step, gap, seed_
           qi[tail], qj[tail], qh[tail] = a, b, lv_all[a, b, k, 0]
           tail += 1
   changed = 0
-  floating = np.full((nx, ny), np.nan)  # the height of the floating surface each changed cell read
+  floating = np.full((nx, ny), np.nan)  # the height of the floating surface each changed (or seen-under) cell holds
+  careful = np.zeros((nx, ny), np.bool_)  # spread from a cell that reads the floor seen under a floating surface
   head = 0
   tail = 0
+  nunder = 0
+  ui = np.empty(nx * ny, np.int64)  # the cells that read the floor seen under a floating surface
+  uj = np.empty(nx * ny, np.int64)
   for i in range(nx):
     for j in range(ny):
       h = read[i, j, 0]
-      if nlv_all[i, j] == 0 or _reached_at(reach, lv_all, nlv_all, i, j, h, gap):
+      if nlv_all[i, j] == 0:
+        continue
+      if _reached_at(reach, lv_all, nlv_all, i, j, h, gap):
+        k = _floating_above(reach, lv_all, nlv_all, i, j, h, max_step, gap, max_stray)
+        if k >= 0:
+          floating[i, j] = lv_all[i, j, k, 0]
+          careful[i, j] = True
+          ui[nunder], uj[nunder] = i, j
+          nunder += 1
         continue
       below = -1
       stray = 0
@@ -126,22 +141,53 @@ def drop_floating(read, lv_all, nlv_all, x_min, y_min, res, max_step, gap, seed_
         changed += 1
         qi[tail], qj[tail] = i, j
         tail += 1
-  while head < tail:  # the same floating surface where nothing was seen beneath it: unknown
-    i, j = qi[head], qj[head]
-    head += 1
-    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-      a = i + di
-      b = j + dj
-      if a < 0 or a >= nx or b < 0 or b >= ny or nlv_all[a, b] == 0 or not np.isnan(floating[a, b]):
-        continue
-      h = read[a, b, 0]
-      if abs(h - floating[i, j]) <= gap and not _reached_at(reach, lv_all, nlv_all, a, b, h, gap):
-        floating[a, b] = h
-        read[a, b, 0] = np.nan
-        changed += 1
-        qi[tail], qj[tail] = a, b
-        tail += 1
+  for u in range(nunder + 1):  # from the changed cells first, then from each cell seen under a floating surface
+    while head < tail:  # the same floating surface where nothing was seen beneath it: unknown
+      i, j = qi[head], qj[head]
+      head += 1
+      for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        a = i + di
+        b = j + dj
+        if a < 0 or a >= nx or b < 0 or b >= ny or nlv_all[a, b] == 0 or not np.isnan(floating[a, b]):
+          continue
+        h = read[a, b, 0]
+        if (abs(h - floating[i, j]) <= 2 * gap and not _reached_at(reach, lv_all, nlv_all, a, b, h, gap)
+            and (not careful[i, j] or _returns_below(lv_all, nlv_all, a, b, h - gap) <= max_stray)):
+          floating[a, b] = h
+          careful[a, b] = careful[i, j]
+          read[a, b, 0] = np.nan
+          changed += 1
+          qi[tail], qj[tail] = a, b
+          tail += 1
+    if u < nunder:
+      qi[tail], qj[tail] = ui[u], uj[u]
+      tail += 1
   return changed
+
+
+@njit(cache=True, nogil=True)
+def _floating_above(reach, lv_all, nlv_all, i, j, h, max_step, gap, max_stray):  # pragma: no cover - compiled
+  """The highest level of cell (i, j) when it is more than ``max_step`` above the cell's reading ``h``, not
+  reachable, with at most ``max_stray`` returns between the two (the floor seen under a rail or a table top: no
+  face under it); -1 otherwise."""
+  top = nlv_all[i, j] - 1
+  if lv_all[i, j, top, 0] - h <= max_step or reach[i, j, top]:
+    return -1
+  stray = 0
+  for k in range(top):
+    if lv_all[i, j, k, 0] > h + gap:
+      stray += int(lv_all[i, j, k, 3])
+  return top if stray <= max_stray else -1
+
+
+@njit(cache=True, nogil=True)
+def _returns_below(lv_all, nlv_all, i, j, h):  # pragma: no cover - compiled
+  """The returns of cell (i, j) below ``h``: a box's face under its top, a table leg."""
+  n = 0
+  for k in range(nlv_all[i, j]):
+    if lv_all[i, j, k, 0] < h:
+      n += int(lv_all[i, j, k, 3])
+  return n
 
 
 @njit(cache=True, nogil=True)

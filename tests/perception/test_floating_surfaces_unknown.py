@@ -29,16 +29,21 @@ def test_a_floor_seen_by_two_returns_beneath_reads_the_floor_it_continues():
 
 def test_a_table_top_with_nothing_seen_beneath_it_is_unknown_where_it_goes_on_from_a_dropped_cell():
   # 7 x 7 grid: row 5 the table's edge over the seen floor, row 6 its middle (only the top seen); (6, 0) holds a
-  # top 4 cm higher (not the same surface) and (6, 6) nothing at all
+  # top 7 cm higher (more than twice the 3 cm level gap: not the same surface) and (6, 6) nothing at all
   cells = {(5, j): (0.75, [FLOOR, TOP]) for j in range(7)}
   cells |= {(6, j): (0.75, [TOP]) for j in range(1, 6)}
-  cells[(6, 0)] = (0.79, [(0.79, 8, ALL, 0.01)])
+  cells[(6, 0)] = (0.82, [(0.82, 8, ALL, 0.01)])
   read, lv, nlv = floating_grid(cells, n=7)
   nlv[6, 6] = 0
   assert drop(read, lv, nlv) == 7 + 5
   assert np.all(read[5, :, 0] == 0.0)
   assert np.all(np.isnan(read[6, 1:6, 0]))  # unknown: the rasterization leaves them invalid
-  assert read[6, 0, 0] == 0.79
+  assert read[6, 0, 0] == 0.82
+  # 5 cm higher: within twice the gap, the same (sloping) surface, unknown too
+  cells[(6, 0)] = (0.80, [(0.80, 8, ALL, 0.01)])
+  read, lv, nlv = floating_grid(cells, n=7)
+  nlv[6, 6] = 0
+  assert drop(read, lv, nlv) == 7 + 6 and np.all(np.isnan(read[6, :6, 0]))
 
 
 def test_a_box_top_next_to_the_floor_is_kept():
