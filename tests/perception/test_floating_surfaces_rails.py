@@ -83,4 +83,3 @@ def test_a_thin_wall_with_face_returns_keeps_its_top():
   cells |= {(5, j): (1.0, [top]) for j in range(7)}
   read, lv, nlv = floating_grid(cells, n=7)
   assert drop(read, lv, nlv) == 0 and np.all(read[5, :, 0] == 1.0)
-
