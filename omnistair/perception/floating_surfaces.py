@@ -12,7 +12,8 @@ import numpy as np
 from numba import njit
 
 FLOATING_SEED_RADIUS = 0.3
-"""m; :func:`drop_floating` starts from the measured cells within this of the foot-frame origin."""
+"""m; :func:`drop_floating` starts from the measured cells within this of the foot-frame origin (within twice,
+three times ... this while none of those gives a seed: the sensor has not seen the ground at the feet yet)."""
 FLOATING_MAX_STRAY = 2
 """Returns between a floating surface and the reachable level beneath it that :func:`drop_floating` takes for
 strays (range noise, the edge of a table top), not a face under the surface."""
@@ -36,7 +37,8 @@ def drop_floating(read, lv_all, nlv_all, x_min, y_min, res, max_step, gap, seed_
 
   Every level of every cell (``lv_all``, ``cell_statistics.split_levels`` of all its points) is reachable or not: the
   levels within ``max_step`` of 0 of the cells within ``seed_radius`` of the foot-frame origin are, if they are
-  surfaces (:func:`_surface`; the robot stands there), and so is a surface level within ``max_step`` of a
+  surfaces (:func:`_surface`; the robot stands there; while none of them is, those of the cells within 2, 3 ...
+  ``seed_radius``, out to the grid's corners), and so is a surface level within ``max_step`` of a
   reachable level of a 4-neighbour (an unmeasured cell passes on the heights it is entered at).
   A cell whose reading is not reachable reads the highest level more than ``max_step`` below it that is
   reachable, or that continues a reachable level of a 4-neighbour (within ``gap``: the floor beside a table, seen
@@ -49,7 +51,7 @@ def drop_floating(read, lv_all, nlv_all, x_min, y_min, res, max_step, gap, seed_
   level under an unreachable highest level more than ``max_step`` above it, with at most ``max_stray`` returns
   between the two (:func:`_floating_above`: the floor seen beside a rail, with a return of the rail), but only
   into cells with at most ``max_stray`` returns below their reading: a box's or a wall's face stops it at the
-  edge. Nothing changes when no seed cell is measured. Returns the number of cells changed (NaN included).
+  edge. Nothing changes when no cell of the grid gives a seed. Returns the number of cells changed (NaN included).
   """
   nx, ny = nlv_all.shape
   nl_max = lv_all.shape[2]
@@ -62,18 +64,24 @@ def drop_floating(read, lv_all, nlv_all, x_min, y_min, res, max_step, gap, seed_
   qh = np.empty(cap)
   head = 0
   tail = 0
-  r2 = seed_radius * seed_radius
-  for i in range(nx):
-    cx = x_min + (i + 0.5) * res
-    for j in range(ny):
-      cy = y_min + (j + 0.5) * res
-      if cx * cx + cy * cy > r2:
-        continue
-      for k in range(nlv_all[i, j]):
-        if abs(lv_all[i, j, k, 0]) <= max_step and _surface(lv_all[i, j, k], read[i, j, 0], gap):
-          reach[i, j, k] = True
-          qi[tail], qj[tail], qh[tail] = i, j, lv_all[i, j, k, 0]
-          tail += 1
+  r = seed_radius
+  r_max = np.hypot(max(abs(x_min), abs(x_min + nx * res)), max(abs(y_min), abs(y_min + ny * res)))  # the corners
+  while True:  # out by seed_radius until a cell gives a seed (no cell twice: the inner ones gave none)
+    r2 = r * r
+    for i in range(nx):
+      cx = x_min + (i + 0.5) * res
+      for j in range(ny):
+        cy = y_min + (j + 0.5) * res
+        if cx * cx + cy * cy > r2:
+          continue
+        for k in range(nlv_all[i, j]):
+          if abs(lv_all[i, j, k, 0]) <= max_step and _surface(lv_all[i, j, k], read[i, j, 0], gap):
+            reach[i, j, k] = True
+            qi[tail], qj[tail], qh[tail] = i, j, lv_all[i, j, k, 0]
+            tail += 1
+    if tail > 0 or r >= r_max or seed_radius <= 0:
+      break
+    r += seed_radius
   if tail == 0:
     return 0
   while head < tail:

@@ -192,10 +192,25 @@ def test_a_grated_flight_is_reached_tread_by_tread_even_where_a_cell_reads_the_f
   assert drop(read, lv, nlv) == 1 and read[4, 2, 0] == 0.0
 
 
-def test_no_measured_cell_under_the_robot_changes_nothing():
+def test_no_measured_cell_under_the_robot_seeds_from_the_nearest_ring():
+  """The 3 x 3 cells around the feet unmeasured (the sensor has not seen the ground there yet): the seed radius
+  grows by 0.05 m until a cell gives a seed, here the floor cells 0.1 m from the origin; the table top beside the
+  corner reads the floor beneath it as with a seed at the feet."""
   read, lv, nlv = floating_grid({(4, 0): (0.75, [(0.0, 4, ALL, 0.01), (0.75, 8, ALL, 0.01)])})
   nlv[1:4, 1:4] = 0
-  assert drop(read, lv, nlv) == 0 and read[4, 0, 0] == 0.75
+  assert drop(read, lv, nlv) == 1 and read[4, 0, 0] == 0.0
+
+
+def test_no_seed_anywhere_changes_nothing():
+  """No level within a step (0.3 m) of the support height in any measured cell (every cell 0.5 m up, one with a
+  top 0.75 m over it): nothing to reach, nothing changes."""
+  read, lv, nlv = floating_grid({(4, 0): (1.25, [(0.5, 4, ALL, 0.01), (1.25, 8, ALL, 0.01)])})
+  for i in range(5):
+    for j in range(5):
+      if (i, j) != (4, 0):
+        read[i, j, 0], lv[i, j, 0, 0] = 0.5, 0.5
+  nlv[1:4, 1:4] = 0
+  assert drop(read, lv, nlv) == 0 and read[4, 0, 0] == 1.25
 
 
 def test_floating_step_config_is_checked():
