@@ -51,12 +51,13 @@ class FloorStats:
     clear = floor if on_parts is None else floor & ~on_parts
     self.frames += 1
     for m, (h, valid) in maps.items():
-      err = (h - gt)[floor & valid]  # [K]
+      diff = h - gt  # [NX, NY]
+      err = diff[floor & valid]  # [K]
       self.cells[m] += int(err.size)
       self.above[m] += int((err > ABOVE_FLOOR).sum())
-      sel = clear & valid
-      self.clear_cells[m] += int(sel.sum())
-      self.clear_above[m] += int(((h - gt) > ABOVE_FLOOR)[sel].sum())
+      clear_err = diff[clear & valid]  # [K']
+      self.clear_cells[m] += int(clear_err.size)
+      self.clear_above[m] += int((clear_err > ABOVE_FLOOR).sum())
       self.err_sum[m] += float(err.sum())
       if err.size >= 10:
         self.stds[m].append(float(err.std()))
