@@ -1,7 +1,10 @@
 """The 'top' statistic on sparsely seen gratings: a level held by the four diagonal neighbours, hand-worked."""
 
-import numpy as np
+from functools import partial
+
 import pytest
+
+import level_tables
 
 from omnistair.perception import cell_statistics
 
@@ -10,20 +13,8 @@ FLOOR = (-0.56, 0.125, 0.125, 6, ALL)  # the floor 0.56 m below a grated landing
 BARS = (0.0, 0.13, 0.125, 2, 0b1010)  # bar tops seen twice at the cell's +x side: the landing the robot is on
 
 
-def levels(cells, n=5):
-  """lv [n, n, 4, 6], nlv [n, n] from {(i, j): [(height, x, y, count, quadrants), ...]} (lowest first; every level
-  1 cm thick)."""
-  lv = np.zeros((n, n, 4, cell_statistics.LEVEL_FIELDS))
-  nlv = np.zeros((n, n), np.int64)
-  for (i, j), rows in cells.items():
-    lv[i, j, :len(rows)] = [r + (0.01,) for r in rows]
-    nlv[i, j] = len(rows)
-  return lv, nlv
-
-
-def top_height(supported, every, i=2, j=2):
-  """The 'top' reading of cell (i, j) of a 5 x 5 grid of 0.05 m cells from (0, 0) (centre (2, 2) at 0.125)."""
-  return cell_statistics.top_levels(*levels(supported), *levels(every), 0.0, 0.0, 0.05, 0.03)[i, j, 0]
+levels = partial(level_tables.levels, n=5)
+top_height = partial(level_tables.top_height, n=5)  # a 5 x 5 grid, centre (2, 2) at 0.125
 
 
 DIAGONALS = [(1, 1), (1, 3), (3, 1), (3, 3)]

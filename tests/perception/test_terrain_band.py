@@ -1,8 +1,11 @@
 """The rolling map's terrain band (structure overhead is dropped) and its 'top' cell statistic, hand-worked."""
 
+from functools import partial
+
 import numpy as np
 import pytest
 
+import level_tables
 from floating_cells import ALL, drop, floating_grid
 
 from omnistair.perception import cell_statistics, fusion
@@ -74,20 +77,8 @@ def test_band_config_is_checked():
       RollingMapCfg(**bad)
 
 
-def levels(cells, nx=3, ny=3):
-  """lv [nx, ny, 4, 6], nlv [nx, ny] from {(i, j): [(height, x, y, count, quadrants), ...]} (lowest first;
-  every level 1 cm thick)."""
-  lv = np.zeros((nx, ny, 4, cell_statistics.LEVEL_FIELDS))
-  nlv = np.zeros((nx, ny), np.int64)
-  for (i, j), rows in cells.items():
-    lv[i, j, :len(rows)] = [r + (0.01,) for r in rows]
-    nlv[i, j] = len(rows)
-  return lv, nlv
-
-
-def top_height(supported, every, i=1, j=1):
-  """The 'top' reading of cell (i, j) of a 3 x 3 grid of 0.05 m cells from (0, 0) (centre (1, 1) at 0.075)."""
-  return cell_statistics.top_levels(*levels(supported), *levels(every), 0.0, 0.0, 0.05, 0.03)[i, j, 0]
+levels = partial(level_tables.levels, n=3)
+top_height = partial(level_tables.top_height, n=3)  # a 3 x 3 grid, centre (1, 1) at 0.075
 
 
 def test_split_levels_and_the_nearest_level():
